@@ -1,0 +1,227 @@
+"""Command line: ``stsopt solve``, ``stsopt verify``, ``stsopt run``.
+
+Exit codes: 0 success; 1 a manifold failed verification; 2 bad input (the
+message names the field, the value and what was expected); 3 the problem is
+infeasible (the worst constraints are listed, no artifact is written unless
+``--save-infeasible`` is given).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import InfeasibleError, StsoptError
+
+DEFAULT_PROBLEM = "problems/talos_sts.toml"
+EXIT_VERIFY_FAILED = 1
+
+
+def _default_problem_path() -> Path:
+    """``problems/talos_sts.toml`` from the working folder, else from the source tree."""
+    here = Path(DEFAULT_PROBLEM)
+    if here.exists():
+        return here
+    return Path(__file__).resolve().parent.parent / DEFAULT_PROBLEM
+
+
+def _load(problem_arg: str | None, sets: list[str], variant: str | None):
+    from .problem import load_problem, parse_override
+
+    problem = load_problem(problem_arg or _default_problem_path())
+    overrides = dict(parse_override(s) for s in sets)
+    if variant:
+        overrides["variant"] = variant
+    return problem.with_overrides(overrides) if overrides else problem
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _solve_variant(problem, out: Path | None, save_infeasible: bool, options: dict):
+    """Build, solve and (if feasible) save one variant. Returns (manifold, solution)."""
+    from .builder import build
+    from .manifold import Manifold
+    from .solve import solve
+
+    _log(f"[{problem.variant}] building {problem.name} ...")
+    nlp = build(problem)
+    _log(f"[{problem.variant}] solving with {problem.solver.name} "
+         f"({nlp.x.numel()} variables, {nlp.g.numel()} constraints) ...")
+    solution = solve(nlp, options=options)
+    _log(f"[{problem.variant}] {solution.status}: {solution.iterations} iterations, "
+         f"solve {solution.solve_time:.2f} s, objective {solution.objective:.6g}")
+    manifold = Manifold.from_solution(nlp, solution)
+    if not solution.feasible:
+        if save_infeasible and out is not None:
+            manifold.save(out)
+            _log(f"[{problem.variant}] infeasible manifold written to {out} (--save-infeasible)")
+        worst = "; ".join(f"{label} by {v:.3g}" for label, v in solution.worst) or "none reported"
+        raise InfeasibleError(
+            f"{problem.name} [{problem.variant}] is infeasible: solver status {solution.status}, "
+            f"max violation {solution.max_violation:.3g} > tolerance {problem.solver.tolerance:g}; "
+            f"worst constraints: {worst}", solution=solution, worst=solution.worst)
+    if out is not None:
+        manifold.save(out)
+    return manifold, solution
+
+
+def _table(rows: list[dict], columns: list[tuple[str, str]]) -> str:
+    widths = [max(len(title), *(len(r[key]) for r in rows)) for key, title in columns]
+    line = "  ".join(title.ljust(w) for (_, title), w in zip(columns, widths))
+    sep = "  ".join("-" * w for w in widths)
+    body = ["  ".join(r[key].ljust(w) for (key, _), w in zip(columns, widths)) for r in rows]
+    return "\n".join([line, sep, *body])
+
+
+SUMMARY_COLUMNS = [
+    ("variant", "variant"), ("status", "status"), ("iter", "iter"), ("build", "build [s]"),
+    ("solve", "solve [s]"), ("objective", "objective [m^2]"), ("zmp0", "ZMP(s=0) [m]"),
+    ("zmp1", "ZMP(s=1) [m]"), ("zmp_exc", "ZMP excess [mm]"), ("hand_exc", "hand excess [mm]"),
+    ("lim", "limit viol. [rad]"), ("verified", "verified"), ("file", "artifact"),
+]
+
+
+def _summary_row(variant: str, solution, report, path) -> dict:
+    return {
+        "variant": variant, "status": solution.status,
+        "iter": str(solution.iterations), "build": f"{solution.build_time:.2f}",
+        "solve": f"{solution.solve_time:.2f}", "objective": f"{solution.objective:.5g}",
+        "zmp0": f"{report.zmp_start:+.4f}", "zmp1": f"{report.zmp_end:+.4f}",
+        "zmp_exc": f"{report.zmp_excess * 1e3:.4f}", "hand_exc": f"{report.hand_excess * 1e3:.4f}",
+        "lim": f"{report.limit_violation:.1e}", "verified": "yes" if report.passed else "NO",
+        "file": str(path) if path else "-",
+    }
+
+
+def cmd_solve(args) -> int:
+    from .problem import parse_override
+    from .verify import verify
+
+    problem = _load(args.problem, args.set, args.variant)
+    options = dict(parse_override(o) for o in args.option)
+    out = Path(args.out) if args.out else None
+    if out is not None and not out.parent.is_dir():
+        raise StsoptError(f"--out {out}: folder {out.parent} does not exist")
+    manifold, solution = _solve_variant(problem, out, args.save_infeasible, options)
+    report = verify(manifold, samples=args.samples)
+    print(_table([_summary_row(problem.variant, solution, report, out)], SUMMARY_COLUMNS))
+    if not report.passed:
+        print("\n".join(report.lines()))
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from .manifold import load_manifold
+    from .verify import verify
+
+    if args.samples < 2:
+        raise StsoptError(f"--samples {args.samples}: expected an integer >= 2 (default 2001)")
+    manifold = load_manifold(args.artifact)
+    tolerances = {"zmp": args.zmp_tol * 1e-3, "hand": args.hand_tol * 1e-3, "limits": args.limit_tol}
+    report = verify(manifold, samples=args.samples, tolerances=tolerances)
+    print(f"{args.artifact}: {manifold.robot} {manifold.variant} manifold, "
+          f"f_max {manifold.f_max:g} N, band [{manifold.band[0]:+g}, {manifold.band[1]:+g}] m, "
+          f"{report.samples} samples of s")
+    print("\n".join(report.lines()))
+    print("verified" if report.passed else "NOT verified: a constraint is violated beyond its tolerance")
+    return 0 if report.passed else EXIT_VERIFY_FAILED
+
+
+def cmd_run(args) -> int:
+    from .verify import verify
+
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StsoptError(f"--out {out}: cannot create folder ({exc.strerror})") from None
+    rows, ok = [], True
+    for variant in ("robust", "functional"):
+        problem = _load(args.problem, args.set, variant)
+        path = out / f"{problem.name}_{variant}.json"
+        manifold, solution = _solve_variant(problem, path, False, {})
+        report = verify(manifold)
+        ok &= report.passed
+        rows.append(_summary_row(variant, solution, report, path))
+    print(_table(rows, SUMMARY_COLUMNS))
+    print(f"\nartifacts in {out}/; check one with: stsopt verify {rows[0]['file']}")
+    return 0 if ok else EXIT_VERIFY_FAILED
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="stsopt",
+        description="Formulate, solve and verify joint-space reference manifolds q(s) for "
+                    "humanoids that assist people (sit-to-stand).",
+        epilog="Exit codes: 0 ok, 1 verification failed, 2 bad input, 3 infeasible problem.")
+    parser.add_argument("--version", action="version", version=f"stsopt {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def problem_args(p):
+        p.add_argument("problem", nargs="?", metavar="PROBLEM",
+                       help=f"problem TOML file (default: {DEFAULT_PROBLEM}, the paper's settings)")
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a problem field, e.g. --set zmp.delta=0.04 (repeatable; "
+                            "values in TOML syntax)")
+
+    p = sub.add_parser("solve", help="solve one variant and write the manifold artifact",
+                       description="Build and solve one variant of a problem, verify it densely "
+                                   "and write the manifold artifact.")
+    problem_args(p)
+    p.add_argument("--variant", choices=["pointwise", "functional", "robust"],
+                   help="pointwise lookup table, functional (Bernstein + standard cost) or robust "
+                        "(Bernstein + robust cost); default: the problem's")
+    p.add_argument("--out", metavar="FILE", help="manifold artifact to write (JSON)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="solver option passed to casadi.nlpsol untouched, e.g. "
+                        "--option ipopt.max_iter=200 (repeatable)")
+    p.add_argument("--save-infeasible", action="store_true",
+                   help="write the artifact even when the problem is infeasible")
+    p.add_argument("--samples", type=int, default=2001, help="s values of the dense check (default 2001)")
+    p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser("verify", help="check a manifold densely in s",
+                       description="Evaluate a manifold at many values of s with numeric Pinocchio "
+                                   "and report the worst constraint violations.")
+    p.add_argument("artifact", metavar="ARTIFACT", help="manifold artifact (JSON)")
+    p.add_argument("--samples", type=int, default=2001, help="number of s values (default 2001)")
+    p.add_argument("--zmp-tol", type=float, default=1.0, help="ZMP band excess tolerance [mm] (default 1)")
+    p.add_argument("--hand-tol", type=float, default=1.0, help="hand excess tolerance [mm] (default 1)")
+    p.add_argument("--limit-tol", type=float, default=1e-12,
+                   help="joint-limit violation tolerance [rad] (default 1e-12)")
+    p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser("run", help="the main job: solve and verify the robust and functional variants",
+                       description="Solve the robust and functional variants of a problem, verify "
+                                   "both and print a summary.")
+    problem_args(p)
+    p.add_argument("--out", metavar="DIR", default="out", help="output folder (default: out)")
+    p.set_defaults(func=cmd_run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except InfeasibleError as exc:
+        print(f"stsopt: infeasible: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except StsoptError as exc:
+        print(f"stsopt: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("stsopt: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

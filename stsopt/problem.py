@@ -1,0 +1,472 @@
+"""Problem description: validated settings loaded from TOML, overridable by key.
+
+A problem file has one table per section below; every key is optional except
+the robot description. ``Problem.with_overrides({"zmp.delta": 0.04})`` and the
+CLI's ``--set zmp.delta=0.04`` change one field and re-validate.
+
+Units: forces [N], lengths [m], angles [rad].
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import ProblemError, close_matches
+
+VARIANTS = ("pointwise", "functional", "robust")
+BASIS_KINDS = ("bernstein", "rbf", "table")
+ZMP_MODELS = ("simplified", "full")
+LIMIT_MODES = ("control_points", "samples")
+COST_KINDS = ("standard", "robust")
+
+
+def _fail(key: str, value: Any, expected: str) -> None:
+    raise ProblemError(f"{key} = {value!r}: expected {expected}")
+
+
+@dataclass
+class RobotSettings:
+    """Which robot, which frames, and the default posture.
+
+    Attributes:
+        name: example-robot-data robot name (e.g. ``"talos"``).
+        hands: frame names where the human force acts (force split equally).
+        soles: the two sole frames; both flat on the ground.
+        anchor_sole: the sole that is kept fixed on the ground (one of ``soles``).
+        posture: joint-name -> value [rad] overrides of the loader's default
+            posture (``q0``, half-sitting for Talos).
+    """
+
+    name: str = ""
+    hands: list[str] = field(default_factory=list)
+    soles: list[str] = field(default_factory=list)
+    anchor_sole: str = ""
+    posture: dict[str, float] = field(default_factory=dict)
+
+    def validate(self, p: str) -> None:
+        if not self.name:
+            _fail(f"{p}.name", self.name, "an example-robot-data robot name such as 'talos'")
+        if not self.hands:
+            _fail(f"{p}.hands", self.hands, "a non-empty list of hand frame names")
+        if len(self.soles) != 2:
+            _fail(f"{p}.soles", self.soles, "exactly two sole frame names")
+        if not self.anchor_sole:
+            self.anchor_sole = self.soles[0]
+        if self.anchor_sole not in self.soles:
+            _fail(f"{p}.anchor_sole", self.anchor_sole, f"one of {self.soles}")
+
+
+@dataclass
+class JointSettings:
+    """Active joints.
+
+    Attributes:
+        pairs: ``[left, right]`` joint-name pairs that move as mirror twins
+            (one coordinated coordinate each; the sign comes from the joint axes).
+        single: active joints without a twin (one coordinate each).
+    """
+
+    pairs: list[list[str]] = field(default_factory=list)
+    single: list[str] = field(default_factory=list)
+
+    def validate(self, p: str) -> None:
+        for i, pair in enumerate(self.pairs):
+            if len(pair) != 2 or not all(isinstance(n, str) for n in pair):
+                _fail(f"{p}.pairs[{i}]", pair, "a [left, right] pair of joint names")
+        if not self.pairs and not self.single:
+            _fail(f"{p}.pairs", self.pairs, "at least one active joint (pairs or single)")
+        names = [n for pair in self.pairs for n in pair] + list(self.single)
+        seen = set()
+        for n in names:
+            if n in seen:
+                _fail(p, n, "each active joint listed once")
+            seen.add(n)
+
+
+@dataclass
+class ForceSettings:
+    """Human force model.
+
+    Attributes:
+        f_max: largest expected horizontal pull on the hands together [N].
+        vertical_ratio: vertical force as a fraction of the horizontal one
+            (positive = upwards); used by the ``full`` ZMP model only.
+    """
+
+    f_max: float = 200.0
+    vertical_ratio: float = 0.0
+
+    def validate(self, p: str) -> None:
+        if not (self.f_max > 0 and math.isfinite(self.f_max)):
+            _fail(f"{p}.f_max", self.f_max, "a finite force > 0 [N]")
+        if not (-1.0 <= self.vertical_ratio <= 1.0):
+            _fail(f"{p}.vertical_ratio", self.vertical_ratio, "a ratio in [-1, 1]")
+
+
+@dataclass
+class ZmpSettings:
+    """Static ZMP model and support band [center - delta, center + delta] [m].
+
+    Attributes:
+        model: ``simplified`` (paper eq. 2) or ``full`` (eq. 1, vertical force).
+        delta: half-width of the support band [m] (paper: 0.05).
+        center: centre of the band along the sagittal axis [m] (0 = sole midpoint).
+    """
+
+    model: str = "simplified"
+    delta: float = 0.05
+    center: float = 0.0
+
+    def validate(self, p: str) -> None:
+        if self.model not in ZMP_MODELS:
+            _fail(f"{p}.model", self.model, f"one of {list(ZMP_MODELS)}")
+        if not (self.delta > 0 and math.isfinite(self.delta)):
+            _fail(f"{p}.delta", self.delta, "a band half-width > 0 [m]")
+        if not math.isfinite(self.center):
+            _fail(f"{p}.center", self.center, "a finite position [m]")
+
+    @property
+    def band(self) -> tuple[float, float]:
+        return (self.center - self.delta, self.center + self.delta)
+
+
+@dataclass
+class HandSettings:
+    """Hand displacement limit.
+
+    Attributes:
+        radius: largest distance of each hand from its default position [m].
+    """
+
+    radius: float = 0.10
+
+    def validate(self, p: str) -> None:
+        if not (self.radius >= 0 and math.isfinite(self.radius)):
+            _fail(f"{p}.radius", self.radius, "a distance >= 0 [m]")
+
+
+@dataclass
+class BasisSettings:
+    """Functional representation of the manifold.
+
+    Attributes:
+        kind: ``bernstein`` (paper), ``rbf`` (normalised Gaussian RBFs) or
+            ``table`` (piecewise-linear lookup table, used by ``pointwise``).
+        n: number of control points (paper: 11).
+        rbf_width: RBF standard deviation in s; 0 means 1 / (n - 1).
+    """
+
+    kind: str = "bernstein"
+    n: int = 11
+    rbf_width: float = 0.0
+
+    def validate(self, p: str) -> None:
+        if self.kind not in BASIS_KINDS:
+            _fail(f"{p}.kind", self.kind, f"one of {list(BASIS_KINDS)}")
+        if self.n < 2:
+            _fail(f"{p}.n", self.n, "an integer >= 2")
+        if self.rbf_width < 0:
+            _fail(f"{p}.rbf_width", self.rbf_width, "a width >= 0 (0 = automatic)")
+
+
+@dataclass
+class SamplingSettings:
+    """Where in s and in force the problem is evaluated.
+
+    Attributes:
+        manifold_samples: s samples of the cost sum (paper eq. 8, D + 1).
+        constraint_samples: s samples where ZMP band, hand radius (and
+            sample-wise joint limits) are imposed; denser than the cost
+            samples so the constraints also hold between them.
+        force_samples: force samples p in [0, f_max] of the robust cost.
+    """
+
+    manifold_samples: int = 21
+    constraint_samples: int = 81
+    force_samples: int = 21
+
+    def validate(self, p: str) -> None:
+        for key in ("manifold_samples", "constraint_samples", "force_samples"):
+            v = getattr(self, key)
+            if v < 2:
+                _fail(f"{p}.{key}", v, "an integer >= 2")
+
+
+@dataclass
+class CostSettings:
+    """Cost options.
+
+    Attributes:
+        kind: ``standard`` (eq. 5) or ``robust`` (eq. 6); empty = the
+            variant's default (pointwise, functional: standard; robust: robust).
+        smoothing: softplus width of the smoothed ReLU [m]; 0 = exact hinge.
+        force_weights: weight of each robust force sample (length
+            ``force_samples``); empty = all ones (the paper's plain sum).
+        regularization: weight of ||w - w_default||^2 [1/rad^2]; 0 = paper.
+    """
+
+    kind: str = ""
+    smoothing: float = 0.0
+    force_weights: list[float] = field(default_factory=list)
+    regularization: float = 0.0
+
+    def validate(self, p: str) -> None:
+        if self.kind and self.kind not in COST_KINDS:
+            _fail(f"{p}.kind", self.kind, f"one of {list(COST_KINDS)} or '' (variant default)")
+        if self.smoothing < 0:
+            _fail(f"{p}.smoothing", self.smoothing, "a width >= 0 [m]")
+        if any((w < 0 or not math.isfinite(w)) for w in self.force_weights):
+            _fail(f"{p}.force_weights", self.force_weights, "finite weights >= 0")
+        if self.force_weights and sum(self.force_weights) <= 0:
+            _fail(f"{p}.force_weights", self.force_weights, "at least one weight > 0")
+        if self.regularization < 0:
+            _fail(f"{p}.regularization", self.regularization, "a weight >= 0")
+
+
+@dataclass
+class LimitSettings:
+    """Joint limits.
+
+    Attributes:
+        mode: ``control_points`` (bounds on the control points: by the convex
+            hull property they hold for every s) or ``samples`` (the paper's
+            form: only at the constraint samples).
+        margin: distance kept from each limit [rad].
+    """
+
+    mode: str = "control_points"
+    margin: float = 0.0
+
+    def validate(self, p: str) -> None:
+        if self.mode not in LIMIT_MODES:
+            _fail(f"{p}.mode", self.mode, f"one of {list(LIMIT_MODES)}")
+        if self.margin < 0:
+            _fail(f"{p}.margin", self.margin, "a margin >= 0 [rad]")
+
+
+@dataclass
+class SolverSettings:
+    """NLP solver.
+
+    Attributes:
+        name: CasADi ``nlpsol`` plugin (default ``ipopt``).
+        options: options passed to ``casadi.nlpsol`` untouched
+            (e.g. ``{"ipopt.max_iter" = 500}``).
+        tolerance: largest constraint violation accepted as feasible [m or rad].
+        lifted: add the coordinates at each sample as variables tied to the
+            control points by linear equalities (block-diagonal Hessian; faster).
+    """
+
+    name: str = "ipopt"
+    options: dict[str, Any] = field(default_factory=dict)
+    tolerance: float = 1e-6
+    lifted: bool = True
+
+    def validate(self, p: str) -> None:
+        if not self.name:
+            _fail(f"{p}.name", self.name, "a casadi nlpsol plugin name such as 'ipopt'")
+        if not self.tolerance > 0:
+            _fail(f"{p}.tolerance", self.tolerance, "a tolerance > 0")
+
+
+SECTIONS: dict[str, type] = {
+    "robot": RobotSettings,
+    "joints": JointSettings,
+    "force": ForceSettings,
+    "zmp": ZmpSettings,
+    "hands": HandSettings,
+    "basis": BasisSettings,
+    "sampling": SamplingSettings,
+    "cost": CostSettings,
+    "limits": LimitSettings,
+    "solver": SolverSettings,
+}
+TOP_LEVEL = ("name", "variant")
+
+
+@dataclass
+class Problem:
+    """A validated problem description. Build it with :func:`load_problem`."""
+
+    name: str = "problem"
+    variant: str = "robust"
+    robot: RobotSettings = field(default_factory=RobotSettings)
+    joints: JointSettings = field(default_factory=JointSettings)
+    force: ForceSettings = field(default_factory=ForceSettings)
+    zmp: ZmpSettings = field(default_factory=ZmpSettings)
+    hands: HandSettings = field(default_factory=HandSettings)
+    basis: BasisSettings = field(default_factory=BasisSettings)
+    sampling: SamplingSettings = field(default_factory=SamplingSettings)
+    cost: CostSettings = field(default_factory=CostSettings)
+    limits: LimitSettings = field(default_factory=LimitSettings)
+    solver: SolverSettings = field(default_factory=SolverSettings)
+
+    def validate(self) -> "Problem":
+        if self.variant not in VARIANTS:
+            _fail("variant", self.variant, f"one of {list(VARIANTS)}")
+        for section in SECTIONS:
+            getattr(self, section).validate(section)
+        fw = self.cost.force_weights
+        if fw and len(fw) != self.sampling.force_samples:
+            _fail("cost.force_weights", f"{len(fw)} weights",
+                  f"one weight per force sample ({self.sampling.force_samples})")
+        return self
+
+    # Variant-resolved settings -------------------------------------------
+    @property
+    def cost_kind(self) -> str:
+        """The cost actually used: the explicit ``cost.kind`` or the variant's."""
+        if self.cost.kind:
+            return self.cost.kind
+        return "robust" if self.variant == "robust" else "standard"
+
+    @property
+    def basis_kind(self) -> str:
+        """``table`` for the pointwise variant, else ``basis.kind``."""
+        return "table" if self.variant == "pointwise" else self.basis.kind
+
+    @property
+    def basis_size(self) -> int:
+        """Control points: one per manifold sample for the pointwise table."""
+        return self.sampling.manifold_samples if self.variant == "pointwise" else self.basis.n
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> "Problem":
+        """A copy with ``{"section.key": value}`` fields replaced, re-validated."""
+        data = self.to_dict()
+        for key, value in overrides.items():
+            _set_key(data, key, value)
+        return problem_from_dict(data, source="override")
+
+    def with_variant(self, variant: str) -> "Problem":
+        return self.with_overrides({"variant": variant})
+
+
+def _set_key(data: dict, key: str, value: Any) -> None:
+    parts = key.split(".")
+    if parts[0] in TOP_LEVEL and len(parts) == 1:
+        data[parts[0]] = value
+        return
+    if parts[0] not in SECTIONS:
+        raise ProblemError(f"{key}: unknown setting ({close_matches(parts[0], list(SECTIONS) + list(TOP_LEVEL))})")
+    if len(parts) < 2:
+        raise ProblemError(f"{key}: expected section.key, e.g. zmp.delta")
+    section_cls = SECTIONS[parts[0]]
+    names = [f.name for f in dataclasses.fields(section_cls)]
+    if parts[1] not in names:
+        raise ProblemError(f"{key}: unknown setting ({close_matches(parts[1], names)})")
+    target = data[parts[0]]
+    if len(parts) == 2:
+        target[parts[1]] = value
+    else:  # dict-valued fields: solver.options.ipopt.max_iter, robot.posture.<joint>
+        sub = target[parts[1]]
+        if not isinstance(sub, dict):
+            raise ProblemError(f"{key}: {parts[0]}.{parts[1]} has no sub-keys")
+        sub[".".join(parts[2:])] = value
+
+
+def _coerce(key: str, value: Any, tp: Any) -> Any:
+    """Check ``value`` against the annotation ``tp``; ints are accepted as floats."""
+    origin = typing.get_origin(tp)
+    if tp is bool:
+        if not isinstance(value, bool):
+            _fail(key, value, "true or false")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(key, value, "a number")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            _fail(key, value, "an integer")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            _fail(key, value, "a string")
+        return value
+    if origin is list:
+        if not isinstance(value, list):
+            _fail(key, value, "a list")
+        (item_tp,) = typing.get_args(tp)
+        return [_coerce(f"{key}[{i}]", v, item_tp) for i, v in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict):
+            _fail(key, value, "a table")
+        _, val_tp = typing.get_args(tp)
+        if val_tp is Any:
+            return dict(value)
+        return {k: _coerce(f"{key}.{k}", v, val_tp) for k, v in value.items()}
+    return value
+
+
+def problem_from_dict(data: dict[str, Any], source: str = "<dict>") -> Problem:
+    """Validate a nested dict (as parsed from TOML) into a :class:`Problem`."""
+    if not isinstance(data, dict):
+        raise ProblemError(f"{source}: expected a table of sections")
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key in TOP_LEVEL:
+            kwargs[key] = _coerce(key, value, str)
+            continue
+        if key not in SECTIONS:
+            raise ProblemError(f"{key}: unknown section ({close_matches(key, list(SECTIONS) + list(TOP_LEVEL))})")
+        cls = SECTIONS[key]
+        if not isinstance(value, dict):
+            _fail(key, value, "a table")
+        hints = typing.get_type_hints(cls)
+        fields = {}
+        for sub, v in value.items():
+            if sub not in hints:
+                raise ProblemError(f"{key}.{sub}: unknown setting ({close_matches(sub, list(hints))})")
+            fields[sub] = _coerce(f"{key}.{sub}", v, hints[sub])
+        kwargs[key] = cls(**fields)
+    return Problem(**kwargs).validate()
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read and validate a problem TOML file.
+
+    Raises:
+        ProblemError: unreadable or malformed file, unknown key, wrong type or value.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ProblemError(f"{path}: cannot read problem file ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(f"{path}: malformed TOML ({exc})") from None
+    data.setdefault("name", path.stem)
+    return problem_from_dict(data, source=str(path))
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``key=value`` (value in TOML syntax; bare words are strings)."""
+    if "=" not in text:
+        raise ProblemError(f"--set {text!r}: expected key=value, e.g. zmp.delta=0.04")
+    key, raw = text.split("=", 1)
+    key, raw = key.strip(), raw.strip()
+    if not key:
+        raise ProblemError(f"--set {text!r}: empty key")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def copy_problem(problem: Problem) -> Problem:
+    return copy.deepcopy(problem)

@@ -1,0 +1,132 @@
+"""Solve a :class:`~stsopt.builder.ManifoldNLP` with CasADi's ``nlpsol``.
+
+Solver options pass through to ``casadi.nlpsol`` untouched; stsopt only adds
+defaults the user did not set (:data:`DEFAULT_OPTIONS`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .builder import ManifoldNLP
+from .errors import ProblemError
+
+#: Defaults added under the user's options, per solver plugin.
+DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
+    "ipopt": {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.mu_strategy": "adaptive",
+        "ipopt.tol": 1e-8,
+        "ipopt.max_iter": 3000,
+    },
+}
+
+
+@dataclass
+class Solution:
+    """What a solve returns.
+
+    Attributes:
+        x: decision vector (control points, stacked) at the solver's return.
+        weights: control points W (r x n).
+        status: the solver's own return status string.
+        solver_success: the solver's own success flag.
+        feasible: independently computed max violation <= problem tolerance.
+        iterations: solver iterations.
+        objective: cost at ``x`` [m^2].
+        max_violation: largest constraint/bound violation at ``x``, computed
+            from the NLP functions, not from the solver's report [m, m^2 or rad].
+        build_time, solve_time: wall times [s] (build includes ``nlpsol`` set-up).
+        stats: the solver's stats dict (JSON-friendly subset).
+    """
+
+    x: np.ndarray
+    weights: np.ndarray
+    status: str
+    solver_success: bool
+    feasible: bool
+    iterations: int
+    objective: float
+    max_violation: float
+    build_time: float
+    solve_time: float
+    solver: str
+    options: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+    worst: list[tuple[str, float]] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return self.solver_success and self.feasible
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "status": self.status, "success": self.success, "iterations": self.iterations,
+            "objective": self.objective, "max_violation": self.max_violation,
+            "build_time": self.build_time, "solve_time": self.solve_time, "solver": self.solver,
+        }
+
+
+def solver_options(name: str, user: dict[str, Any]) -> dict[str, Any]:
+    """The user's options on top of stsopt's defaults for solver ``name``."""
+    options = dict(DEFAULT_OPTIONS.get(name, {}))
+    options.update(user)
+    return options
+
+
+def _json_stats(stats: dict) -> dict:
+    keep = {}
+    for key, value in stats.items():
+        if isinstance(value, (bool, int, float, str)):
+            keep[key] = value
+        elif key.startswith("t_") or key.startswith("n_call"):
+            keep[key] = value
+    return keep
+
+
+def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None) -> Solution:
+    """Solve ``nlp`` with the problem's solver and options.
+
+    Args:
+        nlp: the built problem.
+        x0: initial guess (default: the default posture at every control point).
+        options: extra solver options, on top of the problem's ``solver.options``.
+    """
+    settings = nlp.problem.solver
+    user = dict(settings.options)
+    user.update(options or {})
+    opts = solver_options(settings.name, user)
+    t0 = time.perf_counter()
+    try:
+        solver = ca.nlpsol("stsopt", settings.name, nlp.nlp_dict(), opts)
+    except RuntimeError as exc:
+        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+        raise ProblemError(f"solver.name = {settings.name!r} / solver.options: casadi refused them ({msg})") from None
+    setup = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    out = solver(x0=nlp.x0 if x0 is None else x0, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    solve_time = time.perf_counter() - t1
+    stats = solver.stats()
+    x_solver = np.array(out["x"]).ravel()
+    # Interior-point solvers may relax bounds by ~1e-8: project the control
+    # points onto the box so the convex-hull argument gives joint limits that
+    # hold exactly, and recompute the lifted part from them.
+    x = np.clip(x_solver, nlp.lbx, nlp.ubx)
+    x = nlp.complete(nlp.weights(x))
+    objective, _ = nlp.evaluate(x)
+    violation = nlp.max_violation(x)
+    return Solution(
+        x=x, weights=nlp.weights(x), status=str(stats.get("return_status", "unknown")),
+        solver_success=bool(stats.get("success", False)),
+        feasible=violation <= settings.tolerance,
+        iterations=int(stats.get("iter_count", -1)), objective=objective,
+        max_violation=violation, build_time=nlp.build_time + setup, solve_time=solve_time,
+        solver=settings.name, options={k: v for k, v in opts.items()},
+        stats=_json_stats(stats), worst=nlp.worst_constraints(x))
