@@ -22,7 +22,9 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
         "print_time": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
-        "ipopt.mu_strategy": "adaptive",
+        # measured on the robust Talos problem: 175 iterations vs 480 (adaptive)
+        "ipopt.mu_strategy": "monotone",
+        "ipopt.mu_init": 1e-3,
         "ipopt.tol": 1e-8,
         "ipopt.max_iter": 3000,
     },

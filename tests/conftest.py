@@ -1,0 +1,61 @@
+"""Shared fixtures: the default Talos problem, its model pieces and solved manifolds.
+
+Solved manifolds are session-scoped: each variant is solved once per test run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import stsopt
+from stsopt.coordination import build_coordination
+from stsopt.kinematics import SymbolicKinematics
+from stsopt.robot import load_robot
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_PROBLEM = ROOT / "problems" / "talos_sts.toml"
+
+
+@pytest.fixture(scope="session")
+def problem():
+    return stsopt.load_problem(DEFAULT_PROBLEM)
+
+
+@pytest.fixture(scope="session")
+def robot(problem):
+    return load_robot(problem.robot)
+
+
+@pytest.fixture(scope="session")
+def coordination(robot, problem):
+    return build_coordination(robot, problem.joints)
+
+
+@pytest.fixture(scope="session")
+def kinematics(robot, coordination, problem):
+    frames = list(problem.robot.hands) + list(problem.robot.soles)
+    return SymbolicKinematics(robot, coordination.joints, frames)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261212)
+
+
+def _solve(problem, variant):
+    nlp = stsopt.build(problem.with_variant(variant))
+    solution = stsopt.solve(nlp)
+    return nlp, solution, stsopt.Manifold.from_solution(nlp, solution)
+
+
+@pytest.fixture(scope="session")
+def robust_solved(problem):
+    return _solve(problem, "robust")
+
+
+@pytest.fixture(scope="session")
+def functional_solved(problem):
+    return _solve(problem, "functional")
