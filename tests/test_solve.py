@@ -1,0 +1,103 @@
+"""Solving the default Talos problem: dense verification and the paper's qualitative result."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import stsopt
+
+
+def test_robust_manifold_verifies_densely(robust_solved):
+    nlp, solution, manifold = robust_solved
+    assert solution.success, solution.status
+    report = stsopt.verify(manifold, samples=2001)
+    assert report.passed, report.lines()
+    assert report.zmp_excess <= 1e-3 and report.hand_excess <= 1e-3
+    assert report.limit_violation == 0.0
+
+
+def test_robust_zmp_anticipates_the_force(robust_solved):
+    """Paper Fig. 3b: the robust ZMP sits near -delta at s = 0 and near +delta at s = 1."""
+    _, _, manifold = robust_solved
+    report = stsopt.verify(manifold, samples=201)
+    delta = manifold.delta
+    assert abs(report.zmp_start + delta) < 0.1 * delta
+    assert abs(report.zmp_end - delta) < 0.1 * delta
+
+
+def test_functional_zmp_stays_near_zero(functional_solved):
+    nlp, solution, manifold = functional_solved
+    assert solution.success, solution.status
+    report = stsopt.verify(manifold, samples=2001)
+    assert report.passed, report.lines()
+    assert max(abs(report.zmp_min), abs(report.zmp_max)) < 0.1 * manifold.delta
+
+
+def test_robust_cost_beats_functional_on_the_robust_objective(robust_solved, functional_solved):
+    """The functional solution is feasible for the robust NLP (same constraints), so the
+    robust optimum must not be worse on the robust cost: a second point as a check."""
+    nlp_r, sol_r, _ = robust_solved
+    _, sol_f, _ = functional_solved
+    x_f = nlp_r.complete(sol_f.weights)
+    assert nlp_r.max_violation(x_f) < 1e-6
+    f_of_functional, _ = nlp_r.evaluate(x_f)
+    assert sol_r.objective <= f_of_functional + 1e-9
+    assert sol_r.objective < 0.9 * f_of_functional
+
+
+def test_objective_matches_an_independent_numeric_evaluation(robust_solved):
+    """The robust cost recomputed from numeric Pinocchio at the cost samples."""
+    from stsopt.costs import robust_cost
+    from stsopt.verify import evaluate_dense
+    from stsopt.zmp import zmp_simplified
+
+    nlp, solution, manifold = robust_solved
+    s = nlp.cost_samples
+    dense = evaluate_dense(manifold, s)
+    mass = nlp.kinematics.mass
+    hz = dense["hands"][:, :, 2].mean(axis=1)
+    grid = zmp_simplified(dense["com"][:, :1], hz[:, None], nlp.force_samples[None, :], mass)
+    expected = robust_cost(grid, manifold.band, np.ones(len(nlp.force_samples)))
+    assert solution.objective == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_hand_and_joint_constraints_hold_on_the_samples(robust_solved):
+    nlp, solution, _ = robust_solved
+    assert solution.max_violation < 1e-6
+
+
+def test_sample_wise_limits_option_builds_constraint_rows(problem):
+    p = problem.with_overrides({"variant": "functional", "limits.mode": "samples", "basis.n": 4,
+                                "sampling.constraint_samples": 6, "sampling.manifold_samples": 6})
+    nlp = stsopt.build(p)
+    assert np.all(np.isinf(nlp.lbx)) and any(lbl.startswith("joint_limit[") for lbl in nlp.labels)
+    sol = stsopt.solve(nlp)
+    assert sol.success
+
+
+def test_pointwise_table_has_one_posture_per_sample(problem):
+    p = problem.with_overrides({"variant": "pointwise", "sampling.manifold_samples": 6})
+    nlp = stsopt.build(p)
+    assert nlp.basis.kind == "table" and nlp.basis.n == 6
+    sol = stsopt.solve(nlp)
+    assert sol.success
+    m = stsopt.Manifold.from_solution(nlp, sol)
+    np.testing.assert_allclose(m.coordinates(np.linspace(0, 1, 6)), sol.weights.T, atol=1e-15)
+
+
+@pytest.mark.parametrize("overrides", [
+    {"basis.kind": "rbf", "basis.n": 6},
+    {"zmp.model": "full", "force.vertical_ratio": -0.3},
+    {"cost.smoothing": 0.002, "cost.force_weights": [1, 2, 3, 2, 1]},
+])
+def test_variants_of_the_problem_solve_and_verify(problem, overrides):
+    base = {"variant": "robust", "basis.n": 6, "sampling.manifold_samples": 11,
+            "sampling.constraint_samples": 41, "sampling.force_samples": 5}
+    p = problem.with_overrides({**base, **overrides})
+    nlp = stsopt.build(p)
+    sol = stsopt.solve(nlp)
+    assert sol.success, sol.status
+    report = stsopt.verify(stsopt.Manifold.from_solution(nlp, sol), samples=501)
+    assert report.limit_violation == 0.0
+    assert report.zmp_excess < 2e-3
