@@ -189,7 +189,7 @@ class SamplingSettings:
     """
 
     manifold_samples: int = 21
-    constraint_samples: int = 81
+    constraint_samples: int = 41
     force_samples: int = 21
 
     def validate(self, p: str) -> None:
@@ -470,3 +470,30 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 def copy_problem(problem: Problem) -> Problem:
     return copy.deepcopy(problem)
+
+
+def settings_reference() -> str:
+    """Markdown table of every setting: key, type, default, description (from the docstrings)."""
+    import inspect
+    import re
+
+    lines = ["| key | type | default | meaning |", "|---|---|---|---|"]
+    lines.append("| `name` | str | file name | problem name (used in artifact names) |")
+    lines.append(f"| `variant` | str | `robust` | one of {', '.join(VARIANTS)} |")
+    for section, cls in SECTIONS.items():
+        doc = inspect.getdoc(cls) or ""
+        described: dict[str, str] = {}
+        current = None
+        for line in doc.split("Attributes:")[-1].splitlines():
+            m = re.match(r"^ {4}(\w[\w, ]*?):\s+(.*)$", line)
+            if m:
+                current = m.group(1)
+                described[current] = m.group(2)
+            elif current and line.strip():
+                described[current] += " " + line.strip()
+        for f in dataclasses.fields(cls):
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            text = next((v for k, v in described.items() if f.name in [n.strip() for n in k.split(",")]), "")
+            tp = getattr(f.type, "__name__", str(f.type)).replace("typing.", "")
+            lines.append(f"| `{section}.{f.name}` | {tp} | `{default!r}` | {text.replace('|', chr(92) + '|')} |")
+    return "\n".join(lines)
