@@ -17,11 +17,11 @@ from .builder import ManifoldNLP, build  # noqa: E402
 from .errors import ArtifactError, InfeasibleError, ProblemError, RobotError, StsoptError  # noqa: E402
 from .manifold import Manifold, load_manifold  # noqa: E402
 from .problem import Problem, load_problem  # noqa: E402
-from .solve import Solution, solve  # noqa: E402
+from .solve import Solution, solve, solve_problem  # noqa: E402
 from .verify import VerifyReport, verify  # noqa: E402
 
 __all__ = [
     "ArtifactError", "InfeasibleError", "Manifold", "ManifoldNLP", "Problem", "ProblemError",
     "RobotError", "Solution", "StsoptError", "VerifyReport", "build", "load_manifold",
-    "load_problem", "solve", "verify", "__version__",
+    "load_problem", "solve", "solve_problem", "verify", "__version__",
 ]

@@ -39,7 +39,7 @@ class Basis:
     def __post_init__(self):
         if self.kind not in ("bernstein", "rbf", "table"):
             raise ProblemError(f"basis.kind = {self.kind!r}: expected bernstein, rbf or table")
-        if self.n < 2:
+        if self.n < 2 and not (self.kind == "table" and self.n == 1):  # 1-entry table: one posture
             raise ProblemError(f"basis.n = {self.n}: expected an integer >= 2")
 
     @property
@@ -56,6 +56,8 @@ class Basis:
         if self.kind == "rbf":
             g = self._gaussians(s)
             return g / g.sum(axis=1, keepdims=True)
+        if self.n == 1:
+            return np.ones((len(s), 1))
         nodes = np.linspace(0.0, 1.0, self.n)
         h = nodes[1] - nodes[0]
         return np.clip(1.0 - np.abs(s[:, None] - nodes[None, :]) / h, 0.0, 1.0)
@@ -76,6 +78,8 @@ class Basis:
             dg = -g * (s[:, None] - centres[None, :]) / self.rbf_sigma**2
             total = g.sum(axis=1, keepdims=True)
             return dg / total - g * dg.sum(axis=1, keepdims=True) / total**2
+        if self.n == 1:
+            return np.zeros((len(s), 1))
         nodes = np.linspace(0.0, 1.0, self.n)
         h = nodes[1] - nodes[0]
         # one-sided (right) derivative at the nodes; the table has kinks there

@@ -136,17 +136,27 @@ class ManifoldNLP:
         return ca.mtimes(ca.mtimes(ca.DM(self.coordination.matrix), w), ca.DM(phi.T))
 
 
-def build(problem: Problem) -> ManifoldNLP:
-    """Build the NLP of ``problem`` (its variant picks basis and cost)."""
+def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
+    """Build the NLP of ``problem`` (its variant picks basis and cost).
+
+    Args:
+        problem: validated problem.
+        samples: for the pointwise variant only: build the table for these
+            values of s instead of ``sampling.manifold_samples`` (one posture
+            per value; a single value gives a one-posture NLP).
+    """
     start = time.perf_counter()
     robot = load_robot(problem.robot)
     coordination = build_coordination(robot, problem.joints)
-    basis = Basis(problem.basis_kind, problem.basis_size, problem.basis.rbf_width)
+    if samples is not None and problem.variant != "pointwise":
+        raise ValueError("samples= is only meaningful for the pointwise variant")
+    n_basis = problem.basis_size if samples is None else len(samples)
+    basis = Basis(problem.basis_kind, n_basis, problem.basis.rbf_width)
     hands = list(problem.robot.hands)
     kin = SymbolicKinematics(robot, coordination.joints, hands)
 
     m = problem.sampling
-    cost_s = uniform_samples(m.manifold_samples)
+    cost_s = uniform_samples(m.manifold_samples) if samples is None else np.asarray(samples, dtype=float)
     if problem.variant == "pointwise":
         constraint_s = cost_s  # the lookup table: constraints at its own entries only
     else:

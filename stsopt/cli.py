@@ -43,15 +43,11 @@ def _log(msg: str) -> None:
 
 def _solve_variant(problem, out: Path | None, save_infeasible: bool, options: dict):
     """Build, solve and (if feasible) save one variant. Returns (manifold, solution)."""
-    from .builder import build
     from .manifold import Manifold
-    from .solve import solve
+    from .solve import solve_problem
 
-    _log(f"[{problem.variant}] building {problem.name} ...")
-    nlp = build(problem)
-    _log(f"[{problem.variant}] solving with {problem.solver.name} "
-         f"({nlp.x.numel()} variables, {nlp.g.numel()} constraints) ...")
-    solution = solve(nlp, options=options)
+    _log(f"[{problem.variant}] building and solving {problem.name} with {problem.solver.name} ...")
+    nlp, solution = solve_problem(problem, options=options)
     _log(f"[{problem.variant}] {solution.status}: {solution.iterations} iterations, "
          f"solve {solution.solve_time:.2f} s, objective {solution.objective:.6g}")
     manifold = Manifold.from_solution(nlp, solution)

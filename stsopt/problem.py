@@ -262,18 +262,24 @@ class SolverSettings:
         tolerance: largest constraint violation accepted as feasible [m or rad].
         lifted: add the coordinates at each sample as variables tied to the
             control points by linear equalities (block-diagonal Hessian; faster).
+        pointwise: how the pointwise table is solved: ``independent`` (the
+            paper's lookup table: one NLP per force sample, each started from
+            the default posture) or ``joint`` (one NLP holding all postures).
     """
 
     name: str = "ipopt"
     options: dict[str, Any] = field(default_factory=dict)
     tolerance: float = 1e-6
     lifted: bool = True
+    pointwise: str = "independent"
 
     def validate(self, p: str) -> None:
         if not self.name:
             _fail(f"{p}.name", self.name, "a casadi nlpsol plugin name such as 'ipopt'")
         if not self.tolerance > 0:
             _fail(f"{p}.tolerance", self.tolerance, "a tolerance > 0")
+        if self.pointwise not in ("independent", "joint"):
+            _fail(f"{p}.pointwise", self.pointwise, "'independent' or 'joint'")
 
 
 SECTIONS: dict[str, type] = {

@@ -13,8 +13,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .builder import ManifoldNLP
+from .builder import ManifoldNLP, build
 from .errors import ProblemError
+from .problem import Problem
 
 #: Defaults added under the user's options, per solver plugin.
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
@@ -132,3 +133,40 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None) -> S
         max_violation=violation, build_time=nlp.build_time + setup, solve_time=solve_time,
         solver=settings.name, options={k: v for k, v in opts.items()},
         stats=_json_stats(stats), worst=nlp.worst_constraints(x))
+
+
+def solve_problem(problem: Problem, options: dict[str, Any] | None = None) -> tuple[ManifoldNLP, Solution]:
+    """Build and solve ``problem``; the pointwise table as the paper does it when asked.
+
+    With ``variant = "pointwise"`` and ``solver.pointwise = "independent"``
+    (default) every table entry is its own NLP (one posture, the force of its
+    sample), solved from the default posture, as a lookup table is built; the
+    returned NLP is the joint table problem, used to evaluate the result.
+    """
+    nlp = build(problem)
+    if problem.variant != "pointwise" or problem.solver.pointwise == "joint":
+        return nlp, solve(nlp, options=options)
+    columns, iterations, build_time, solve_time = [], 0, nlp.build_time, 0.0
+    statuses = []
+    for s in nlp.cost_samples:
+        single = build(problem, samples=np.array([s]))
+        sol = solve(single, options=options)
+        columns.append(sol.weights[:, 0])
+        iterations += max(sol.iterations, 0)
+        build_time += sol.build_time
+        solve_time += sol.solve_time
+        statuses.append((s, sol.status, sol.solver_success))
+    weights = np.column_stack(columns)
+    x = nlp.complete(weights)
+    objective, _ = nlp.evaluate(x)
+    violation = nlp.max_violation(x)
+    failed = [(s, st) for s, st, ok in statuses if not ok]
+    status = "Solve_Succeeded" if not failed else f"{failed[0][1]} (at s = {failed[0][0]:.4f})"
+    settings = problem.solver
+    return nlp, Solution(
+        x=x, weights=weights, status=status, solver_success=not failed,
+        feasible=violation <= settings.tolerance, iterations=iterations, objective=objective,
+        max_violation=violation, build_time=build_time, solve_time=solve_time,
+        solver=f"{settings.name} x {len(columns)} (independent)",
+        options=solver_options(settings.name, {**settings.options, **(options or {})}),
+        stats={"samples": len(columns)}, worst=nlp.worst_constraints(x))
