@@ -127,25 +127,53 @@ def cmd_verify(args) -> int:
     return 0 if report.passed else EXIT_VERIFY_FAILED
 
 
-def cmd_run(args) -> int:
-    from .verify import verify
+def _command_line(argv: list[str] | None) -> str:
+    import shlex
 
+    return "stsopt " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare, parse_sweep, parse_variants, run_sweep
+    from .problem import load_problem
+
+    fixed, sweep = parse_sweep(args.set)
+    variants = parse_variants(args.variants)
+    problem = load_problem(args.problem or _default_problem_path())
+    if fixed:
+        problem = problem.with_overrides(fixed)
     out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StsoptError(f"--out {out}: cannot create folder ({exc.strerror})") from None
-    rows, ok = [], True
-    for variant in ("robust", "functional"):
-        problem = _load(args.problem, args.set, variant)
-        path = out / f"{problem.name}_{variant}.json"
-        manifold, solution = _solve_variant(problem, path, False, {})
-        report = verify(manifold)
-        ok &= report.passed
-        rows.append(_summary_row(variant, solution, report, path))
-    print(_table(rows, SUMMARY_COLUMNS))
-    print(f"\nartifacts in {out}/; check one with: stsopt verify {rows[0]['file']}")
+    render = not args.no_render
+    if sweep is not None:
+        if args.reuse:
+            raise StsoptError("--from cannot be combined with a sweep (each value needs its own solve)")
+        key, values = sweep
+        report = run_sweep(problem, key, values, out, variants=variants, render=render,
+                           command=args.command_line, progress=_log)
+        print(f"sweep of {key} over {len(values)} values: report in {report}")
+        return 0
+    result = compare(problem, out, variants=variants, reuse=[Path(p) for p in args.reuse],
+                     render=render, command=args.command_line, progress=_log)
+    rows = [{
+        "variant": v, "jump": f"{r.metrics.max_jump:.4f} ({r.metrics.max_jump_joint})",
+        "tol": f"{r.metrics.mean_tolerated_force:.1f}", "exc": f"{r.metrics.worst_excursion:.4f}",
+        "zmp": f"[{r.metrics.zmp_own_min:+.4f}, {r.metrics.zmp_own_max:+.4f}]",
+        "solve": f"{float(r.solver.get('solve_time', float('nan'))):.2f}",
+        "verified": "yes" if r.report.passed else "NO"} for v, r in result.results.items()]
+    print(_table(rows, [("variant", "variant"), ("jump", "largest jump [rad]"),
+                        ("tol", "mean tolerated force [N]"), ("exc", "worst excursion [m]"),
+                        ("zmp", "own-force ZMP [m]"), ("solve", "solve [s]"), ("verified", "verified")]))
+    print(f"\nreport: {result.report} (figures, metrics.csv and artifacts in {result.out}/; "
+          f"postures rendered with {result.render_method})")
+    ok = all(r.report.passed for r in result.results.values())
     return 0 if ok else EXIT_VERIFY_FAILED
+
+
+def cmd_run(args) -> int:
+    args.variants = None
+    args.reuse = []
+    args.no_render = False
+    return cmd_compare(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -191,9 +219,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="joint-limit violation tolerance [rad] (default 1e-12)")
     p.set_defaults(func=cmd_verify)
 
-    p = sub.add_parser("run", help="the main job: solve and verify the robust and functional variants",
-                       description="Solve the robust and functional variants of a problem, verify "
-                                   "both and print a summary.")
+    p = sub.add_parser("compare", help="solve, verify and compare the pointwise, functional and robust variants",
+                       description="Solve (or reuse with --from) the variants of a problem, verify each "
+                                   "densely and write DIR/report.md with metrics.csv, figures and artifacts. "
+                                   "A --set value given as a comma-separated list (e.g. basis.n=5,7,11) "
+                                   "sweeps that setting: one comparison per value plus a sweep table and plot.")
+    problem_args(p)
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if needed)")
+    p.add_argument("--from", dest="reuse", nargs="+", default=[], metavar="ARTIFACT",
+                   help="reuse these manifold artifacts instead of solving their variants")
+    p.add_argument("--variants", metavar="LIST", help="comma-separated subset of pointwise,functional,robust "
+                                                      "(default: all three)")
+    p.add_argument("--no-render", action="store_true", help="skip the posture strip (MuJoCo rendering)")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("run", help="the main job: the full comparison on a problem (default: Talos)",
+                       description="Run the full comparison of the three variants on a problem and print "
+                                   "where the report is (what `make run` does).")
     problem_args(p)
     p.add_argument("--out", metavar="DIR", default="out", help="output folder (default: out)")
     p.set_defaults(func=cmd_run)
@@ -203,6 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.command_line = _command_line(argv)
     if not getattr(args, "command", None):
         parser.print_help()
         return 2

@@ -71,10 +71,13 @@ class JointSettings:
         pairs: ``[left, right]`` joint-name pairs that move as mirror twins
             (one coordinated coordinate each; the sign comes from the joint axes).
         single: active joints without a twin (one coordinate each).
+        highlight: joint drawn highlighted in the comparison figures
+            ('' = the one with the largest jump in the pointwise table).
     """
 
     pairs: list[list[str]] = field(default_factory=list)
     single: list[str] = field(default_factory=list)
+    highlight: str = ""
 
     def validate(self, p: str) -> None:
         for i, pair in enumerate(self.pairs):
@@ -118,11 +121,13 @@ class ZmpSettings:
         model: ``simplified`` (paper eq. 2) or ``full`` (eq. 1, vertical force).
         delta: half-width of the support band [m] (paper: 0.05).
         center: centre of the band along the sagittal axis [m] (0 = sole midpoint).
+        foot_edges: back and front edges of the feet along x [m] (figures only).
     """
 
     model: str = "simplified"
     delta: float = 0.05
     center: float = 0.0
+    foot_edges: list[float] = field(default_factory=lambda: [-0.10, 0.10])
 
     def validate(self, p: str) -> None:
         if self.model not in ZMP_MODELS:
@@ -131,6 +136,8 @@ class ZmpSettings:
             _fail(f"{p}.delta", self.delta, "a band half-width > 0 [m]")
         if not math.isfinite(self.center):
             _fail(f"{p}.center", self.center, "a finite position [m]")
+        if len(self.foot_edges) != 2 or not self.foot_edges[0] < self.foot_edges[1]:
+            _fail(f"{p}.foot_edges", self.foot_edges, "[back, front] with back < front [m]")
 
     @property
     def band(self) -> tuple[float, float]:

@@ -64,7 +64,11 @@ class Robot:
         self.pin = pin
         self.settings = settings
         self.name = settings.name
-        wrapper = _load_example_robot(settings.name)
+        loader = _load_example_robot(settings.name)
+        wrapper = loader.robot
+        #: URDF file and the folder that ``package://example-robot-data/robots/`` points to
+        self.urdf_path = str(getattr(loader, "df_path", ""))
+        self.package_root = str(getattr(loader, "model_path", ""))
         self.model = wrapper.model
         self.data = self.model.createData()
         root = self.model.joints[1].shortname() if self.model.njoints > 1 else ""
@@ -164,10 +168,10 @@ def _load_example_robot(name: str):
     except ImportError as exc:  # pragma: no cover - dependency of the package
         raise RobotError(f"example-robot-data-loaders is not installed ({exc})") from None
     robots = sorted(getattr(erd, "ROBOTS", {}))
-    if robots and name not in robots:
+    if name not in robots:
         raise RobotError(f"robot.name = {name!r}: unknown example-robot-data robot "
                          f"({close_matches(name, robots)})")
-    return erd.load(name)
+    return erd.ROBOTS[name]()
 
 
 @functools.lru_cache(maxsize=8)
