@@ -22,6 +22,7 @@ from . import constraints as cons
 from . import costs
 from .basis import Basis, uniform_samples
 from .coordination import Coordination, build_coordination
+from .errors import ProblemError
 from .kinematics import SymbolicKinematics
 from .problem import Problem
 from .robot import Robot, load_robot
@@ -197,6 +198,10 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     f_max = problem.force.f_max
     band = problem.zmp.band
     mass = kin.mass
+    if problem.zmp.model == "full" and abs(problem.force.vertical_ratio) * f_max >= 0.9 * mass * GRAVITY:
+        raise ProblemError(f"force.vertical_ratio = {problem.force.vertical_ratio}: the vertical force "
+                           f"{abs(problem.force.vertical_ratio) * f_max:.0f} N at f_max nearly cancels the weight "
+                           f"{mass * GRAVITY:.0f} N; expected |ratio| * f_max < 0.9 m g")
 
     def zmp_at(idx, forces):
         """ZMP for samples ``idx`` (rows) and forces (columns or one per row)."""
@@ -206,7 +211,10 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     # Cost ---------------------------------------------------------------
     p = np.linspace(0.0, f_max, m.force_samples)
     weights = np.array(problem.cost.force_weights or np.ones(m.force_samples), dtype=float)
-    if problem.cost_kind == "robust":
+    if problem.cost_kind == "robust" and problem.cost.integration == "exact":
+        slope = hand_z[cost_idx] / (mass * GRAVITY)
+        f = costs.robust_cost_exact(com_x[cost_idx], slope, band, f_max, f_max / (m.force_samples - 1))
+    elif problem.cost_kind == "robust":
         if problem.zmp.model == "simplified":  # affine in the force: one outer product
             ones = ca.DM.ones(1, len(p))
             grid = (ca.mtimes(com_x[cost_idx], ones)
@@ -224,8 +232,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         f = f + problem.cost.regularization * ca.sumsqr(weights_sym - ca.DM(x_default))
 
     # Constraints --------------------------------------------------------
-    q_default = c @ v_default
-    hand_defaults = kin.frame_position(q_default)
+    # the robot's own default posture (not its projection onto the range of C)
+    hand_defaults = kin.frame_position(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
     blocks = [
         cons.zmp_band_block(zmp_at(con_idx, ca.DM(constraint_s * f_max)), constraint_s, band),
         cons.hand_radius_block([hand_cols[i] for i in con_idx], hand_defaults, hands,

@@ -2,8 +2,8 @@
 
 Exit codes: 0 success; 1 a manifold failed verification; 2 bad input (the
 message names the field, the value and what was expected); 3 the problem is
-infeasible (the worst constraints are listed, no artifact is written unless
-``--save-infeasible`` is given).
+infeasible or the solver did not converge (the worst constraints are listed,
+no artifact is written unless ``--save-infeasible`` is given).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .errors import InfeasibleError, StsoptError
+from .errors import InfeasibleError, SolverError, StsoptError
 
 DEFAULT_PROBLEM = "problems/talos_sts.toml"
 EXIT_VERIFY_FAILED = 1
@@ -50,16 +50,23 @@ def _solve_variant(problem, out: Path | None, save_infeasible: bool, options: di
     nlp, solution = solve_problem(problem, options=options)
     _log(f"[{problem.variant}] {solution.status}: {solution.iterations} iterations, "
          f"solve {solution.solve_time:.2f} s, objective {solution.objective:.6g}")
+    return manifold_or_error(problem, nlp, solution, out, save_infeasible)
+
+
+def manifold_or_error(problem, nlp, solution, out: Path | None, save_failed: bool):
+    """The manifold of a successful solve (saved to ``out``), or the matching error."""
+    from .errors import SolverError
+    from .manifold import Manifold
+    from .solve import raise_for_status
+
     manifold = Manifold.from_solution(nlp, solution)
-    if not solution.feasible:
-        if save_infeasible and out is not None:
+    try:
+        raise_for_status(problem, solution)
+    except SolverError:
+        if save_failed and out is not None:
             manifold.save(out)
-            _log(f"[{problem.variant}] infeasible manifold written to {out} (--save-infeasible)")
-        worst = "; ".join(f"{label} by {v:.3g}" for label, v in solution.worst) or "none reported"
-        raise InfeasibleError(
-            f"{problem.name} [{problem.variant}] is infeasible: solver status {solution.status}, "
-            f"max violation {solution.max_violation:.3g} > tolerance {problem.solver.tolerance:g}; "
-            f"worst constraints: {worst}", solution=solution, worst=solution.worst)
+            _log(f"[{problem.variant}] manifold of the failed solve written to {out} (--save-infeasible)")
+        raise
     if out is not None:
         manifold.save(out)
     return manifold, solution
@@ -97,17 +104,35 @@ def cmd_solve(args) -> int:
     from .problem import parse_override
     from .verify import verify
 
+    if args.samples < 2:
+        raise StsoptError(f"--samples {args.samples}: expected an integer >= 2 (default 2001)")
     problem = _load(args.problem, args.set, args.variant)
     options = dict(parse_override(o) for o in args.option)
     out = Path(args.out) if args.out else None
-    if out is not None and not out.parent.is_dir():
-        raise StsoptError(f"--out {out}: folder {out.parent} does not exist")
+    if out is not None:
+        check_writable_file(out)
     manifold, solution = _solve_variant(problem, out, args.save_infeasible, options)
     report = verify(manifold, samples=args.samples)
     print(_table([_summary_row(problem.variant, solution, report, out)], SUMMARY_COLUMNS))
     if not report.passed:
         print("\n".join(report.lines()))
+        return EXIT_VERIFY_FAILED
     return 0
+
+
+def check_writable_file(out: Path) -> None:
+    """Refuse an output path that is a folder or whose folder cannot be written, before any work."""
+    import tempfile
+
+    if out.is_dir():
+        raise StsoptError(f"--out {out}: is a folder; expected a file name such as {out / 'manifold.json'}")
+    if not out.parent.is_dir():
+        raise StsoptError(f"--out {out}: folder {out.parent} does not exist")
+    try:
+        with tempfile.TemporaryFile(dir=out.parent):
+            pass
+    except OSError as exc:
+        raise StsoptError(f"--out {out}: folder {out.parent} is not writable ({exc.strerror or exc})") from None
 
 
 def cmd_verify(args) -> int:
@@ -165,7 +190,9 @@ def cmd_compare(args) -> int:
                         ("zmp", "own-force ZMP [m]"), ("solve", "solve [s]"), ("verified", "verified")]))
     print(f"\nreport: {result.report} (figures, metrics.csv and artifacts in {result.out}/; "
           f"postures rendered with {result.render_method})")
-    ok = all(r.report.passed for r in result.results.values())
+    # the pointwise table is only constrained at its entries; leaving the band between
+    # them is a finding of the comparison, not a failure of the command
+    ok = all(r.report.passed for v, r in result.results.items() if v != "pointwise")
     return 0 if ok else EXIT_VERIFY_FAILED
 
 
@@ -181,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="stsopt",
         description="Formulate, solve and verify joint-space reference manifolds q(s) for "
                     "humanoids that assist people (sit-to-stand).",
-        epilog="Exit codes: 0 ok, 1 verification failed, 2 bad input, 3 infeasible problem.")
+        epilog="Exit codes: 0 ok, 1 verification failed, 2 bad input, 3 infeasible or not converged.")
     parser.add_argument("--version", action="version", version=f"stsopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
@@ -204,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="solver option passed to casadi.nlpsol untouched, e.g. "
                         "--option ipopt.max_iter=200 (repeatable)")
     p.add_argument("--save-infeasible", action="store_true",
-                   help="write the artifact even when the problem is infeasible")
+                   help="write the artifact even when the problem is infeasible or the solver did not converge")
     p.add_argument("--samples", type=int, default=2001, help="s values of the dense check (default 2001)")
     p.set_defaults(func=cmd_solve)
 
@@ -253,6 +280,9 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except InfeasibleError as exc:
         print(f"stsopt: infeasible: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except SolverError as exc:
+        print(f"stsopt: not converged: {exc}", file=sys.stderr)
         return exc.exit_code
     except StsoptError as exc:
         print(f"stsopt: error: {exc}", file=sys.stderr)

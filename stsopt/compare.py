@@ -105,7 +105,7 @@ def _highlight(problem: Problem, results: dict[str, VariantResult], names: list[
 def solve_variants(problem: Problem, variants: list[str], out: Path, reuse: dict[str, Manifold] | None = None,
                    progress: Callable[[str], None] = print) -> dict[str, VariantResult]:
     """Solve (or reuse) each variant, save its artifact, verify and evaluate it."""
-    from .solve import solve_problem
+    from .solve import raise_for_status, solve_problem
 
     reuse = reuse or {}
     results = {}
@@ -118,15 +118,13 @@ def solve_variants(problem: Problem, variants: list[str], out: Path, reuse: dict
             reused = True
         else:
             progress(f"[{variant}] solving {problem.name} ...")
-            nlp, solution = solve_problem(problem.with_variant(variant))
-            manifold = Manifold.from_solution(nlp, solution)
-            solver = {**solution.summary(), "stats": solution.stats}
+            variant_problem = problem.with_variant(variant)
+            nlp, solution = solve_problem(variant_problem)
             progress(f"[{variant}] {solution.status}: {solution.iterations} iterations, "
                      f"build {solution.build_time:.2f} s, solve {solution.solve_time:.2f} s")
-            if not solution.feasible:
-                worst = "; ".join(f"{label} by {v:.3g}" for label, v in solution.worst)
-                raise StsoptError(f"{problem.name} [{variant}] is infeasible (max violation "
-                                  f"{solution.max_violation:.3g}); worst constraints: {worst}")
+            raise_for_status(variant_problem, solution)
+            manifold = Manifold.from_solution(nlp, solution)
+            solver = {**solution.summary(), "stats": solution.stats}
             reused = False
         manifold.save(path)
         progress(f"[{variant}] verifying densely and computing metrics ...")

@@ -51,3 +51,29 @@ def robust_cost(zmp_grid, band: tuple[float, float], weights, smoothing: float =
     if isinstance(v, np.ndarray):
         return float(np.sum(v @ w))
     return ca.sum1(ca.mtimes(v, ca.DM(w)))
+
+
+def _relu_cube(x):
+    numeric = isinstance(x, (np.ndarray, float, int, np.floating))
+    return (np.maximum(x, 0.0) if numeric else ca.fmax(x, 0.0)) ** 3
+
+
+def robust_cost_exact(a, b, band: tuple[float, float], f_max: float, spacing: float):
+    """Robust cost with the force sum replaced by its exact integral over [0, f_max].
+
+    For a ZMP affine in the force, z(p) = a + b p (b != 0),
+    integral_0^F relu(z(p) - hi)^2 dp = (relu(a + b F - hi)^3 - relu(a - hi)^3) / (3 b),
+    and the same for the lower edge. The integral is divided by ``spacing``
+    (the force-sample spacing f_max / (P - 1)) so it is on the scale of the
+    sampled sum it replaces. Twice continuously differentiable in (a, b).
+
+    Args:
+        a: ZMP at zero force per manifold sample [m].
+        b: ZMP slope per manifold sample [m/N], non-zero.
+    """
+    lo, hi = band
+    upper = (_relu_cube(a + b * f_max - hi) - _relu_cube(a - hi)) / (3.0 * b)
+    lower = (_relu_cube(lo - a) - _relu_cube(lo - a - b * f_max)) / (3.0 * b)
+    total = upper + lower
+    s = total.sum() if isinstance(total, np.ndarray) else ca.sum1(total)
+    return s / spacing

@@ -29,13 +29,8 @@ class ArtifactError(StsoptError):
     """A manifold artifact is missing, corrupt, truncated or not a manifold."""
 
 
-class InfeasibleError(StsoptError):
-    """The solver did not find a point that satisfies the constraints.
-
-    Attributes:
-        solution: the :class:`stsopt.solve.Solution` that failed, for inspection.
-        worst: list of ``(label, violation)`` pairs, worst first.
-    """
+class SolverError(StsoptError):
+    """The solver did not converge (maximum iterations, restoration failure, ...)."""
 
     exit_code = 3
 
@@ -43,6 +38,16 @@ class InfeasibleError(StsoptError):
         super().__init__(message)
         self.solution = solution
         self.worst = worst or []
+
+
+class InfeasibleError(SolverError):
+    """The solver did not find a point that satisfies the constraints.
+
+    Attributes:
+        solution: the :class:`stsopt.solve.Solution` that failed, for inspection.
+        worst: list of ``(label, violation)`` pairs, worst first.
+    """
+
 
 
 def close_matches(name: str, candidates: Iterable[str], n: int = 5) -> str:

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import __version__
 from .basis import Basis
-from .errors import ArtifactError
+from .errors import ArtifactError, StsoptError
 
 FORMAT = "stsopt-manifold"
 FORMAT_VERSION = 1
@@ -41,11 +41,15 @@ class Manifold:
         missing = [k for k in REQUIRED if k not in payload]
         if missing:
             raise ArtifactError(f"manifold payload lacks {', '.join(missing)}")
+        _check_types(payload)
         self.payload = payload
         self.weights = np.array(payload["weights"], dtype=float)
         self.coordination = np.array(payload["coordination"], dtype=float)
         b = payload["basis"]
-        self.basis = Basis(b["kind"], int(b["n"]), float(b.get("width", 0.0)))
+        try:
+            self.basis = Basis(b["kind"], int(b["n"]), float(b.get("width", 0.0)))
+        except StsoptError as exc:
+            raise ArtifactError(f"manifold basis: {exc}") from None
         self.joint_names: list[str] = list(payload["joint_names"])
         self.default_posture = np.array(payload["default_posture"], dtype=float)
         if self.weights.shape != (self.coordination.shape[1], self.basis.n):
@@ -143,6 +147,12 @@ class Manifold:
             if self._robot.model.nq != int(self.payload["nq"]):
                 raise ArtifactError(f"robot {self.robot} has nq = {self._robot.model.nq}, "
                                     f"the artifact was made for nq = {self.payload['nq']}")
+            stored = self.payload.get("robot_fingerprint")
+            if stored and stored != self._robot.fingerprint():
+                raise ArtifactError(
+                    f"robot {self.robot}: the installed model (example-robot-data "
+                    f"{self._robot.robot_version}) differs from the one this manifold was solved for "
+                    f"(example-robot-data {self.payload.get('robot_version', '?')}); solve it again")
         return self._robot
 
     # Construction and files -----------------------------------------------
@@ -162,6 +172,8 @@ class Manifold:
             "weights": np.asarray(solution.weights).tolist(),
             "default_posture": robot.q_default.tolist(),
             "nq": int(robot.model.nq),
+            "robot_fingerprint": robot.fingerprint(),
+            "robot_version": robot.robot_version,
             "problem": problem.to_dict(),
             "variant": problem.variant,
             "f_max": problem.force.f_max,
@@ -185,6 +197,24 @@ class Manifold:
         return path
 
 
+def _check_types(payload: dict) -> None:
+    """Refuse payload fields of the wrong type (a checksum-valid but foreign-made file)."""
+    expect = {"robot": dict, "joint_names": list, "coordinates": list, "coordination": list, "basis": dict,
+              "weights": list, "default_posture": list, "problem": dict, "variant": str, "band": list,
+              "hand_frames": list, "f_max": (int, float), "nq": int}
+    for key, tp in expect.items():
+        if not isinstance(payload[key], tp):
+            raise ArtifactError(f"manifold field {key!r} has type {type(payload[key]).__name__}, "
+                                f"expected {tp.__name__ if isinstance(tp, type) else 'number'}")
+    robot = payload["robot"]
+    for key in ("name", "anchor_sole"):
+        if not isinstance(robot.get(key), str):
+            raise ArtifactError(f"manifold field robot.{key} is missing or not a string")
+    for key in ("hands", "soles"):
+        if not isinstance(robot.get(key), list):
+            raise ArtifactError(f"manifold field robot.{key} is missing or not a list")
+
+
 def _canonical(payload: dict) -> str:
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
@@ -204,10 +234,24 @@ def write_atomic(path: Path, text: str) -> None:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file normal permissions
         os.replace(tmp, path)
+    except IsADirectoryError:
+        Path(tmp).unlink(missing_ok=True)
+        raise ArtifactError(f"{path}: is a folder; expected a file name") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    try:  # make the rename durable
+        dir_fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    except OSError:
+        pass
 
 
 def load_manifold(path: str | Path) -> Manifold:
@@ -240,5 +284,7 @@ def load_manifold(path: str | Path) -> Manifold:
         raise ArtifactError(f"{path}: corrupt manifold artifact (checksum mismatch)")
     try:
         return Manifold(payload)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ArtifactError(f"{path}: malformed manifold payload ({exc})") from None
+    except ArtifactError as exc:
+        raise ArtifactError(f"{path}: {exc}") from None
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise ArtifactError(f"{path}: malformed manifold payload ({type(exc).__name__}: {exc})") from None

@@ -42,6 +42,8 @@ class RobotSettings:
         anchor_sole: the sole that is kept fixed on the ground (one of ``soles``).
         posture: joint-name -> value [rad] overrides of the loader's default
             posture (``q0``, half-sitting for Talos).
+        sole_tolerance: how far the two soles may be from coplanar and parallel
+            at the default posture [m and rad] (assumption 1: both flat).
     """
 
     name: str = ""
@@ -49,14 +51,19 @@ class RobotSettings:
     soles: list[str] = field(default_factory=list)
     anchor_sole: str = ""
     posture: dict[str, float] = field(default_factory=dict)
+    sole_tolerance: float = 1e-3
 
     def validate(self, p: str) -> None:
         if not self.name:
             _fail(f"{p}.name", self.name, "an example-robot-data robot name such as 'talos'")
         if not self.hands:
             _fail(f"{p}.hands", self.hands, "a non-empty list of hand frame names")
-        if len(self.soles) != 2:
-            _fail(f"{p}.soles", self.soles, "exactly two sole frame names")
+        if len(self.soles) != 2 or self.soles[0] == self.soles[1]:
+            _fail(f"{p}.soles", self.soles, "exactly two different sole frame names")
+        if len(set(self.hands)) != len(self.hands):
+            _fail(f"{p}.hands", self.hands, "each hand frame listed once")
+        if not (0 < self.sole_tolerance < 0.1):
+            _fail(f"{p}.sole_tolerance", self.sole_tolerance, "a tolerance in (0, 0.1) [m and rad]")
         if not self.anchor_sole:
             self.anchor_sole = self.soles[0]
         if self.anchor_sole not in self.soles:
@@ -177,8 +184,8 @@ class BasisSettings:
     def validate(self, p: str) -> None:
         if self.kind not in BASIS_KINDS:
             _fail(f"{p}.kind", self.kind, f"one of {list(BASIS_KINDS)}")
-        if self.n < 2:
-            _fail(f"{p}.n", self.n, "an integer >= 2")
+        if not 2 <= self.n <= 100:
+            _fail(f"{p}.n", self.n, "an integer in [2, 100]")
         if self.rbf_width < 0:
             _fail(f"{p}.rbf_width", self.rbf_width, "a width >= 0 (0 = automatic)")
 
@@ -202,8 +209,8 @@ class SamplingSettings:
     def validate(self, p: str) -> None:
         for key in ("manifold_samples", "constraint_samples", "force_samples"):
             v = getattr(self, key)
-            if v < 2:
-                _fail(f"{p}.{key}", v, "an integer >= 2")
+            if not 2 <= v <= 10001:
+                _fail(f"{p}.{key}", v, "an integer in [2, 10001]")
 
 
 @dataclass
@@ -212,17 +219,21 @@ class CostSettings:
 
     Attributes:
         kind: ``standard`` (eq. 5) or ``robust`` (eq. 6); empty = the
-            variant's default (pointwise, functional: standard; robust: robust).
+            variant's default (functional: standard; pointwise, robust: robust).
         smoothing: softplus width of the smoothed ReLU [m]; 0 = exact hinge.
         force_weights: weight of each robust force sample (length
             ``force_samples``); empty = all ones (the paper's plain sum).
         regularization: weight of ||w - w_default||^2 [1/rad^2]; 0 = paper.
+        integration: ``samples`` (the paper's sum over ``force_samples``) or
+            ``exact`` (closed-form integral over [0, f_max], divided by the
+            sample spacing; simplified ZMP, no smoothing or weights).
     """
 
     kind: str = ""
     smoothing: float = 0.0
     force_weights: list[float] = field(default_factory=list)
     regularization: float = 0.0
+    integration: str = "samples"
 
     def validate(self, p: str) -> None:
         if self.kind and self.kind not in COST_KINDS:
@@ -235,6 +246,11 @@ class CostSettings:
             _fail(f"{p}.force_weights", self.force_weights, "at least one weight > 0")
         if self.regularization < 0:
             _fail(f"{p}.regularization", self.regularization, "a weight >= 0")
+        if self.integration not in ("samples", "exact"):
+            _fail(f"{p}.integration", self.integration, "'samples' or 'exact'")
+        if self.integration == "exact" and (self.smoothing > 0 or self.force_weights):
+            _fail(f"{p}.integration", self.integration,
+                  "'samples' when cost.smoothing or cost.force_weights are set")
 
 
 @dataclass
@@ -322,11 +338,15 @@ class Problem:
     solver: SolverSettings = field(default_factory=SolverSettings)
 
     def validate(self) -> "Problem":
+        if not self.name or not all(c.isalnum() or c in "_.-" for c in self.name):
+            _fail("name", self.name, "letters, digits, '_', '.' or '-' (it names output files)")
         if self.variant not in VARIANTS:
             _fail("variant", self.variant, f"one of {list(VARIANTS)}")
         for section in SECTIONS:
             getattr(self, section).validate(section)
         fw = self.cost.force_weights
+        if self.cost.integration == "exact" and self.zmp.model != "simplified":
+            _fail("cost.integration", "exact", "'samples' with zmp.model = 'full' (not affine in the force)")
         if fw and len(fw) != self.sampling.force_samples:
             _fail("cost.force_weights", f"{len(fw)} weights",
                   f"one weight per force sample ({self.sampling.force_samples})")
@@ -338,7 +358,9 @@ class Problem:
         """The cost actually used: the explicit ``cost.kind`` or the variant's."""
         if self.cost.kind:
             return self.cost.kind
-        return "robust" if self.variant == "robust" else "standard"
+        # the paper builds its lookup table from the robust cost (sec. III-C: "combining
+        # (6) and (3) ... e.g. using a lookup table"); functional is the standard case
+        return "standard" if self.variant == "functional" else "robust"
 
     @property
     def basis_kind(self) -> str:
@@ -397,6 +419,8 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             _fail(key, value, "a number")
+        if not math.isfinite(float(value)):
+            _fail(key, value, "a finite number")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):

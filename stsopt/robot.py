@@ -78,6 +78,7 @@ class Robot:
                 f"(free-flyer root joint), got root joint {root or 'none'}")
         q0 = np.array(wrapper.q0, dtype=float).copy()
         joint_names = list(self.model.names)
+        self.robot_version = _package_version("example-robot-data")
         for jname, value in settings.posture.items():
             jid = self.joint_id(jname, key=f"robot.posture.{jname}")
             if self.model.joints[jid].nq != 1:
@@ -90,6 +91,20 @@ class Robot:
         self.anchor_frame = self.frame_id(settings.anchor_sole, "robot.anchor_sole")
         self.mass = float(sum(inertia.mass for inertia in self.model.inertias))
         self.ground_anchor = self._ground_anchor_placement()
+
+    def fingerprint(self) -> str:
+        """Hash of the model's masses, joint placements and limits (detects a changed URDF)."""
+        import hashlib
+
+        parts = [np.round([i.mass for i in self.model.inertias], 9),
+                 np.round([p.translation for p in self.model.jointPlacements], 9),
+                 np.round(self.model.lowerPositionLimit[7:], 9), np.round(self.model.upperPositionLimit[7:], 9),
+                 np.round(self.q_default, 12)]
+        digest = hashlib.sha256()
+        for part in parts:
+            digest.update(np.ascontiguousarray(part, dtype=float).tobytes())
+        digest.update(" ".join(self.model.names).encode())
+        return digest.hexdigest()[:16]
 
     # Lookup ---------------------------------------------------------------
     def joint_id(self, name: str, key: str = "joint") -> int:
@@ -139,8 +154,17 @@ class Robot:
         anchor = self.data.oMf[self.anchor_frame]
         other_id = [f for f in self.sole_frames if f != self.anchor_frame][0]
         other_in_anchor = anchor.actInv(self.data.oMf[other_id])
+        tilt = float(np.linalg.norm(pin.log3(other_in_anchor.rotation)))
+        height = float(other_in_anchor.translation[2])
+        tol = self.settings.sole_tolerance
+        if tilt > tol or abs(height) > tol:
+            raise RobotError(
+                f"robot.soles: at the default posture {self.model.frames[other_id].name} is not flat on the "
+                f"ground plane of {self.model.frames[self.anchor_frame].name} (height {height * 1e3:+.2f} mm, "
+                f"tilt {tilt:.4f} rad; robot.sole_tolerance = {tol:g}); set robot.posture so both soles are "
+                f"flat (e.g. the ankle roll joints) or raise the tolerance")
         midpoint = 0.5 * other_in_anchor.translation
-        midpoint[2] = 0.0  # both soles on the ground plane z = 0
+        midpoint[2] = 0.0  # both soles on the ground plane z = 0 (checked above)
         return pin.SE3(np.eye(3), -midpoint)
 
     def place_root(self, q: np.ndarray) -> np.ndarray:
@@ -161,6 +185,15 @@ class Robot:
         return self.place_root(q)
 
 
+def _package_version(name: str) -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 @functools.lru_cache(maxsize=8)
 def _load_example_robot(name: str):
     try:
@@ -176,14 +209,14 @@ def _load_example_robot(name: str):
 
 @functools.lru_cache(maxsize=8)
 def _cached_robot(key: tuple) -> Robot:
-    name, hands, soles, anchor, posture = key
+    name, hands, soles, anchor, posture, tol = key
     settings = RobotSettings(name=name, hands=list(hands), soles=list(soles),
-                             anchor_sole=anchor, posture=dict(posture))
+                             anchor_sole=anchor, posture=dict(posture), sole_tolerance=tol)
     return Robot(settings)
 
 
 def load_robot(settings: RobotSettings) -> Robot:
     """Load (and cache) the robot of a problem's ``[robot]`` table."""
     key = (settings.name, tuple(settings.hands), tuple(settings.soles),
-           settings.anchor_sole, tuple(sorted(settings.posture.items())))
+           settings.anchor_sole, tuple(sorted(settings.posture.items())), settings.sole_tolerance)
     return _cached_robot(key)

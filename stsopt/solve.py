@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .builder import ManifoldNLP, build
-from .errors import ProblemError
+from .errors import InfeasibleError, ProblemError, SolverError
 from .problem import Problem
 
 #: Defaults added under the user's options, per solver plugin.
@@ -30,6 +30,11 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
         "ipopt.max_iter": 3000,
     },
 }
+
+
+#: Solver statuses that mean the input (options, numbers), not the problem, is at fault.
+INVALID_INPUT_STATUSES = ("Invalid_Option", "Invalid_Number_Detected", "Invalid_Problem_Definition",
+                          "Unrecoverable_Exception", "NonIpopt_Exception_Thrown")
 
 
 @dataclass
@@ -84,6 +89,16 @@ def solver_options(name: str, user: dict[str, Any]) -> dict[str, Any]:
     return options
 
 
+def _iterations(stats: dict) -> int:
+    """Iteration count, or -1 when the solver never set it (e.g. on invalid options)."""
+    count = stats.get("iter_count", -1)
+    try:
+        count = int(count)
+    except (TypeError, ValueError):
+        return -1
+    return count if 0 <= count < 10**9 else -1
+
+
 def _json_stats(stats: dict) -> dict:
     keep = {}
     for key, value in stats.items():
@@ -129,7 +144,7 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None) -> S
         x=x, weights=nlp.weights(x), status=str(stats.get("return_status", "unknown")),
         solver_success=bool(stats.get("success", False)),
         feasible=violation <= settings.tolerance,
-        iterations=int(stats.get("iter_count", -1)), objective=objective,
+        iterations=_iterations(stats), objective=objective,
         max_violation=violation, build_time=nlp.build_time + setup, solve_time=solve_time,
         solver=settings.name, options={k: v for k, v in opts.items()},
         stats=_json_stats(stats), worst=nlp.worst_constraints(x))
@@ -170,3 +185,28 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None) -> tu
         solver=f"{settings.name} x {len(columns)} (independent)",
         options=solver_options(settings.name, {**settings.options, **(options or {})}),
         stats={"samples": len(columns)}, worst=nlp.worst_constraints(x))
+
+
+def raise_for_status(problem: Problem, solution: Solution) -> None:
+    """Raise the error that matches a failed solve; return quietly on success.
+
+    Raises:
+        ProblemError: the solver rejected the options or met invalid numbers (user input).
+        InfeasibleError: the returned point violates the constraints beyond ``solver.tolerance``.
+        SolverError: feasible but the solver did not report convergence.
+    """
+    label = f"{problem.name} [{problem.variant}]"
+    if solution.status in INVALID_INPUT_STATUSES:
+        raise ProblemError(f"solver.options / problem values: {problem.solver.name} returned {solution.status} "
+                           f"for {label}; check the option names and values (--option, solver.options)")
+    if solution.success:
+        return
+    worst = "; ".join(f"{lbl} by {v:.3g}" for lbl, v in solution.worst) or "none"
+    if not solution.feasible:
+        raise InfeasibleError(
+            f"{label} is infeasible: solver status {solution.status}, max violation "
+            f"{solution.max_violation:.3g} > tolerance {problem.solver.tolerance:g}; worst constraints: {worst}",
+            solution=solution, worst=solution.worst)
+    raise SolverError(f"{label}: the solver did not converge (status {solution.status} after "
+                      f"{solution.iterations} iterations; the last point is feasible but not optimal); "
+                      f"raise ipopt.max_iter or check the solver options", solution=solution)

@@ -18,7 +18,7 @@ from .zmp import zmp as zmp_model
 
 #: Default tolerances: ZMP and hand excess [m], joint-limit violation [rad]
 #: (zero up to floating-point rounding).
-DEFAULT_TOLERANCES = {"zmp": 1e-3, "hand": 1e-3, "limits": 1e-12}
+DEFAULT_TOLERANCES = {"zmp": 1e-3, "hand": 1e-3, "limits": 1e-12, "sole": 1e-3}
 
 
 @dataclass
@@ -32,7 +32,8 @@ class VerifyReport:
         hand_excess, hand_excess_s: worst hand distance beyond the radius [m].
         limit_violation, limit_violation_joint: worst joint-limit violation [rad].
         sole_drift: largest displacement of the non-anchor sole from its
-            default ground position [m] (0 for mirror-symmetric motions).
+            default ground position [m] (0 for mirror-symmetric motions; the
+            feet must not move, assumption 1).
         zmp_min, zmp_max: range of the own-force ZMP over s [m].
         zmp_start, zmp_end: own-force ZMP at s = 0 and s = 1 [m].
         tolerances: the thresholds used; ``passed`` is True when all hold.
@@ -66,7 +67,8 @@ class VerifyReport:
             f"  (at s = {self.hand_excess_s:.4f}; tolerance {t['hand'] * 1e3:g} mm)",
             f"{mark(self.limit_violation <= t['limits'])} joint-limit violation         {self.limit_violation:9.2e} rad"
             f"  ({self.limit_violation_joint or 'none'}; tolerance {t['limits']:g} rad)",
-            f"     sole drift (non-anchor sole)  {self.sole_drift * 1e3:9.4f} mm",
+            f"{mark(self.sole_drift <= t['sole'])} sole drift (non-anchor sole)  {self.sole_drift * 1e3:9.4f} mm"
+            f"  (tolerance {t['sole'] * 1e3:g} mm)",
             f"     own-force ZMP range           [{self.zmp_min:+.4f}, {self.zmp_max:+.4f}] m; "
             f"s=0: {self.zmp_start:+.4f} m, s=1: {self.zmp_end:+.4f} m",
         ]
@@ -150,5 +152,5 @@ def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = No
         sole_drift=float(drift), zmp_min=float(zmp.min()), zmp_max=float(zmp.max()),
         zmp_start=float(zmp[0]), zmp_end=float(zmp[-1]), tolerances=tol, passed=False)
     report.passed = (report.zmp_excess <= tol["zmp"] and report.hand_excess <= tol["hand"]
-                     and report.limit_violation <= tol["limits"])
+                     and report.limit_violation <= tol["limits"] and report.sole_drift <= tol["sole"])
     return report

@@ -44,7 +44,7 @@ def test_verify_fails_with_exit_1_beyond_tolerance(tmp_path, capsys):
 @pytest.mark.parametrize("argv,message", [
     (["solve", "--set", "zmp.delta=0"], "zmp.delta = 0.0: expected a band half-width > 0"),
     (["solve", "--set", "force.f_max=-1"], "force.f_max = -1.0: expected a finite force > 0"),
-    (["solve", "--set", "basis.n=1"], "basis.n = 1: expected an integer >= 2"),
+    (["solve", "--set", "basis.n=1"], "basis.n = 1: expected an integer in [2, 100]"),
     (["solve", "--set", "hands.radius=-0.1"], "hands.radius = -0.1: expected a distance >= 0"),
     (["solve", "--set", "zmp.width=0.1"], "zmp.width: unknown setting"),
     (["solve", "--set", "robot.hands=['gripper_left_jnt']"], "close matches: gripper_left_joint"),
@@ -78,3 +78,68 @@ def test_console_script_help_lists_commands():
     assert out.returncode == 0
     for command in ("solve", "verify", "run"):
         assert command in out.stdout
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["solve", "--set", "cost.smoothing=nan"], "cost.smoothing = nan: expected a finite number"),
+    (["solve", "--set", "robot.posture.leg_left_4_joint=inf"], "expected a finite number"),
+    (["solve", "--set", "robot.soles=['left_sole_link','left_sole_link']"], "exactly two different sole frame names"),
+    (["solve", "--set", "robot.soles=['left_sole_link','gripper_left_joint']"], "is not flat on the ground plane"),
+    (["solve", "--set", "basis.n=100000000"], "basis.n = 100000000: expected an integer in [2, 100]"),
+    (["solve", "--set", "joints.pairs=[['leg_left_4_joint','leg_rihgt_4_joint']]"], "close matches: leg_right_4_joint"),
+    (["solve", "--set", "name=a/b"], "name = 'a/b': expected letters"),
+    (["solve", "--samples", "0"], "--samples 0: expected an integer >= 2"),
+    (["solve", "--option", "ipopt.linear_solver=ma57", "--set", "basis.n=4"], "returned Invalid_Option"),
+    (["solve", "--option", "ipopt.no_such_option=1"], "casadi refused them"),
+])
+def test_more_bad_input_exits_2(argv, message, capsys):
+    code, out, err = run(argv, capsys)
+    assert code == 2, err
+    assert message in err, err
+    assert "Traceback" not in err
+
+
+def test_malformed_and_wrongly_typed_files_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[zmp\n")
+    code, _, err = run(["solve", str(bad)], capsys)
+    assert code == 2 and "malformed TOML" in err
+    bad.write_text(DEFAULT_PROBLEM.read_text().replace("n = 11", 'n = "eleven"'))
+    code, _, err = run(["solve", str(bad)], capsys)
+    assert code == 2 and "basis.n = 'eleven': expected an integer" in err
+
+
+def test_out_is_a_folder_or_unwritable(tmp_path, capsys):
+    code, _, err = run(["solve", "--out", str(tmp_path)], capsys)
+    assert code == 2 and "is a folder" in err
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    code, _, err = run(["solve", "--out", str(blocker / "m.json")], capsys)
+    assert code == 2 and "does not exist" in err
+
+
+def test_not_converged_exits_3_without_artifact(tmp_path, capsys):
+    path = tmp_path / "m.json"
+    code, _, err = run(["solve", "--option", "ipopt.max_iter=2", "--out", str(path), *SMALL], capsys)
+    assert code == 3 and ("not converged" in err or "infeasible" in err), err
+    assert not path.exists()
+
+
+def test_verify_catches_a_real_violation(tmp_path, capsys):
+    """A manifold pushed 0.05 rad beyond a joint limit at one control point fails with exit 1."""
+    import numpy as np
+
+    import stsopt
+
+    path = tmp_path / "m.json"
+    assert run(["solve", "--variant", "functional", "--out", str(path), *SMALL], capsys)[0] == 0
+    m = stsopt.load_manifold(path)
+    payload = dict(m.payload)
+    weights = np.array(payload["weights"])
+    knee = m.joint_names.index("leg_left_4_joint")
+    col = int(np.flatnonzero(np.array(payload["coordination"])[knee])[0])
+    weights[col, -1] = -0.05  # knee lower limit is 0
+    payload["weights"] = weights.tolist()
+    stsopt.Manifold(payload).save(path)
+    code, out, _ = run(["verify", str(path)], capsys)
+    assert code == 1 and "FAIL joint-limit violation" in out and "leg_left_4_joint" in out

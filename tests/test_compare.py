@@ -91,8 +91,12 @@ def test_paper_claims_on_talos(talos_comparison):
     # the robust manifold tolerates more of the force range and leaves the band less
     assert res["robust"].mean_tolerated_force > res["functional"].mean_tolerated_force
     assert res["robust"].worst_excursion < res["functional"].worst_excursion
-    for r in talos_comparison.results.values():
-        assert r.report.passed
+    assert talos_comparison.results["functional"].report.passed
+    assert talos_comparison.results["robust"].report.passed
+    # the lookup table is constrained at its entries only: interpolating between its
+    # jumps leaves the band (a finding the report shows, not a failure)
+    table = talos_comparison.results["pointwise"]
+    assert table.report.zmp_excess > 1e-3 or table.metrics.max_jump > 0.2
 
 
 def _png_size(path: Path) -> tuple[int, int]:

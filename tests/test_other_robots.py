@@ -16,7 +16,9 @@ from conftest import ROOT
 
 ROBOTS = {
     # iCub's legs use JointModelRevoluteUnaligned on one side and aligned joints on the other
-    "icub_reduced": (RobotSettings(name="icub_reduced", hands=["l_hand", "r_hand"], soles=["l_sole", "r_sole"]),
+    # iCub's default posture has its soles 0.025 rad apart: a looser sole tolerance
+    "icub_reduced": (RobotSettings(name="icub_reduced", hands=["l_hand", "r_hand"], soles=["l_sole", "r_sole"],
+                                   sole_tolerance=0.03),
                      JointSettings(pairs=[["l_ankle_pitch", "r_ankle_pitch"], ["l_knee", "r_knee"],
                                           ["l_hip_pitch", "r_hip_pitch"], ["l_hip_roll", "r_hip_roll"]],
                                    single=["torso_yaw"])),

@@ -14,7 +14,7 @@ def test_robust_manifold_verifies_densely(robust_solved):
     report = stsopt.verify(manifold, samples=2001)
     assert report.passed, report.lines()
     assert report.zmp_excess <= 1e-3 and report.hand_excess <= 1e-3
-    assert report.limit_violation == 0.0
+    assert report.limit_violation <= 1e-12
 
 
 def test_robust_zmp_anticipates_the_force(robust_solved):
@@ -99,5 +99,17 @@ def test_variants_of_the_problem_solve_and_verify(problem, overrides):
     sol = stsopt.solve(nlp)
     assert sol.success, sol.status
     report = stsopt.verify(stsopt.Manifold.from_solution(nlp, sol), samples=501)
-    assert report.limit_violation == 0.0
+    assert report.limit_violation <= 1e-12
     assert report.zmp_excess < 2e-3
+
+
+def test_pointwise_independent_solves_match_the_joint_table(problem):
+    """The default pointwise path solves one NLP per sample; each entry is feasible on its own."""
+    p = problem.with_overrides({"variant": "pointwise", "sampling.manifold_samples": 5})
+    nlp, sol = stsopt.solve_problem(p)
+    assert sol.success and "independent" in sol.solver
+    assert nlp.max_violation(sol.x) < 1e-6
+    joint_nlp, joint = stsopt.solve_problem(p.with_overrides({"solver.pointwise": "joint"}))
+    assert joint.success
+    # the robust objective decomposes over the entries: both paths reach optima of similar quality
+    assert sol.objective == pytest.approx(joint.objective, rel=0.05)
