@@ -196,6 +196,30 @@ def cmd_compare(args) -> int:
     return 0 if ok else EXIT_VERIFY_FAILED
 
 
+def cmd_bench(args) -> int:
+    from .bench import DEFAULT_PROBLEMS, PROBLEMS, list_text, run_bench, select
+    from .problem import load_problem
+    from .solvers import SETTINGS, SOLVERS
+
+    if args.list:
+        print(list_text())
+        return 0
+    if args.out is None:
+        raise StsoptError("--out DIR is required (or --list)")
+    if args.repeats < 1:
+        raise StsoptError(f"--repeats {args.repeats}: expected an integer >= 1")
+    if not args.time_limit > 0:
+        raise StsoptError(f"--time-limit {args.time_limit}: expected seconds > 0")
+    problems = select(args.problems, PROBLEMS, "problems") if args.problems else list(DEFAULT_PROBLEMS)
+    solvers = select(args.solvers, SOLVERS, "solvers")
+    settings = select(args.settings, SETTINGS, "settings")
+    base = load_problem(args.problem or _default_problem_path())
+    report = run_bench(base, Path(args.out), problems, solvers, settings, repeats=args.repeats,
+                       time_limit=args.time_limit, progress=_log)
+    print(f"report: {report}")
+    return 0
+
+
 def cmd_run(args) -> int:
     args.variants = None
     args.reuse = []
@@ -259,6 +283,20 @@ def build_parser() -> argparse.ArgumentParser:
                                                       "(default: all three)")
     p.add_argument("--no-render", action="store_true", help="skip the posture strip (MuJoCo rendering)")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("bench", help="benchmark NLP solvers and formulations on named problems",
+                       description="Run every solver on every problem and accuracy setting, check each result "
+                                   "independently and write DIR/results.csv (resumable) and DIR/report.md.")
+    p.add_argument("problem", nargs="?", metavar="PROBLEM",
+                   help=f"base problem file the named problems modify (default: {DEFAULT_PROBLEM})")
+    p.add_argument("--list", action="store_true", help="list the problems, solvers and settings, then exit")
+    p.add_argument("--problems", nargs="+", metavar="NAME", help="problem names (default: all)")
+    p.add_argument("--solvers", nargs="+", metavar="NAME", help="solver names (default: all)")
+    p.add_argument("--settings", nargs="+", metavar="NAME", help="accuracy settings (default: all)")
+    p.add_argument("--repeats", type=int, default=1, help="repeats of each run (default 1)")
+    p.add_argument("--time-limit", type=float, default=120.0, help="seconds per run (default 120)")
+    p.add_argument("--out", metavar="DIR", help="output folder")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("run", help="the main job: the full comparison on a problem (default: Talos)",
                        description="Run the full comparison of the three variants on a problem and print "

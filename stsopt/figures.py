@@ -198,3 +198,28 @@ def sweep_plot(key: str, values: list, rows: list[dict], path: Path) -> Path:
         fig.legend(handles, labels, loc="upper center", ncol=len(labels), frameon=False)
         fig.tight_layout(rect=(0, 0, 1, 0.88))
         return _save(fig, path)
+
+
+def performance_profiles(times: dict[str, list[float]], path: Path, title: str = "") -> Path:
+    """Fraction of problems solved within tau times the best solver's time (log tau axis)."""
+    from .bench import performance_profile
+
+    finite = [t for v in times.values() for t in v if np.isfinite(t)]
+    best = {}
+    taus = np.logspace(0, 4, 400)
+    prof = performance_profile(times, taus)
+    del finite, best
+    with plt.rc_context(RC):
+        fig, ax = plt.subplots(figsize=(3.5, 2.6))
+        for solver, frac in prof.items():
+            ax.step(taus, frac, where="post", label=solver, linewidth=1.3)
+        ax.set_xscale("log")
+        ax.set_xlabel("tau (time / best time on the problem)")
+        ax.set_ylabel("fraction of problems solved")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        if title:
+            ax.set_title(title)
+        ax.legend(fontsize=5, loc="lower right")
+        fig.tight_layout()
+        return _save(fig, path)

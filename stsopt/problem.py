@@ -285,6 +285,8 @@ class SolverSettings:
         tolerance: largest constraint violation accepted as feasible [m or rad].
         lifted: add the coordinates at each sample as variables tied to the
             control points by linear equalities (block-diagonal Hessian; faster).
+        compile: generate C for the NLP functions and compile them (cached by
+            a hash of the problem; CLI ``--compile``).
         pointwise: how the pointwise table is solved: ``independent`` (the
             paper's lookup table: one NLP per force sample, each started from
             the default posture) or ``joint`` (one NLP holding all postures).
@@ -294,6 +296,7 @@ class SolverSettings:
     options: dict[str, Any] = field(default_factory=dict)
     tolerance: float = 1e-6
     lifted: bool = True
+    compile: bool = False
     pointwise: str = "independent"
 
     def validate(self, p: str) -> None:

@@ -109,7 +109,7 @@ def _json_stats(stats: dict) -> dict:
     return keep
 
 
-def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None) -> Solution:
+def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, progress=None) -> Solution:
     """Solve ``nlp`` with the problem's solver and options.
 
     Args:
@@ -122,8 +122,18 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None) -> S
     user.update(options or {})
     opts = solver_options(settings.name, user)
     t0 = time.perf_counter()
+    compile_info = {}
     try:
-        solver = ca.nlpsol("stsopt", settings.name, nlp.nlp_dict(), opts)
+        if settings.compile:
+            from .compiled import compile_nlp
+
+            compiled = compile_nlp(nlp, progress=progress)
+            compile_info = {"compile_time": compiled.compile_time, "compiled_now": compiled.compiled,
+                            "library": str(compiled.library)}
+            solver = ca.nlpsol("stsopt", settings.name, compiled.nlp_function(nlp),
+                               {**opts, **compiled.solver_options()})
+        else:
+            solver = ca.nlpsol("stsopt", settings.name, nlp.nlp_dict(), opts)
     except RuntimeError as exc:
         msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
         raise ProblemError(f"solver.name = {settings.name!r} / solver.options: casadi refused them ({msg})") from None
@@ -147,7 +157,7 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None) -> S
         iterations=_iterations(stats), objective=objective,
         max_violation=violation, build_time=nlp.build_time + setup, solve_time=solve_time,
         solver=settings.name, options={k: v for k, v in opts.items()},
-        stats=_json_stats(stats), worst=nlp.worst_constraints(x))
+        stats={**_json_stats(stats), **compile_info}, worst=nlp.worst_constraints(x))
 
 
 def solve_problem(problem: Problem, options: dict[str, Any] | None = None) -> tuple[ManifoldNLP, Solution]:

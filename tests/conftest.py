@@ -19,6 +19,21 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PROBLEM = ROOT / "problems" / "talos_sts.toml"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compile_cache(tmp_path_factory):
+    """Compiled NLP libraries go to a per-run folder, not the user's cache."""
+    import os
+
+    path = tmp_path_factory.mktemp("stsopt-cache")
+    old = os.environ.get("STSOPT_CACHE")
+    os.environ["STSOPT_CACHE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("STSOPT_CACHE", None)
+    else:
+        os.environ["STSOPT_CACHE"] = old
+
+
 @pytest.fixture(scope="session")
 def problem():
     return stsopt.load_problem(DEFAULT_PROBLEM)
