@@ -47,7 +47,7 @@ def _solve_variant(problem, out: Path | None, save_infeasible: bool, options: di
     from .solve import solve_problem
 
     _log(f"[{problem.variant}] building and solving {problem.name} with {problem.solver.name} ...")
-    nlp, solution = solve_problem(problem, options=options)
+    nlp, solution = solve_problem(problem, options=options, progress=_log)
     _log(f"[{problem.variant}] {solution.status}: {solution.iterations} iterations, "
          f"solve {solution.solve_time:.2f} s, objective {solution.objective:.6g}")
     return manifold_or_error(problem, nlp, solution, out, save_infeasible)
@@ -107,6 +107,8 @@ def cmd_solve(args) -> int:
     if args.samples < 2:
         raise StsoptError(f"--samples {args.samples}: expected an integer >= 2 (default 2001)")
     problem = _load(args.problem, args.set, args.variant)
+    if args.compile:
+        problem = problem.with_overrides({"solver.compile": True})
     options = dict(parse_override(o) for o in args.option)
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -254,6 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="solver option passed to casadi.nlpsol untouched, e.g. "
                         "--option ipopt.max_iter=200 (repeatable)")
+    p.add_argument("--compile", action="store_true",
+                   help="generate and compile C for the NLP functions (cached by problem hash; "
+                        "compile time is reported in the build time)")
     p.add_argument("--save-infeasible", action="store_true",
                    help="write the artifact even when the problem is infeasible or the solver did not converge")
     p.add_argument("--samples", type=int, default=2001, help="s values of the dense check (default 2001)")

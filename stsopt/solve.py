@@ -160,7 +160,8 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
         stats={**_json_stats(stats), **compile_info}, worst=nlp.worst_constraints(x))
 
 
-def solve_problem(problem: Problem, options: dict[str, Any] | None = None) -> tuple[ManifoldNLP, Solution]:
+def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
+                  progress=None) -> tuple[ManifoldNLP, Solution]:
     """Build and solve ``problem``; the pointwise table as the paper does it when asked.
 
     With ``variant = "pointwise"`` and ``solver.pointwise = "independent"``
@@ -170,7 +171,7 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None) -> tu
     """
     nlp = build(problem)
     if problem.variant != "pointwise" or problem.solver.pointwise == "joint":
-        return nlp, solve(nlp, options=options)
+        return nlp, solve(nlp, options=options, progress=progress)
     columns, iterations, build_time, solve_time = [], 0, nlp.build_time, 0.0
     statuses = []
     for s in nlp.cost_samples:
