@@ -15,6 +15,7 @@ __version__ = "0.1.0"
 
 from .builder import ManifoldNLP, build  # noqa: E402
 from .errors import ArtifactError, InfeasibleError, ProblemError, RobotError, StsoptError  # noqa: E402
+from .export import load_exported  # noqa: E402
 from .manifold import Manifold, load_manifold  # noqa: E402
 from .problem import Problem, load_problem  # noqa: E402
 from .solve import Solution, solve, solve_problem  # noqa: E402
@@ -22,6 +23,6 @@ from .verify import VerifyReport, verify  # noqa: E402
 
 __all__ = [
     "ArtifactError", "InfeasibleError", "Manifold", "ManifoldNLP", "Problem", "ProblemError",
-    "RobotError", "Solution", "StsoptError", "VerifyReport", "build", "load_manifold",
+    "RobotError", "Solution", "StsoptError", "VerifyReport", "build", "load_exported", "load_manifold",
     "load_problem", "solve", "solve_problem", "verify", "__version__",
 ]

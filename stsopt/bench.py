@@ -37,6 +37,8 @@ from .solvers import BASELINE, SETTINGS, SOLVERS, Solver
 PROBLEMS: dict[str, tuple[str, dict]] = {
     "talos_robust": ("robust variant, paper settings", {"variant": "robust"}),
     "talos_functional": ("functional variant, paper settings", {"variant": "functional"}),
+    "talos_robust_unregularized": ("robust, cost.regularization = 0 (the paper's cost alone)",
+                                   {"variant": "robust", "cost.regularization": 0.0}),
     "talos_robust_n7": ("robust, 7 control points", {"variant": "robust", "basis.n": 7}),
     "talos_robust_n15": ("robust, 15 control points", {"variant": "robust", "basis.n": 15}),
     "talos_robust_m41": ("robust, 41 manifold samples", {"variant": "robust", "sampling.manifold_samples": 41}),
@@ -106,7 +108,7 @@ def _evaluate(ctx: BenchContext, problem: str, weights: np.ndarray) -> tuple[flo
     ref = ctx.reference(problem)
     x = ref.complete(weights)
     try:
-        objective, _ = ref.evaluate(x)
+        objective = ref.cost(x)
         violation = ref.max_violation(x)
     except Exception:  # noqa: BLE001 - a garbage point (NaN) is a failed run, not a crash
         return math.inf, math.inf

@@ -65,9 +65,11 @@ class ManifoldNLP:
     force_weights: np.ndarray
     hand_defaults: np.ndarray
     lift_basis: np.ndarray | None = None
+    f_base: ca.MX | None = None
     w_sym: ca.MX | None = None
     build_time: float = 0.0
     extra_terms: list[str] = field(default_factory=list)
+    _user_terms: object = 0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -91,10 +93,17 @@ class ManifoldNLP:
         return {"x": self.x, "f": self.f, "g": self.g}
 
     def evaluate(self, x) -> tuple[float, np.ndarray]:
-        """Cost and constraint values at ``x`` (independent of any solver)."""
+        """NLP objective (with regularization and user terms) and constraints at ``x``."""
         fn = ca.Function("nlp_eval", [self.x], [self.f, self.g])
         f, g = fn(np.asarray(x, dtype=float))
         return float(f), np.array(g).ravel()
+
+    def cost(self, x) -> float:
+        """The problem's own cost at ``x``: the paper's standard or robust cost [m^2],
+        without the regularization (user cost terms are included)."""
+        base = self.f_base if self.f_base is not None else self.f
+        fn = ca.Function("cost_eval", [self.x], [base + self._user_terms])
+        return float(fn(np.asarray(x, dtype=float)))
 
     def violations(self, x) -> np.ndarray:
         """Per-row violation of the constraints at ``x`` (0 when satisfied)."""
@@ -116,6 +125,7 @@ class ManifoldNLP:
     def add_cost(self, term: ca.MX, name: str = "user_cost") -> None:
         """Add a user cost term (an MX expression of ``self.x``)."""
         self.f = self.f + term
+        self._user_terms = self._user_terms + term
         self.extra_terms.append(name)
 
     def add_constraint(self, expr: ca.MX, lower, upper, name: str = "user") -> None:
@@ -228,7 +238,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
 
     v_default = coordination.coordinate_values(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
     x_default = np.tile(v_default, n)
-    if problem.cost.regularization > 0:
+    f_base = f  # the paper's cost, without solver-side terms
+    if problem.cost.regularization > 0 and problem.variant != "pointwise":
         f = f + problem.cost.regularization * ca.sumsqr(weights_sym - ca.DM(x_default))
 
     # Constraints --------------------------------------------------------
@@ -274,5 +285,5 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         x=x, f=f, g=g, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, x0=x0, labels=labels,
         cost_samples=cost_s, constraint_samples=constraint_s, force_samples=p,
         force_weights=weights, hand_defaults=hand_defaults, lift_basis=phi if lifted else None,
-        w_sym=weights_sym,
+        w_sym=weights_sym, f_base=f_base,
         build_time=time.perf_counter() - start)

@@ -303,6 +303,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output folder")
     p.set_defaults(func=cmd_bench)
 
+    from .cli_export import add_export_parser
+
+    add_export_parser(sub)
+
     p = sub.add_parser("run", help="the main job: the full comparison on a problem (default: Talos)",
                        description="Run the full comparison of the three variants on a problem and print "
                                    "where the report is (what `make run` does).")

@@ -663,7 +663,7 @@ def _export_info(manifold: Manifold, sym: SymbolicExport, prefix: str, base: str
         "hand_frames": sym.hand_frames, "mass": sym.mass, "zmp_model": sym.zmp_model,
         "basis": manifold.basis.to_dict(), "cflags": list(flags), "compiler": cc,
         "artifact_sha256": _artifact_digest(manifold), "stsopt_version": __version__,
-        "anchor_sole": manifold.payload["robot"]["anchor_sole"],
+        "anchor_sole": manifold.payload["robot"]["anchor_sole"], "compiler_version": _compiler_version(cc),
     }
 
 
@@ -676,7 +676,7 @@ def _metadata(info: dict, specs: list[dict], self_check: dict, report, library: 
         "library": library, "functions": specs,
         "status": {"ok": STATUS_OK, "nonfinite_input": STATUS_NONFINITE_INPUT,
                    "nonfinite_result": STATUS_NONFINITE_RESULT},
-        "compiler": info["compiler"], "compiler_version": _compiler_version(info["compiler"]),
+        "compiler": info["compiler"], "compiler_version": info["compiler_version"],
         "build_command": shlex.join([Path(cmd[0]).name, *cmd[1:]]), "compile_time": compile_time,
         "self_check": self_check, "self_check_tolerance": SELF_CHECK_TOLERANCE,
         "verify": report.to_dict(), "stsopt_version": __version__, "casadi_version": ca.__version__,
@@ -740,13 +740,26 @@ def _load_library_path(path: Path) -> str:
             return key
         if known[0] == digest:
             return known[1]
-        copy_dir = Path(tempfile.gettempdir()) / f"stsopt-export-{digest[:16]}"
-        copy_dir.mkdir(exist_ok=True)
-        copy = copy_dir / path.name
+        copy = _private_copy_dir() / digest[:16] / path.name
         if not copy.exists():
+            copy.parent.mkdir(exist_ok=True)
             shutil.copy2(path, copy)
         _LOADED[key] = (digest, str(copy))
         return str(copy)
+
+
+_COPY_DIR: list[Path] = []
+
+
+def _private_copy_dir() -> Path:
+    """A temporary folder of this process for library copies, removed at exit."""
+    if not _COPY_DIR:
+        import atexit
+
+        folder = Path(tempfile.mkdtemp(prefix="stsopt-export-"))
+        atexit.register(shutil.rmtree, folder, True)  # the loaded copies stay mapped
+        _COPY_DIR.append(folder)
+    return _COPY_DIR[0]
 
 
 class ExportedFunction:

@@ -223,7 +223,12 @@ class CostSettings:
         smoothing: softplus width of the smoothed ReLU [m]; 0 = exact hinge.
         force_weights: weight of each robust force sample (length
             ``force_samples``); empty = all ones (the paper's plain sum).
-        regularization: weight of ||w - w_default||^2 [1/rad^2]; 0 = paper.
+        regularization: weight of ||w - w_default||^2 [1/rad^2], a tie-breaker
+            between the many postures of nearly equal cost (the robust
+            optimum is degenerate); 1e-4 adds about 0.3% to the paper's cost
+            and cuts IPOPT from ~140 to ~20 iterations; 0 = the paper's cost
+            alone. Never applied to the pointwise table (each entry is solved
+            as the paper poses it).
         integration: ``samples`` (the paper's sum over ``force_samples``) or
             ``exact`` (closed-form integral over [0, f_max], divided by the
             sample spacing; simplified ZMP, no smoothing or weights).
@@ -232,7 +237,7 @@ class CostSettings:
     kind: str = ""
     smoothing: float = 0.0
     force_weights: list[float] = field(default_factory=list)
-    regularization: float = 0.0
+    regularization: float = 1e-4
     integration: str = "samples"
 
     def validate(self, p: str) -> None:

@@ -94,7 +94,8 @@ class SimSettings:
         timestep: physics step [s].
         control_rate: controller rate [Hz] (paper: 20).
         monitor_rate: rate of the criterion checks and of the recorded series [Hz].
-        pre_roll: time at zero force before the human force starts [s].
+        pre_roll: time standing at zero force before the human force starts [s]
+            (the initial sag and sway of the servos and contacts decay in about 3 s).
         settle: time after the force returns to zero [s].
         sole_size: box of each sole (length x, width y, thickness z) [m].
         friction: sliding friction of soles and floor.
@@ -115,7 +116,7 @@ class SimSettings:
     timestep: float = 0.002
     control_rate: float = 20.0
     monitor_rate: float = 100.0
-    pre_roll: float = 1.0
+    pre_roll: float = 4.0
     settle: float = 2.0
     sole_size: tuple[float, float, float] = (0.20, 0.13, 0.01)
     friction: float = 1.0
@@ -613,15 +614,51 @@ class _Reference:
         return q, float(q[2]), _pitch(R), float(com[0]), float(hands[:, 0].mean()), float(hands[:, 2].mean())
 
 
+_SETTLED: dict = {}
+
+
+def _settled_state(sim: SimModel, ref: "_Reference", q_start: np.ndarray, q_active: np.ndarray,
+                   settings: SimSettings) -> np.ndarray:
+    """MuJoCo integration state after ``pre_roll`` seconds standing at ``q_start`` with zero force.
+
+    The robot is placed at the commanded posture with zero velocity; the servos
+    then sag under gravity and the contacts settle (a lightly damped ~1 Hz sway
+    that needs about 3 s). The settled state is the same for every cell of a
+    manifold, so it is computed once per process and reused (deterministic).
+    """
+    mujoco = import_mujoco()
+    key = (id(sim), q_start.tobytes(), settings.pre_roll)
+    if key not in _SETTLED:
+        model = sim.model
+        data = mujoco.MjData(model)
+        data.qpos[:] = sim.qpos(q_start)
+        data.qvel[:] = 0.0
+        # every servo holds the posture it starts in; the active ones hold the command
+        for name, a in sim.actuator_of_joint.items():
+            data.ctrl[a] = q_start[ref.robot.model.joints[ref.robot.joint_id(name)].idx_q]
+        data.ctrl[ref.act] = q_active
+        mujoco.mj_forward(model, data)
+        for _ in range(int(round(settings.pre_roll / model.opt.timestep))):
+            mujoco.mj_step(model, data)
+        size = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION)
+        state = np.empty(size)
+        mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        if len(_SETTLED) > 64:
+            _SETTLED.clear()
+        _SETTLED[key] = state
+    return _SETTLED[key]
+
+
 def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSettings | None = None,
             posture: Callable | None = None, record: bool = True, label: str | None = None,
             sim: SimModel | None = None, human: HumanForce | None = None) -> RolloutResult:
     """Simulate the manifold controller under the human force of one (M, h) cell.
 
-    The robot starts at q(0) placed on the floor, the controller runs at
-    ``settings.control_rate`` with zero force for ``settings.pre_roll`` seconds,
-    then the force f(t) = M sin(pi t / 2h) acts for 2h seconds, then
-    ``settings.settle`` seconds at zero force. Time t = 0 is the force onset.
+    The robot is placed at q(0) on the floor and stands at zero force for
+    ``settings.pre_roll`` seconds (noise-free; computed once per manifold, see
+    :func:`_settled_state`). Then, from t = 0, the controller runs at
+    ``settings.control_rate``, the force f(t) = M sin(pi t / 2h) acts for 2h
+    seconds, then ``settings.settle`` seconds at zero force.
 
     Args:
         manifold: the manifold (or :func:`frozen_default`).
@@ -655,22 +692,18 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
 
     cmd = controller.last
     q_ref, z_ref, pitch_ref, com_ref, hx_ref, hz_ref = ref.reference(cmd.q)
-    data.qpos[:] = sim.qpos(q_ref)
-    data.qvel[:] = 0.0
-    # every servo holds the default posture; the active ones follow the controller
-    for name, a in sim.actuator_of_joint.items():
-        jid = ref.robot.joint_id(name)
-        data.ctrl[a] = q_ref[ref.robot.model.joints[jid].idx_q]
-    data.ctrl[ref.act] = cmd.q
+    mujoco.mj_setState(model, data, _settled_state(sim, ref, q_ref, cmd.q, settings),
+                       mujoco.mjtState.mjSTATE_INTEGRATION)
+    data.time = 0.0
     mujoco.mj_forward(model, data)
     sole_start = np.array([data.geom_xpos[g][:2] for g in sim.sole_geoms])
 
     dt = model.opt.timestep
     t_end = human.duration
-    n_steps = int(round((settings.pre_roll + t_end) / dt))
+    n_steps = int(round(t_end / dt))
     monitor_every = max(1, int(round(1.0 / (settings.monitor_rate * dt))))
     control_period = 1.0 / settings.control_rate
-    next_control = -settings.pre_roll
+    next_control = 0.0
     tick = next_control
     target_from = np.array(cmd.q)
     interpolate = settings.setpoint == "interpolate"
@@ -696,8 +729,8 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     cop_min, cop_max = math.inf, -math.inf
     max_slip = max_base = max_pitch = 0.0
 
-    for k in range(n_steps):
-        t = k * dt - settings.pre_roll
+    for k in range(n_steps + 1):
+        t = k * dt
         if t >= stop_at:
             break
         if t >= next_control - 1e-9:
@@ -797,7 +830,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         band_excess=float(max(band_excess, 0.0)),
         cop_range=(float(cop_min), float(cop_max)), max_slip=float(max_slip),
         max_base_error=float(max_base), max_pitch_error=float(max_pitch), flags=controller.flags,
-        sim_time=float(min(k * dt - settings.pre_roll, t_end)), wall_time=time.perf_counter() - wall0,
+        sim_time=float(min(k * dt, t_end)), wall_time=time.perf_counter() - wall0,
         series=series)
 
 
@@ -926,7 +959,9 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
             if bar:
                 bar.update(result.success)
     else:
-        ctx = multiprocessing.get_context("spawn")
+        # fork (Linux): workers inherit the loaded modules and need no __main__ guard
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
         with ctx.Pool(processes=jobs, initializer=_worker_init, initargs=(references, settings)) as pool:
             for index, result in pool.imap_unordered(_run_task, order, chunksize=1):
                 out[index] = result

@@ -23,9 +23,9 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
         "print_time": False,
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
-        # measured on the robust Talos problem: 175 iterations vs 480 (adaptive)
-        "ipopt.mu_strategy": "monotone",
-        "ipopt.mu_init": 1e-3,
+        # measured on the robust Talos problem with cost.regularization = 1e-4:
+        # 20 iterations (adaptive) vs 39 (monotone, mu_init 1e-3); see docs/bench.md
+        "ipopt.mu_strategy": "adaptive",
         "ipopt.tol": 1e-8,
         "ipopt.max_iter": 3000,
     },
@@ -48,7 +48,9 @@ class Solution:
         solver_success: the solver's own success flag.
         feasible: independently computed max violation <= problem tolerance.
         iterations: solver iterations.
-        objective: cost at ``x`` [m^2].
+        objective: the problem's cost at ``x`` (paper's standard or robust cost,
+            without the regularization) [m^2].
+        nlp_objective: the NLP objective the solver minimised (with regularization).
         max_violation: largest constraint/bound violation at ``x``, computed
             from the NLP functions, not from the solver's report [m, m^2 or rad].
         build_time, solve_time: wall times [s] (build includes ``nlpsol`` set-up).
@@ -69,6 +71,7 @@ class Solution:
     options: dict[str, Any] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
     worst: list[tuple[str, float]] = field(default_factory=list)
+    nlp_objective: float = float("nan")
 
     @property
     def success(self) -> bool:
@@ -148,9 +151,10 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     # hold exactly, and recompute the lifted part from them.
     x = np.clip(x_solver, nlp.lbx, nlp.ubx)
     x = nlp.complete(nlp.weights(x))
-    objective, _ = nlp.evaluate(x)
+    nlp_objective, _ = nlp.evaluate(x)
+    objective = nlp.cost(x)
     violation = nlp.max_violation(x)
-    return Solution(
+    return Solution(nlp_objective=nlp_objective,
         x=x, weights=nlp.weights(x), status=str(stats.get("return_status", "unknown")),
         solver_success=bool(stats.get("success", False)),
         feasible=violation <= settings.tolerance,
@@ -184,13 +188,14 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
         statuses.append((s, sol.status, sol.solver_success))
     weights = np.column_stack(columns)
     x = nlp.complete(weights)
-    objective, _ = nlp.evaluate(x)
+    objective = nlp.cost(x)
+    nlp_objective, _ = nlp.evaluate(x)
     violation = nlp.max_violation(x)
     failed = [(s, st) for s, st, ok in statuses if not ok]
     status = "Solve_Succeeded" if not failed else f"{failed[0][1]} (at s = {failed[0][0]:.4f})"
     settings = problem.solver
     return nlp, Solution(
-        x=x, weights=weights, status=status, solver_success=not failed,
+        nlp_objective=nlp_objective, x=x, weights=weights, status=status, solver_success=not failed,
         feasible=violation <= settings.tolerance, iterations=iterations, objective=objective,
         max_violation=violation, build_time=build_time, solve_time=solve_time,
         solver=f"{settings.name} x {len(columns)} (independent)",

@@ -37,7 +37,7 @@ def test_generated_reference_pages_are_current():
     assert docgen(["--check"]) == 0, "run: python -m stsopt.docgen"
 
 
-@pytest.mark.parametrize("page", ["index.md", "method.md", "problem.md", "scripting.md", "cli.md", "metrics.md", "bench.md"])
+@pytest.mark.parametrize("page", ["index.md", "method.md", "problem.md", "scripting.md", "cli.md", "metrics.md", "bench.md", "export.md"])
 def test_readme_links_resolve(page):
     readme = (ROOT / "README.md").read_text()
     assert f"docs/{page}" in readme

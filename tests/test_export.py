@@ -371,6 +371,21 @@ def test_no_compiler_on_path(artifact, tmp_path, capsys, monkeypatch):
                    "no C compiler found on PATH", tmp_path)
 
 
+def test_no_compiler_in_a_real_process_exits_2_with_one_line(artifact, tmp_path):
+    import sys
+
+    empty = tmp_path / "empty-bin"
+    empty.mkdir()
+    env = {**os.environ, "PATH": str(empty)}
+    run = subprocess.run([sys.executable, "-m", "stsopt.cli_export", str(artifact), "--out", str(tmp_path / "c")],
+                         env=env, capture_output=True, text=True)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        "stsopt: error: no C compiler found on PATH (looked for gcc and cc); install one "
+        "(e.g. apt-get install gcc) or add its folder to PATH"]
+    assert not (tmp_path / "c").exists()
+
+
 @pytest.fixture
 def unwritable_dir(tmp_path):
     """A folder this process cannot create files in (chmod, or a read-only system folder as root)."""
@@ -386,11 +401,13 @@ def unwritable_dir(tmp_path):
     (folder / "probe").unlink()
     folder.chmod(0o700)
     for candidate in (Path("/sys/kernel"), Path("/proc/sys")):  # root ignores permissions
+        probe = candidate / ".stsopt-probe"
         try:
-            Path(os.path.join(candidate, ".stsopt-probe")).mkdir()
+            probe.mkdir()
         except OSError:
             yield candidate
             return
+        probe.rmdir()
     pytest.skip("no unwritable folder available")
 
 
@@ -443,6 +460,15 @@ def test_missing_artifact_bad_prefix_and_foreign_folder(artifact, tmp_path, caps
 def test_compiler_failure_leaves_nothing(artifact, tmp_path, capsys):
     assert_refused(["export", str(artifact), "--out", str(tmp_path / "c"), "--cflags=-fno-such-flag-xyz"],
                    capsys, "the C compiler failed", tmp_path)
+
+
+def test_disagreement_with_the_toolkit_stops_the_export(manifolds, tmp_path, monkeypatch):
+    import stsopt.export as export
+
+    monkeypatch.setattr(export, "check_against_toolkit", lambda *a, **k: {"q_of_s": 3e-9, "com": 0.0})
+    with pytest.raises(ExportError, match="compiled q_of_s differs from the toolkit by 3e-09"):
+        export_manifold(manifolds["robust"], tmp_path / "c")
+    assert listing(tmp_path) == []
 
 
 def test_re_export_replaces_a_previous_export_and_reloads_new_code(exported, manifolds, tmp_path):

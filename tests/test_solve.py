@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -41,7 +43,7 @@ def test_robust_cost_beats_functional_on_the_robust_objective(robust_solved, fun
     _, sol_f, _ = functional_solved
     x_f = nlp_r.complete(sol_f.weights)
     assert nlp_r.max_violation(x_f) < 1e-6
-    f_of_functional, _ = nlp_r.evaluate(x_f)
+    f_of_functional = nlp_r.cost(x_f)
     assert sol_r.objective <= f_of_functional + 1e-9
     assert sol_r.objective < 0.9 * f_of_functional
 
@@ -126,6 +128,7 @@ def test_compiled_solve_matches_and_is_cached(problem, compile_cache):
     assert again.stats["compile_time"] == 0.0
     np.testing.assert_allclose(first.weights, plain.weights, atol=1e-9)
     assert first.objective == pytest.approx(plain.objective, rel=1e-9)
+    before = set(compile_cache.glob("stsopt_nlp_*.so"))
     changed = stsopt.solve(stsopt.build(p.with_overrides({"solver.compile": True, "zmp.delta": 0.045})))
     assert changed.stats["compiled_now"]
-    assert len(list(compile_cache.glob("stsopt_nlp_*.so"))) == 2
+    assert set(compile_cache.glob("stsopt_nlp_*.so")) - before == {Path(changed.stats["library"])}
