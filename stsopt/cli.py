@@ -107,7 +107,17 @@ def cmd_solve(args) -> int:
     if args.samples < 2:
         raise StsoptError(f"--samples {args.samples}: expected an integer >= 2 (default 2001)")
     problem = _load(args.problem, args.set, args.variant)
-    if args.compile:
+    compile_ = args.compile
+    if compile_ is None:  # default: compiled when a compiler exists
+        from .compiled import find_compiler
+
+        try:
+            find_compiler()
+            compile_ = problem.variant != "pointwise"  # many tiny NLPs: compiling does not pay
+        except StsoptError:
+            _log("no C compiler on PATH: solving without compiled functions (--no-compile)")
+            compile_ = False
+    if compile_:
         problem = problem.with_overrides({"solver.compile": True})
     options = dict(parse_override(o) for o in args.option)
     out = Path(args.out) if args.out else None
@@ -256,9 +266,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="solver option passed to casadi.nlpsol untouched, e.g. "
                         "--option ipopt.max_iter=200 (repeatable)")
-    p.add_argument("--compile", action="store_true",
-                   help="generate and compile C for the NLP functions (cached by problem hash; "
-                        "compile time is reported in the build time)")
+    p.add_argument("--compile", dest="compile", action="store_true", default=None,
+                   help="generate and compile C for the NLP functions, cached by problem hash (the default "
+                        "when a C compiler is on PATH: the fastest verified configuration, see docs/bench.md)")
+    p.add_argument("--no-compile", dest="compile", action="store_false",
+                   help="evaluate the NLP functions in CasADi's virtual machine (no compiler needed)")
     p.add_argument("--save-infeasible", action="store_true",
                    help="write the artifact even when the problem is infeasible or the solver did not converge")
     p.add_argument("--samples", type=int, default=2001, help="s values of the dense check (default 2001)")

@@ -11,7 +11,7 @@ from stsopt.cli import main
 
 from conftest import DEFAULT_PROBLEM
 
-SMALL = ["--set", "basis.n=4", "--set", "sampling.manifold_samples=6",
+SMALL = ["--no-compile", "--set", "basis.n=4", "--set", "sampling.manifold_samples=6",
          "--set", "sampling.constraint_samples=11", "--set", "sampling.force_samples=5"]
 
 
@@ -23,9 +23,11 @@ def run(argv, capsys):
 
 def test_solve_then_verify(tmp_path, capsys):
     path = tmp_path / "m.json"
-    code, out, err = run(["solve", str(DEFAULT_PROBLEM), "--variant", "functional", "--out", str(path), *SMALL],
+    # the default path: compiled NLP functions (cached by problem hash)
+    code, out, err = run(["solve", str(DEFAULT_PROBLEM), "--variant", "functional", "--out", str(path), *SMALL[1:]],
                          capsys)
     assert code == 0, err
+    assert "compiling the NLP functions" in err
     assert "functional" in out and "verified" in out and path.exists()
     code, out, err = run(["verify", str(path)], capsys)
     assert code == 0 and "ok  ZMP band excess" in out and out.strip().endswith("verified")
@@ -35,7 +37,7 @@ def test_verify_fails_with_exit_1_beyond_tolerance(tmp_path, capsys):
     path = tmp_path / "m.json"
     # the pointwise table is only constrained at its entries: between them its ZMP
     # leaves the band by more than a 0 mm tolerance on the dense grid
-    assert run(["solve", "--variant", "robust", "--out", str(path), *SMALL[:2],
+    assert run(["solve", "--variant", "robust", "--out", str(path), *SMALL[:3],
                 "--set", "sampling.constraint_samples=3", "--set", "sampling.manifold_samples=3"], capsys)[0] == 0
     code, out, _ = run(["verify", str(path), "--zmp-tol", "0", "--hand-tol", "0"], capsys)
     assert code == 1 and "NOT verified" in out
@@ -89,7 +91,8 @@ def test_console_script_help_lists_commands():
     (["solve", "--set", "joints.pairs=[['leg_left_4_joint','leg_rihgt_4_joint']]"], "close matches: leg_right_4_joint"),
     (["solve", "--set", "name=a/b"], "name = 'a/b': expected letters"),
     (["solve", "--samples", "0"], "--samples 0: expected an integer >= 2"),
-    (["solve", "--option", "ipopt.linear_solver=ma57", "--set", "basis.n=4"], "returned Invalid_Option"),
+    (["solve", "--no-compile", "--option", "ipopt.linear_solver=ma57", "--set", "basis.n=4"],
+     "returned Invalid_Option"),
     (["solve", "--option", "ipopt.no_such_option=1"], "casadi refused them"),
 ])
 def test_more_bad_input_exits_2(argv, message, capsys):

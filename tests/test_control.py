@@ -156,12 +156,16 @@ def test_bad_posture_output_is_held():
     np.testing.assert_array_equal(cmd.q, [0.0, 0.0, 1.0])
 
 
+def smooth_posture(s):
+    return np.array([s - 0.5, 0.0, 1.0 + s])
+
+
 def test_low_pass_and_rate_limit_smooth_a_step():
-    lp = ManifoldController(wild_posture, F_MAX, LOWER, UPPER, rate=20.0, cutoff=1.0)
+    lp = ManifoldController(smooth_posture, F_MAX, LOWER, UPPER, rate=20.0, cutoff=1.0)
     s = [lp.update(200.0).s for _ in range(40)]
     assert np.all(np.diff(s) > 0) and s[0] == pytest.approx(1 - math.exp(-2 * math.pi / 20))
     assert s[-1] == pytest.approx(1.0, abs=1e-4)
-    rl = ManifoldController(wild_posture, F_MAX, LOWER, UPPER, rate=20.0, max_rate=0.5)
+    rl = ManifoldController(smooth_posture, F_MAX, LOWER, UPPER, rate=20.0, max_rate=0.5)
     s = [rl.update(200.0).s for _ in range(45)]
     np.testing.assert_allclose(s[:39], 0.025 * np.arange(1, 40), atol=1e-12)
     assert s[-1] == 1.0

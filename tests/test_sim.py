@@ -1,0 +1,275 @@
+"""Physics check in MuJoCo (issue 6): model, human force, success criterion, grid, CLI.
+
+Every rollout here is short (a few simulated seconds; ~25x real time), so the
+file runs in well under a minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stsopt.cli_simulate import add_simulate_parser, parse_cell, parse_grid
+from stsopt.errors import StsoptError
+from stsopt.human import HumanForce, SimulationError
+from stsopt.sim import (SimSettings, frozen_default, polygon_margin, rollout, run_grid, sim_model_for)
+from stsopt.sim_report import render_strip, results_csv
+from stsopt.zmp import zmp_simplified
+
+SHORT = SimSettings(settle=0.5)
+
+
+@pytest.fixture(scope="module")
+def robust(robust_solved):
+    return robust_solved[2]
+
+
+@pytest.fixture(scope="module")
+def functional(functional_solved):
+    return functional_solved[2]
+
+
+@pytest.fixture(scope="module")
+def frozen(robust):
+    return frozen_default(robust)
+
+
+@pytest.fixture(scope="module")
+def sim(robust):
+    return sim_model_for(robust, SHORT)
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory, robust, functional):
+    folder = tmp_path_factory.mktemp("sim_artifacts")
+    return {"robust": robust.save(folder / "robust.json"), "functional": functional.save(folder / "functional.json")}
+
+
+# --- the model -------------------------------------------------------------
+def test_mass_com_and_frames_equal_pinocchio(sim, robust):
+    import mujoco
+    import pinocchio as pin
+
+    robot = robust.load_robot()
+    assert sim.mass == pytest.approx(robot.mass, abs=1e-9)
+    assert robot.mass == pytest.approx(90.272, abs=1e-3)
+    data = mujoco.MjData(sim.model)
+    pdata = robot.model.createData()
+    for s in (0.0, 0.37, 1.0):
+        q = robust.configuration(s)
+        np.testing.assert_allclose(sim.q_pin(sim.qpos(q)), q, atol=1e-15)
+        data.qpos[:] = sim.qpos(q)
+        mujoco.mj_forward(sim.model, data)
+        np.testing.assert_allclose(data.subtree_com[sim.root_body], pin.centerOfMass(robot.model, pdata, q),
+                                   atol=1e-9)
+        pin.framesForwardKinematics(robot.model, pdata, q)
+        for name, (body, local) in zip(sim.hand_frames, sim.hand_points):
+            point = data.xpos[body] + data.xmat[body].reshape(3, 3) @ local
+            np.testing.assert_allclose(point, pdata.oMf[robot.frame_id(name)].translation, atol=1e-9)
+        for fid, g in zip(robot.sole_frames, sim.sole_geoms):  # box bottom centre = sole frame
+            R = data.geom_xmat[g].reshape(3, 3)
+            bottom = data.geom_xpos[g] - R[:, 2] * sim.sole_half[2]
+            np.testing.assert_allclose(bottom, pdata.oMf[fid].translation, atol=1e-9)
+            assert abs(bottom[2]) < 1e-9  # the feet are placed on the floor
+
+
+def test_model_settings(sim):
+    import mujoco
+
+    m = sim.model
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert m.opt.impratio == 100.0
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    colliding = {g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]}
+    assert colliding == {sim.floor_geom, *sim.sole_geoms}  # no self-collision, only soles touch the floor
+    for g in sim.sole_geoms:
+        np.testing.assert_allclose(2 * m.geom_size[g], [0.20, 0.13, 0.01])
+        assert m.geom_friction[g][0] == 1.0
+    assert m.geom_friction[sim.floor_geom][0] == 1.0
+
+    def gains(joint):
+        a = sim.actuator_of_joint[joint]
+        return m.actuator_gainprm[a][0], -m.actuator_biasprm[a][2]
+
+    assert gains("leg_left_4_joint") == (5000.0, 100.0)
+    assert gains("torso_2_joint") == (5000.0, 100.0)
+    assert gains("arm_right_4_joint") == (500.0, 10.0)
+    assert gains("head_1_joint") == (100.0, 2.0)
+    assert sim.joint_class["gripper_left_joint"] == "arm"
+
+
+# --- human force -----------------------------------------------------------
+def test_human_force_profile():
+    human = HumanForce(peak=150.0, rise_time=2.0, settle=1.0)
+    assert human.duration == 5.0
+    assert human.horizontal(-0.1) == 0.0
+    assert human.horizontal(2.0) == pytest.approx(150.0)
+    assert human.horizontal(1.0) == pytest.approx(150.0 * math.sin(math.pi / 4))
+    assert human.horizontal(4.0) == pytest.approx(0.0, abs=1e-12)
+    assert human.horizontal(4.2) == 0.0
+    np.testing.assert_allclose(human.per_hand(2.0), [75.0, 0.0, 0.0])
+    np.testing.assert_allclose(HumanForce(100.0, 1.0, vertical_ratio=-1.0).total(1.0), [100.0, 0.0, -100.0])
+    noisy = HumanForce(100.0, 1.0, noise_std=5.0, seed=3)
+    a = [noisy.sensor().read(0.5) for _ in range(2)]
+    assert a[0] == a[1] != human.horizontal(0.5)  # seeded: each new sensor repeats the same noise
+    with pytest.raises(SimulationError, match="rise time"):
+        HumanForce(100.0, 0.0)
+    with pytest.raises(SimulationError, match="M"):
+        HumanForce(math.nan, 1.0)
+
+
+def test_polygon_margin():
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert polygon_margin(np.array([0.5, 0.2]), square) == pytest.approx(0.2)
+    assert polygon_margin(np.array([1.3, 0.5]), square) == pytest.approx(-0.3)
+
+
+# --- rollouts --------------------------------------------------------------
+@pytest.mark.parametrize("which", ["frozen", "robust", "functional"])
+def test_zero_force_stands(which, request, sim):
+    manifold = request.getfixturevalue(which)
+    result = rollout(manifold, 0.0, 1.0, replace(SHORT, settle=2.0), sim=sim)
+    assert result.success and not result.fell, result.failure_reason
+    assert result.worst_cop_margin > 0.04
+    assert result.cop_max - result.cop_min < 0.005  # settled: the CoP does not wander
+    assert result.max_slip < 1e-3
+
+
+def test_frozen_tips_under_a_150N_pull(frozen, sim):
+    result = rollout(frozen, 150.0, 1.5, replace(SHORT, after_failure=0.5), sim=sim)
+    assert not result.success and result.fell
+    assert 0.0 < result.failure_time < result.fall_time <= 3.0
+    assert "CoP" in result.failure_reason  # first the feet roll over their front edge, then it falls
+    force_at_failure = 150.0 * math.sin(math.pi * result.failure_time / 3.0)
+    assert 70.0 < force_at_failure < 130.0  # facts.md: ~100 N tips the frozen robot, 70 N holds
+    S = result.series
+    assert np.nanmax(np.abs(S["pitch"] - S["pitch_ref"])) > 0.1  # it really tipped forward
+    assert np.nanmax(S["cop"][:, 0]) > 0.095  # CoP at the toes (foot edge +0.10 m)
+
+
+def test_frozen_holds_70N(frozen, sim):
+    result = rollout(frozen, 70.0, 1.5, SHORT, sim=sim, record=False)
+    assert result.success, result.failure_reason
+
+
+@pytest.fixture(scope="module")
+def robust_slow_ramp(robust, sim):
+    """The robust manifold under a slow 150 N ramp (h = 10 s; 20.5 s simulated)."""
+    return rollout(robust, 150.0, 10.0, SHORT, sim=sim)
+
+
+def test_robust_holds_a_slow_150N_ramp(robust_slow_ramp):
+    r = robust_slow_ramp
+    assert r.success and not r.fell, r.failure_reason
+    assert r.worst_cop_margin > 0.002
+    assert r.flags["invalid_input"] == 0 and r.flags["saturated"] == 0
+    assert np.nanmax(r.series["s"]) == pytest.approx(0.75, abs=1e-3)
+
+
+def test_quasistatic_cop_matches_static_zmp(robust_slow_ramp, robust, sim):
+    """CoP from MuJoCo contact forces vs stsopt's static ZMP (Pinocchio CoM and hands) within 5 mm."""
+    import pinocchio as pin
+
+    S = robust_slow_ramp.series
+    robot = robust.load_robot()
+    data = robot.model.createData()
+    hands = [robot.frame_id(h) for h in robust.hand_frames]
+    window = np.flatnonzero((S["t"] >= 4.0) & (S["t"] <= 16.0))  # after the onset transient
+    errors = []
+    for k in window[::10]:
+        q = sim.q_pin(S["qpos"][k])
+        com = pin.centerOfMass(robot.model, data, q)
+        pin.framesForwardKinematics(robot.model, data, q)
+        hand_z = np.mean([data.oMf[h].translation[2] for h in hands])
+        zmp = zmp_simplified(com[0], hand_z, S["force"][k], robot.mass) - S["mid_x"][k]
+        errors.append(S["cop"][k, 0] - zmp)
+    errors = np.abs(errors)
+    assert len(errors) > 50
+    assert errors.max() < 0.005, f"CoP vs static ZMP: {errors.max() * 1e3:.2f} mm"
+    assert np.nanmax(S["force"][window]) > 140.0  # the check covers the large forces too
+
+
+# --- the grid --------------------------------------------------------------
+def test_grid_is_deterministic_and_independent_of_jobs(functional, frozen):
+    settings = replace(SHORT, settle=0.3)
+    args = ([functional, frozen], [100.0, 200.0], [0.4])
+    one = run_grid(*args, settings=settings, jobs=1, progress=False)
+    again = run_grid(*args, settings=settings, jobs=1, progress=False)
+    two = run_grid(*args, settings=settings, jobs=2, progress=False)
+    text = [results_csv(g, {}, {}) for g in (one, again, two)]
+    assert text[0] == text[1] == text[2]
+    assert len(text[0].splitlines()) == 1 + 4
+    assert one.counts()["frozen"] == 0  # a 100 N step-like pull in 0.4 s tips the frozen robot
+
+
+# --- CLI -------------------------------------------------------------------
+def run_cli(argv):
+    parser = argparse.ArgumentParser(prog="stsopt")
+    add_simulate_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    args.command_line = "stsopt " + " ".join(argv)
+    return args.func(args)
+
+
+def test_parse_grid():
+    g = parse_grid("M=100:200:11,h=1:4:7")
+    np.testing.assert_allclose(g["M"], np.linspace(100, 200, 11))
+    np.testing.assert_allclose(g["h"], [1, 1.5, 2, 2.5, 3, 3.5, 4])
+    np.testing.assert_allclose(parse_grid("h=2, M=150")["M"], [150.0])
+    assert parse_cell("150,2.5") == (150.0, 2.5)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("M=100:200:11", "h is missing"), ("M=100:200:11,h=1:4:7,x=1", "unknown key 'x'"),
+    ("M=100:200,h=1", "fields"), ("M=a:200:3,h=1", "not numeric"), ("M=100:200:0,h=1", "COUNT"),
+    ("M=200:100:3,h=1", "START <= STOP"), ("M=100:200:2.5,h=1", "not an integer"), ("M=-5,h=1", "> 0"),
+    ("M=100,M=200,h=1", "twice"), ("M100,h=1", "no '='"), ("", "empty"),
+])
+def test_bad_grid_strings(text, message):
+    with pytest.raises(StsoptError, match=message):
+        parse_grid(text)
+
+
+def test_cli_errors(tmp_path, artifacts):
+    with pytest.raises(StsoptError, match="no such manifold file"):
+        run_cli(["simulate", str(tmp_path / "missing.json"), "--out", str(tmp_path / "o")])
+    afile = tmp_path / "file"
+    afile.write_text("x")
+    with pytest.raises(StsoptError, match="is a file"):
+        run_cli(["simulate", str(artifacts["robust"]), "--out", str(afile)])
+    with pytest.raises(StsoptError, match="cannot create"):
+        run_cli(["simulate", str(artifacts["robust"]), "--out", str(afile / "sub")])
+    with pytest.raises(StsoptError, match="--grid"):
+        run_cli(["simulate", str(artifacts["robust"]), "--grid", "M=1:2", "--out", str(tmp_path / "o")])
+    with pytest.raises(StsoptError, match="--jobs"):
+        run_cli(["simulate", str(artifacts["robust"]), "--jobs", "0", "--out", str(tmp_path / "o")])
+    with pytest.raises(StsoptError, match="--cell"):
+        run_cli(["simulate", str(artifacts["robust"]), "--cell", "150", "--out", str(tmp_path / "o")])
+    assert not (tmp_path / "o").exists()  # bad input is refused before any output
+
+
+def test_cli_end_to_end(tmp_path, artifacts, capsys):
+    out = tmp_path / "sim"
+    code = run_cli(["simulate", str(artifacts["robust"]), str(artifacts["functional"]), "--grid", "M=60:120:2,h=0.5",
+                    "--jobs", "1", "--settle", "0.3", "--out", str(out)])
+    assert code == 0
+    for name in ("results.csv", "grid.png", "timeseries.png", "summary.md"):
+        assert (out / name).stat().st_size > 0, name
+    rows = (out / "results.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3 * 2  # robust, functional, frozen x 2 cells
+    assert rows[0].startswith("manifold,variant,artifact,M_N,h_s,success,fell")
+    printed = capsys.readouterr().out
+    assert "frozen" in printed and "functional" in printed
+
+
+def test_render_strip(tmp_path, frozen):
+    result = rollout(frozen, 50.0, 0.3, replace(SHORT, settle=0.2))
+    path, reason = render_strip(frozen, result, tmp_path / "frames.png", SHORT, frames=2, width=160, height=200)
+    if path is None:
+        pytest.skip(reason)
+    assert Path(path).stat().st_size > 1000
