@@ -268,7 +268,7 @@ def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
         if all(r.get("status") == "not applicable" for r in mine):
             table.append({"solver": s, "applicable": False, "reason": mine[0].get("reason", "")})
             continue
-        times, ok_count, agree = [], 0, 0
+        times, raw, ok_count, agree = [], [], 0, 0
         for p in problems:
             runs = [r for r in mine if r["problem"] == p]
             if not runs:
@@ -278,6 +278,7 @@ def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
             agree += sum(1 for r in runs if _bool(r.get("status_agrees")))
             t = np.median([_num(r["solve_time"]) for r in success]) if success else math.inf
             times.append(t)
+            raw.append(float(np.median([_num(r.get("solve_time")) for r in runs])))
         per_solver_times[s] = times
         runs_total = len([r for r in mine])
         charged = [t if math.isfinite(t) else time_limit for t in times]
@@ -286,7 +287,7 @@ def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
             "solver": s, "applicable": True, "success_rate": ok_count / max(runs_total, 1),
             "status_agreement": agree / max(runs_total, 1), "sgm": shifted_geometric_mean(charged),
             "median": float(np.median(solved)) if solved else math.inf,
-            "p90": float(np.percentile(solved, 90)) if solved else math.inf, "times": times})
+            "p90": float(np.percentile(solved, 90)) if solved else math.inf, "times": times, "raw": raw})
     applicable = [t for t in table if t["applicable"]]
     if applicable:
         best = min(t["sgm"] for t in applicable)
@@ -294,8 +295,11 @@ def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
         for t in applicable:
             t["sgm_norm"] = t["sgm"] / best if best > 0 else math.nan
             if base is not None:
-                pairs = [(b, m) for b, m in zip(base["times"], t["times"]) if math.isfinite(b) and math.isfinite(m)]
+                # the baseline's own solve time (whether or not it succeeded) over the solver's
+                # successful time, per problem; median over problems
+                pairs = [(b, m) for b, m in zip(base["raw"], t["times"]) if math.isfinite(b) and math.isfinite(m)]
                 t["vs_baseline"] = float(np.median([b / m for b, m in pairs])) if pairs else math.nan
+                t["baseline_failed"] = not any(math.isfinite(b) for b in base["times"])
     return table
 
 
@@ -336,7 +340,8 @@ def write_report(out: Path, rows: list[dict], time_limit: float) -> Path:
              "relative tolerance of the best verified objective on that problem. Times: wall-clock solve "
              "time of a fresh solver (cold), median over repeats of successful runs. Shifted geometric mean "
              f"with shift {SHIFT:g} s, failures charged the time limit, normalised so the best solver is 1.0. "
-             f"`vs {BASELINE}`: median over problems of (baseline time / solver time), both successful.", ""]
+             f"`vs {BASELINE}`: median over problems of ({BASELINE}'s solve time, successful or not, / the "
+             f"solver's successful solve time).", ""]
     for st in settings_list:
         table = summarize(rows, st, time_limit)
         tol = SETTINGS[st]
@@ -348,6 +353,9 @@ def write_report(out: Path, rows: list[dict], time_limit: float) -> Path:
             lines.append(f"| {t['solver']} | {t['success_rate']:.0%} | {t['status_agreement']:.0%} | "
                          f"{t['sgm_norm']:.2f} | {t['median']:.3f} | {t['p90']:.3f} | "
                          f"{t.get('vs_baseline', math.nan):.1f}x |")
+        if any(t.get("baseline_failed") for t in table if t["applicable"]):
+            lines += ["", f"{BASELINE} did not succeed on these problems: the ratios use its time to failure "
+                      "(iteration or time limit), a lower bound on what success would cost."]
         lines.append("")
         profile = out / f"profile_{st}.png"
         times = {t["solver"]: t["times"] for t in table if t["applicable"]}
