@@ -268,13 +268,14 @@ def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
         if all(r.get("status") == "not applicable" for r in mine):
             table.append({"solver": s, "applicable": False, "reason": mine[0].get("reason", "")})
             continue
-        times, raw, ok_count, agree = [], [], 0, 0
+        times, raw, ok_count, agree, all_ok = [], [], 0, 0, []
         for p in problems:
             runs = [r for r in mine if r["problem"] == p]
             if not runs:
                 continue
             success = [r for r in runs if _bool(r.get("success"))]
             ok_count += len(success)
+            all_ok += [_num(r["solve_time"]) for r in success]
             agree += sum(1 for r in runs if _bool(r.get("status_agrees")))
             t = np.median([_num(r["solve_time"]) for r in success]) if success else math.inf
             times.append(t)
@@ -282,7 +283,7 @@ def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
         per_solver_times[s] = times
         runs_total = len([r for r in mine])
         charged = [t if math.isfinite(t) else time_limit for t in times]
-        solved = [t for t in times if math.isfinite(t)]
+        solved = all_ok  # every successful run (all problems and repeats)
         table.append({
             "solver": s, "applicable": True, "success_rate": ok_count / max(runs_total, 1),
             "status_agreement": agree / max(runs_total, 1), "sgm": shifted_geometric_mean(charged),
@@ -352,7 +353,7 @@ def write_report(out: Path, rows: list[dict], time_limit: float) -> Path:
         for t in sorted([t for t in table if t["applicable"]], key=lambda t: t["sgm_norm"]):
             lines.append(f"| {t['solver']} | {t['success_rate']:.0%} | {t['status_agreement']:.0%} | "
                          f"{t['sgm_norm']:.2f} | {t['median']:.3f} | {t['p90']:.3f} | "
-                         f"{t.get('vs_baseline', math.nan):.1f}x |")
+                         f"{_ratio(t.get('vs_baseline'))} |")
         if any(t.get("baseline_failed") for t in table if t["applicable"]):
             lines += ["", f"{BASELINE} did not succeed on these problems: the ratios use its time to failure "
                       "(iteration or time limit), a lower bound on what success would cost."]
@@ -386,6 +387,11 @@ def write_report(out: Path, rows: list[dict], time_limit: float) -> Path:
     report = out / "report.md"
     write_atomic(report, "\n".join(lines) + "\n")
     return report
+
+
+def _ratio(v) -> str:
+    x = _num(v)
+    return f"{x:.1f}x" if math.isfinite(x) else "-"
 
 
 def _fmt(v, digits: int = 3, kind: str = "f") -> str:
