@@ -72,12 +72,19 @@ class Solver:
 
 
 # CasADi plugins ----------------------------------------------------------------
-def _casadi_run(plugin: str, options: Callable[[dict, float], dict]):
+def _casadi_run(plugin: str, options: Callable[[dict, float], dict], compiled: bool = False):
+    """A CasADi plugin; ``compiled``: on the NLP functions compiled once per problem (stsopt.compiled)."""
     def run(nlp: ManifoldNLP, st: dict, x0, time_limit: float, reuse: dict) -> SolverRun:
-        key = ("casadi", plugin, id(nlp), st["tol"])
+        key = ("casadi", plugin, compiled, id(nlp), st["tol"])
         t0 = time.perf_counter()
         if key in reuse:
             solver = reuse[key]
+        elif compiled:
+            from .compiled import compile_nlp
+
+            lib = compile_nlp(nlp)
+            opts = {**options(st, time_limit), **lib.solver_options()}
+            solver = reuse[key] = ca.nlpsol("bench", plugin, lib.nlp_function(nlp), opts)
         else:
             solver = ca.nlpsol("bench", plugin, nlp.nlp_dict(), options(st, time_limit))
             reuse[key] = solver
@@ -95,34 +102,6 @@ def _casadi_run(plugin: str, options: Callable[[dict, float], dict]):
     return run
 
 
-def _compiled_run(extra: dict):
-    """IPOPT on the NLP functions compiled once per problem (cached by hash, see stsopt.compiled)."""
-    def run(nlp: ManifoldNLP, st: dict, x0, time_limit: float, reuse: dict) -> SolverRun:
-        from .compiled import compile_nlp
-
-        key = ("compiled", id(nlp), st["tol"])
-        t0 = time.perf_counter()
-        if key in reuse:
-            solver = reuse[key]
-        else:
-            compiled = compile_nlp(nlp)
-            opts = {**_ipopt_options(extra)(st, time_limit), **compiled.solver_options()}
-            solver = ca.nlpsol("bench", "ipopt", compiled.nlp_function(nlp), opts)
-            reuse[key] = solver
-        build = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        out = solver(x0=nlp.x0 if x0 is None else x0, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
-        wall = time.perf_counter() - t1
-        stats = solver.stats()
-        x = np.array(out["x"]).ravel()
-        fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_") and isinstance(v, float))
-        return SolverRun(weights=nlp.weights(x), status=str(stats.get("return_status")),
-                         solver_success=bool(stats.get("success", False)), iterations=_iterations(stats),
-                         build_time=build, solve_time=wall, function_time=min(fun, wall), x=x)
-
-    return run
-
-
 def _ipopt_options(extra: dict) -> Callable[[dict, float], dict]:
     def options(st: dict, time_limit: float) -> dict:
         opts = dict(DEFAULT_OPTIONS["ipopt"])
@@ -132,10 +111,6 @@ def _ipopt_options(extra: dict) -> Callable[[dict, float], dict]:
         return opts
 
     return options
-
-
-JIT = {"jit": True, "compiler": "shell", "jit_cleanup": True,
-       "jit_options": {"flags": ["-O1"], "verbose": False}}
 
 
 def _sqp_options(plugin: str, qpsol: str, qp_opts: dict) -> Callable[[dict, float], dict]:
@@ -244,7 +219,7 @@ SOLVERS: dict[str, Solver] = {s.name: s for s in [
     Solver("ipopt_lbfgs", "IPOPT, limited-memory Hessian",
            _casadi_run("ipopt", _ipopt_options({"ipopt.hessian_approximation": "limited-memory"}))),
     Solver("ipopt_compiled", "IPOPT, exact Hessian, NLP functions compiled with gcc -O1 (cached per problem)",
-           _compiled_run({})),
+           _casadi_run("ipopt", _ipopt_options({}), compiled=True)),
     Solver("sqpmethod_qrqp", "CasADi sqpmethod with the qrqp QP solver (eigen-clip convexified Hessian)",
            _casadi_run("sqpmethod", _sqp_options("sqpmethod", "qrqp",
                                                   {"print_iter": False, "print_header": False}))),
