@@ -43,7 +43,6 @@ def _log(msg: str) -> None:
 
 def _solve_variant(problem, out: Path | None, save_infeasible: bool, options: dict):
     """Build, solve and (if feasible) save one variant. Returns (manifold, solution)."""
-    from .manifold import Manifold
     from .solve import solve_problem
 
     _log(f"[{problem.variant}] building and solving {problem.name} with {problem.solver.name} ...")

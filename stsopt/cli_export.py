@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .errors import StsoptError
 
 
 def add_export_parser(subparsers) -> argparse.ArgumentParser:
@@ -59,19 +58,10 @@ def cmd_export(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point (the same command as ``stsopt export``)."""
-    parser = argparse.ArgumentParser(prog="stsopt")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    add_export_parser(sub)
-    args = parser.parse_args(["export", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except StsoptError as exc:
-        print(f"stsopt: error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print("stsopt: interrupted", file=sys.stderr)
-        return 130
+    """Stand-alone entry point: the same as ``stsopt export ...``."""
+    from .cli import main as stsopt_main
+
+    return stsopt_main(["export", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -86,8 +86,8 @@ class Robot:
             q0[self.model.joints[jid].idx_q] = float(value)
         del joint_names
         self.q_default = q0
-        self.hand_frames = [self.frame_id(n, f"robot.hands") for n in settings.hands]
-        self.sole_frames = [self.frame_id(n, f"robot.soles") for n in settings.soles]
+        self.hand_frames = [self.frame_id(n, "robot.hands") for n in settings.hands]
+        self.sole_frames = [self.frame_id(n, "robot.soles") for n in settings.soles]
         self.anchor_frame = self.frame_id(settings.anchor_sole, "robot.anchor_sole")
         self.mass = float(sum(inertia.mass for inertia in self.model.inertias))
         self.ground_anchor = self._ground_anchor_placement()
