@@ -115,7 +115,7 @@ def _ipopt_options(extra: dict) -> Callable[[dict, float], dict]:
 
 def _sqp_options(plugin: str, qpsol: str, qp_opts: dict) -> Callable[[dict, float], dict]:
     def options(st: dict, time_limit: float) -> dict:
-        opts = {"qpsol": qpsol, "qpsol_options": {"error_on_fail": False, **qp_opts}, "max_iter": 300,
+        opts = {"qpsol": qpsol, "qpsol_options": {"error_on_fail": False, **qp_opts}, "max_iter": 100,
                 "tol_pr": st["violation"], "tol_du": st["tol"], "print_time": False,
                 "print_header": False, "print_iteration": False, "print_status": False,
                 "convexify_strategy": "eigen-clip", "error_on_fail": False}
