@@ -315,8 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     from .cli_export import add_export_parser
+    from .cli_simulate import add_simulate_parser
 
     add_export_parser(sub)
+    add_simulate_parser(sub)
 
     p = sub.add_parser("run", help="the main job: the full comparison on a problem (default: Talos)",
                        description="Run the full comparison of the three variants on a problem and print "

@@ -124,7 +124,9 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
                     "posture) in MuJoCo under human pulls f(t) = M sin(pi t / 2h), 0 <= t <= 2h, for every "
                     "(M, h) of the grid; write DIR/results.csv, DIR/grid.png (success per cell, one panel "
                     "per manifold), DIR/timeseries.png for one cell and DIR/summary.md.")
-    p.add_argument("artifacts", nargs="+", metavar="ARTIFACT", help="manifold artifacts (JSON)")
+    p.add_argument("artifacts", nargs="+", metavar="ARTIFACT",
+                   help="manifold artifacts (JSON), or export folders (stsopt export): then the controller "
+                        "calls the compiled C function active_of_s")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if needed)")
     p.add_argument("--grid", default=DEFAULT_GRID, metavar="SPEC",
                    help=f"M [N] and h [s] values as KEY=START:STOP:COUNT or KEY=VALUE (default {DEFAULT_GRID})")
@@ -155,8 +157,14 @@ def cmd_simulate(args) -> int:
     from dataclasses import replace
 
     from .manifold import load_manifold, write_atomic
-    from .sim import SimSettings, frozen_default, rollout, run_grid
-    from .sim_report import grid_figure, render_strip, summary_markdown, timeseries_figure, write_results_csv
+    from .sim import SimSettings, exported_posture, frozen_default, rollout, run_grid
+    from .sim_report import (
+        grid_figure,
+        render_strip,
+        summary_markdown,
+        timeseries_figure,
+        write_results_csv,
+    )
 
     grid = parse_grid(args.grid)
     if args.jobs is None or args.jobs < 1:
@@ -169,9 +177,20 @@ def cmd_simulate(args) -> int:
     for flag, value, ok, expected in checks:
         if not (math.isfinite(value) and ok(value)):
             raise StsoptError(f"{flag} {value:g}: expected {expected}")
+    if args.seed < 0:
+        raise StsoptError(f"--seed {args.seed}: expected an integer >= 0")
     settings = SimSettings(settle=args.settle, control_rate=args.rate, vertical_ratio=args.vertical_ratio,
                            noise_std=args.noise, seed=args.seed)
-    manifolds = [load_manifold(p) for p in args.artifacts]
+    manifolds, exports = [], []
+    for p in args.artifacts:
+        if Path(p).is_dir():  # an export folder: simulate its compiled C functions
+            manifold = load_manifold(Path(p) / "manifold.json")
+            exported_posture(p, manifold)  # refuse a broken export before any work
+            exports.append(str(p))
+        else:
+            manifold = load_manifold(p)
+            exports.append(None)
+        manifolds.append(manifold)
     out = prepare_out_dir(Path(args.out))
 
     labels = _labels(manifolds, args.artifacts)
@@ -184,6 +203,7 @@ def cmd_simulate(args) -> int:
         for name, m in robots.items():
             label = "frozen" if len(robots) == 1 else f"frozen:{name}"
             manifolds.append(frozen_default(m))
+            exports.append(None)
             labels.append(label)
             variants[label] = "frozen"
             artifacts[label] = ""
@@ -191,7 +211,8 @@ def cmd_simulate(args) -> int:
     total = len(manifolds) * len(grid["M"]) * len(grid["h"])
     _progress(f"[simulate] {len(manifolds)} manifold(s) x {len(grid['M'])} M x {len(grid['h'])} h = {total} "
               f"rollouts on {args.jobs} process(es)")
-    result = run_grid(manifolds, grid["M"], grid["h"], settings, jobs=args.jobs, labels=labels, progress=True)
+    result = run_grid(manifolds, grid["M"], grid["h"], settings, jobs=args.jobs, labels=labels, progress=True,
+                      exports=exports)
     files = [write_results_csv(result, out / "results.csv", variants, artifacts).name,
              grid_figure(result, out / "grid.png").name]
 
@@ -199,8 +220,9 @@ def cmd_simulate(args) -> int:
         cell = (float(grid["M"][len(grid["M"]) // 2]), float(grid["h"][len(grid["h"]) // 2]))
     _progress(f"[simulate] time series at M = {cell[0]:g} N, h = {cell[1]:g} s")
     series_settings = replace(settings, after_failure=1.0)
-    items = [(m, rollout(m, cell[0], cell[1], series_settings, record=True, label=label))
-             for m, label in zip(manifolds, labels)]
+    items = [(m, rollout(m, cell[0], cell[1], series_settings, record=True, label=label,
+                         posture=exported_posture(e, m) if e else None))
+             for m, label, e in zip(manifolds, labels, exports)]
     edges = manifolds[0].payload.get("problem", {}).get("zmp", {}).get("foot_edges")
     if edges is None:
         half = 0.5 * settings.sole_size[0]

@@ -11,8 +11,10 @@ It is safe on bad input:
   :attr:`Command.invalid_input` is raised;
 - negative force (the person pushes): s = 0;
 - force above f_max: s saturates at 1 and :attr:`Command.saturated` is raised;
-- the posture function returns a wrong-length or non-finite vector: the last
-  valid command is held and :attr:`Command.invalid_posture` is raised.
+- the posture function returns a wrong-length or non-finite vector, or raises
+  a ``ValueError``/``ArithmeticError``/``StsoptError`` (an exported C function
+  reports a bad status that way): the last valid command is held and
+  :attr:`Command.invalid_posture` is raised.
 
 Every command is finite and within the joint limits (it is clipped to them;
 :attr:`Command.clipped` says so). The posture function is any callable
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import StsoptError
 from .human import SimulationError
 
 
@@ -111,7 +114,7 @@ class ManifoldController:
         self.reset()
 
     @classmethod
-    def from_manifold(cls, manifold, posture: Callable | None = None, **options) -> "ManifoldController":
+    def from_manifold(cls, manifold, posture: Callable | None = None, **options) -> ManifoldController:
         """Controller of a :class:`~stsopt.Manifold` (limits from its robot model).
 
         Args:
@@ -152,7 +155,10 @@ class ManifoldController:
                 "invalid_posture": self.n_invalid_posture, "clipped": self.n_clipped}
 
     def _evaluate(self, s: float) -> tuple[np.ndarray, bool, bool]:
-        q = _as_vector(self.posture(s))
+        try:
+            q = _as_vector(self.posture(s))
+        except (StsoptError, ValueError, ArithmeticError):  # e.g. an exported C function's status != 0
+            return np.full(1, np.nan), False, False
         if q.shape != self.lower.shape or not np.all(np.isfinite(q)):
             return q, False, False
         clipped = bool(np.any(q < self.lower) or np.any(q > self.upper))

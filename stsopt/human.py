@@ -64,6 +64,8 @@ class HumanForce:
         _check("settle [s]", self.settle, self.settle >= 0, "a finite number >= 0")
         _check("vertical_ratio", self.vertical_ratio, True, "a finite number")
         _check("noise_std [N]", self.noise_std, self.noise_std >= 0, "a finite number >= 0")
+        if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise SimulationError(f"seed = {self.seed!r}: expected an integer >= 0")
         if not isinstance(self.n_hands, int) or self.n_hands < 1:
             raise SimulationError(f"n_hands = {self.n_hands!r}: expected an integer >= 1")
 
@@ -74,6 +76,10 @@ class HumanForce:
 
     def horizontal(self, t):
         """Total horizontal force f(t) [N]; scalar or array ``t`` [s]."""
+        if isinstance(t, (float, int)):  # fast path: called at every physics step
+            if t < 0.0 or t > 2.0 * self.rise_time:
+                return 0.0
+            return max(self.peak * math.sin(math.pi * t / (2.0 * self.rise_time)), 0.0)
         t = np.asarray(t, dtype=float)
         active = (t >= 0.0) & (t <= 2.0 * self.rise_time)
         f = np.where(active, self.peak * np.sin(np.pi * np.clip(t, 0.0, None) / (2.0 * self.rise_time)), 0.0)
@@ -89,7 +95,7 @@ class HumanForce:
         """Force applied at each hand (fx, fy, fz) [N]: the total split equally."""
         return self.total(t) / self.n_hands
 
-    def sensor(self) -> "ForceSensor":
+    def sensor(self) -> ForceSensor:
         """A fresh measured-force source (its noise restarts from ``seed``)."""
         return ForceSensor(self)
 

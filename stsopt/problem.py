@@ -122,7 +122,7 @@ class ForceSettings:
 
 @dataclass
 class ZmpSettings:
-    """Static ZMP model and support band [center - delta, center + delta] [m].
+    """Static ZMP model and support band, from center - delta to center + delta, in m.
 
     Attributes:
         model: ``simplified`` (paper eq. 2) or ``full`` (eq. 1, vertical force).

@@ -60,7 +60,7 @@ from .zmp import zmp_full
 
 __all__ = [
     "Criterion", "FrozenManifold", "GridResult", "RolloutResult", "SimModel", "SimSettings", "SimulationError",
-    "build_sim_model", "frozen_default", "rollout", "run_grid", "sim_model_for",
+    "build_sim_model", "exported_posture", "frozen_default", "rollout", "run_grid", "sim_model_for",
 ]
 
 #: servo gains (kp [N m / rad], kv [N m s / rad]) per joint class (facts.md, measured on Talos)
@@ -94,8 +94,10 @@ class SimSettings:
         timestep: physics step [s].
         control_rate: controller rate [Hz] (paper: 20).
         monitor_rate: rate of the criterion checks and of the recorded series [Hz].
-        pre_roll: time standing at zero force before the human force starts [s]
-            (the initial sag and sway of the servos and contacts decay in about 3 s).
+        pre_roll: time at zero force before the human force starts [s]: the robot
+            stands at its default posture, moves to q(0) in ``approach`` seconds
+            (in the middle of the pre-roll) and stands still at q(0).
+        approach: duration of the move from the default posture to q(0) [s].
         settle: time after the force returns to zero [s].
         sole_size: box of each sole (length x, width y, thickness z) [m].
         friction: sliding friction of soles and floor.
@@ -117,6 +119,7 @@ class SimSettings:
     control_rate: float = 20.0
     monitor_rate: float = 100.0
     pre_roll: float = 4.0
+    approach: float = 2.0
     settle: float = 2.0
     sole_size: tuple[float, float, float] = (0.20, 0.13, 0.01)
     friction: float = 1.0
@@ -139,6 +142,9 @@ class SimSettings:
         for key, value in positive.items():
             if not (math.isfinite(value) and value > 0):
                 raise SimulationError(f"simulation setting {key} = {value!r}: expected a finite number > 0")
+        if not (math.isfinite(self.approach) and 0 <= self.approach <= self.pre_roll):
+            raise SimulationError(f"simulation setting approach = {self.approach!r}: expected a time "
+                                  f"between 0 and pre_roll = {self.pre_roll!r} [s]")
         for key in ("pre_roll", "settle", "after_failure"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0):
@@ -299,7 +305,7 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
     pin = robot.pin
     try:
         spec = mujoco.MjSpec.from_string(_urdf_text(robot))
-    except Exception as exc:  # MuJoCo raises ValueError with the parser's message
+    except ValueError as exc:  # MuJoCo raises ValueError with the parser's message
         raise RobotError(f"robot.name = {robot.name!r}: MuJoCo cannot read its URDF ({exc})") from None
     spec.compiler.discardvisual = not visual
     root = _root_link_name(robot)
@@ -394,7 +400,7 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
         actuated.append(name)
 
     model = spec.compile()
-    name2id = lambda kind, n: mujoco.mj_name2id(model, kind, n)  # noqa: E731
+    name2id = lambda kind, n: mujoco.mj_name2id(model, kind, n)
     pairs = []
     for jid in range(2, robot.model.njoints):
         if robot.model.joints[jid].nq != 1:
@@ -438,7 +444,7 @@ def _pitch(R: np.ndarray) -> float:
 
 def _hull(points: np.ndarray) -> np.ndarray:
     """Convex hull (counter-clockwise) of 2-D points, Andrew's monotone chain."""
-    pts = sorted(map(tuple, np.round(points, 12)))
+    pts = sorted(map(tuple, np.asarray(points).tolist()))
     if len(pts) <= 2:
         return np.array(pts)
 
@@ -617,28 +623,36 @@ class _Reference:
 _SETTLED: dict = {}
 
 
-def _settled_state(sim: SimModel, ref: "_Reference", q_start: np.ndarray, q_active: np.ndarray,
-                   settings: SimSettings) -> np.ndarray:
-    """MuJoCo integration state after ``pre_roll`` seconds standing at ``q_start`` with zero force.
+def _settled_state(sim: SimModel, ref: _Reference, q_active: np.ndarray, settings: SimSettings) -> np.ndarray:
+    """MuJoCo integration state at the force onset: the robot standing still at q(0).
 
-    The robot is placed at the commanded posture with zero velocity; the servos
-    then sag under gravity and the contacts settle (a lightly damped ~1 Hz sway
-    that needs about 3 s). The settled state is the same for every cell of a
-    manifold, so it is computed once per process and reused (deterministic).
+    Like the robot before the person pulls: it is placed on the floor at its
+    default posture (the robot's own standing posture), stands for
+    (pre_roll - approach) / 2 seconds, moves its active joints to q(0) along a
+    smooth cosine step in ``approach`` seconds, and holds q(0) for the rest of
+    the pre-roll, at zero force. (Dropping the robot straight into q(0) instead
+    starts a servo-sag transient that alone can roll the feet onto an edge.)
+    The state is the same for every cell of a manifold, so it is computed once
+    per process and reused (deterministic).
     """
     mujoco = import_mujoco()
-    key = (id(sim), q_start.tobytes(), settings.pre_roll)
+    key = (id(sim), np.asarray(q_active, dtype=float).tobytes(), settings.pre_roll, settings.approach)
     if key not in _SETTLED:
         model = sim.model
         data = mujoco.MjData(model)
-        data.qpos[:] = sim.qpos(q_start)
+        q_default = ref.placed(ref.default[ref.iq])
+        data.qpos[:] = sim.qpos(q_default)
         data.qvel[:] = 0.0
-        # every servo holds the posture it starts in; the active ones hold the command
-        for name, a in sim.actuator_of_joint.items():
-            data.ctrl[a] = q_start[ref.robot.model.joints[ref.robot.joint_id(name)].idx_q]
-        data.ctrl[ref.act] = q_active
+        for name, a in sim.actuator_of_joint.items():  # every servo holds the default posture
+            data.ctrl[a] = q_default[ref.robot.model.joints[ref.robot.joint_id(name)].idx_q]
+        start = np.array(ref.default[ref.iq])
         mujoco.mj_forward(model, data)
-        for _ in range(int(round(settings.pre_roll / model.opt.timestep))):
+        dt = model.opt.timestep
+        still = 0.5 * (settings.pre_roll - settings.approach)
+        for k in range(round(settings.pre_roll / dt)):
+            tau = (k * dt - still) / settings.approach if settings.approach > 0 else 1.0
+            w = 0.5 - 0.5 * math.cos(math.pi * min(max(tau, 0.0), 1.0))
+            data.ctrl[ref.act] = start + w * (q_active - start)
             mujoco.mj_step(model, data)
         size = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION)
         state = np.empty(size)
@@ -654,9 +668,9 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
             sim: SimModel | None = None, human: HumanForce | None = None) -> RolloutResult:
     """Simulate the manifold controller under the human force of one (M, h) cell.
 
-    The robot is placed at q(0) on the floor and stands at zero force for
-    ``settings.pre_roll`` seconds (noise-free; computed once per manifold, see
-    :func:`_settled_state`). Then, from t = 0, the controller runs at
+    Before t = 0 the robot stands at zero force for ``settings.pre_roll``
+    seconds and moves from its default posture to q(0) (noise-free; computed
+    once per manifold, see :func:`_settled_state`). Then, from t = 0, the controller runs at
     ``settings.control_rate``, the force f(t) = M sin(pi t / 2h) acts for 2h
     seconds, then ``settings.settle`` seconds at zero force.
 
@@ -691,8 +705,8 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     wall0 = time.perf_counter()
 
     cmd = controller.last
-    q_ref, z_ref, pitch_ref, com_ref, hx_ref, hz_ref = ref.reference(cmd.q)
-    mujoco.mj_setState(model, data, _settled_state(sim, ref, q_ref, cmd.q, settings),
+    _, z_ref, pitch_ref, com_ref, hx_ref, hz_ref = ref.reference(cmd.q)
+    mujoco.mj_setState(model, data, _settled_state(sim, ref, cmd.q, settings),
                        mujoco.mjtState.mjSTATE_INTEGRATION)
     data.time = 0.0
     mujoco.mj_forward(model, data)
@@ -700,8 +714,8 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
 
     dt = model.opt.timestep
     t_end = human.duration
-    n_steps = int(round(t_end / dt))
-    monitor_every = max(1, int(round(1.0 / (settings.monitor_rate * dt))))
+    n_steps = round(t_end / dt)
+    monitor_every = max(1, round(1.0 / (settings.monitor_rate * dt)))
     control_period = 1.0 / settings.control_rate
     next_control = 0.0
     tick = next_control
@@ -709,6 +723,8 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     interpolate = settings.setpoint == "interpolate"
     lo_band, hi_band = manifold.band
     zero3 = np.zeros(3)
+    f_hand = np.zeros(3)
+    n_hands = len(sim.hand_points)
 
     n_rec = n_steps // monitor_every + 2
     rec = None
@@ -737,7 +753,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
             measured = sensor.read(t)
             target_from = np.array(data.ctrl[ref.act])
             cmd = controller.update(measured)
-            q_ref, z_ref, pitch_ref, com_ref, hx_ref, hz_ref = ref.reference(cmd.q)
+            _, z_ref, pitch_ref, com_ref, hx_ref, hz_ref = ref.reference(cmd.q)
             tick = next_control
             next_control += control_period
         if interpolate:
@@ -745,9 +761,10 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
             data.ctrl[ref.act] = target_from + w * (cmd.q - target_from)
         else:
             data.ctrl[ref.act] = cmd.q
-        f_hand = human.per_hand(t)
+        fx_hand = human.horizontal(t) / n_hands
         data.qfrc_applied[:] = 0.0
-        if f_hand[0] != 0.0 or f_hand[2] != 0.0:
+        if fx_hand != 0.0:
+            f_hand[0], f_hand[2] = fx_hand, human.vertical_ratio * fx_hand
             for body, local in sim.hand_points:
                 point = data.xpos[body] + data.xmat[body].reshape(3, 3) @ local
                 mujoco.mj_applyFT(model, data, f_hand, zero3, point, body, data.qfrc_applied)
@@ -876,16 +893,31 @@ class GridResult:
 _WORKER: dict = {}
 
 
-def _worker_init(references: list[tuple[str, str, dict]], settings: SimSettings) -> None:
+def exported_posture(path: str | os.PathLike, manifold: Manifold) -> Callable:
+    """The compiled ``active_of_s`` of an export folder (``stsopt export``), checked against ``manifold``."""
+    from .export import load_exported
+
+    exported = load_exported(path)
+    if list(exported.joint_names) != list(manifold.joint_names):
+        raise SimulationError(f"{path}: the export's joints {exported.joint_names} differ from the "
+                              f"manifold's {manifold.joint_names}")
+    return exported.active_of_s
+
+
+def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: SimSettings) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    _WORKER["refs"] = [(label, _reference_of(kind, payload)) for label, kind, payload in references]
+    refs = []
+    for label, kind, payload, export in references:
+        manifold = _reference_of(kind, payload)
+        refs.append((label, manifold, exported_posture(export, manifold) if export else None))
+    _WORKER["refs"] = refs
     _WORKER["settings"] = settings
 
 
 def _run_task(task: tuple[int, int, float, float]) -> tuple[int, RolloutResult]:
     index, ref_index, peak, rise = task
-    label, manifold = _WORKER["refs"][ref_index]
-    result = rollout(manifold, peak, rise, _WORKER["settings"], record=False, label=label)
+    label, manifold, posture = _WORKER["refs"][ref_index]
+    result = rollout(manifold, peak, rise, _WORKER["settings"], posture=posture, record=False, label=label)
     return index, result
 
 
@@ -917,7 +949,7 @@ class _Progress:
 
 def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: Sequence[float],
              settings: SimSettings | None = None, jobs: int = 1, labels: Sequence[str] | None = None,
-             progress: bool = True, stream=None) -> GridResult:
+             progress: bool = True, stream=None, exports: Sequence[str | None] | None = None) -> GridResult:
     """Run every (M, h) cell for every manifold, over ``jobs`` processes.
 
     Results do not depend on ``jobs`` (every rollout starts from a fresh state).
@@ -929,6 +961,8 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
         jobs: worker processes (1: run in this process).
         labels: names of the manifolds (default: their variants).
         progress: print a progress line on ``stream`` (default stderr).
+        exports: per manifold, an export folder (``stsopt export``) whose compiled
+            ``active_of_s`` the controller calls instead of ``Manifold.active``, or None.
     """
     import multiprocessing
 
@@ -945,7 +979,11 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
         for i, peak in enumerate(peaks):
             for j, rise in enumerate(rise_times):
                 tasks.append((len(tasks), r, float(peak), float(rise)))
-    references = [(label, _kind_of(m), m.payload) for label, m in zip(labels, manifolds)]
+    exports = list(exports) if exports is not None else [None] * len(manifolds)
+    if len(exports) != len(manifolds):
+        raise SimulationError(f"exports: {len(exports)} entries for {len(manifolds)} manifolds")
+    references = [(label, _kind_of(m), m.payload, None if e is None else str(e))
+                  for label, m, e in zip(labels, manifolds, exports)]
     bar = _Progress(len(tasks), stream) if progress else None
     out: list[RolloutResult | None] = [None] * len(tasks)
     t0 = time.perf_counter()

@@ -252,7 +252,7 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
         model = sim.model
         data = mujoco.MjData(model)
         renderer = mujoco.Renderer(model, height, width)
-    except Exception as exc:  # the GL stack is optional: say why and go on
+    except Exception as exc:  # noqa: BLE001 - the GL stack is optional (EGL, OSMesa): say why and go on
         return None, f"MuJoCo offscreen rendering unavailable ({type(exc).__name__}: {str(exc)[:120]})"
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -303,25 +303,26 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
     lines = ["# stsopt simulate", ""]
     if command:
         lines += [f"Command: `{command}`", ""]
-    lines += [f"Grid: M in {[float(f'{v:g}') for v in grid.peaks]} N x h in "
-              f"{[float(f'{v:g}') for v in grid.rise_times]} s ({total} cells per manifold); "
-              f"{grid.jobs} worker process(es), wall time {grid.wall_time:.1f} s.", "",
-              "| manifold | artifact | success | did not fall | worst CoP margin [mm] | left the band |",
+    lines += [(f"Grid: M in {[float(f'{v:g}') for v in grid.peaks]} N x h in "
+               f"{[float(f'{v:g}') for v in grid.rise_times]} s ({total} cells per manifold); "
+               f"{grid.jobs} worker process(es), wall time {grid.wall_time:.1f} s."), "",
+              "| manifold | artifact | success | did not fall | median worst CoP margin [mm] | left the band |",
               "|---|---|---|---|---|---|"]
     for label in grid.labels:
         rs = grid.results[label]
         margins = [r.worst_cop_margin for r in rs if math.isfinite(r.worst_cop_margin)]
-        worst = f"{min(margins) * 1e3:.1f}" if margins else "-"
+        worst = f"{round(float(np.median(margins)) * 1e3, 1) + 0.0:.1f}" if margins else "-"
         lines.append(f"| {label} | {artifacts.get(label, '-') or '-'} | {counts[label]}/{total} | "
                      f"{upright[label]}/{total} | {worst} | {sum(r.left_band for r in rs)}/{total} |")
     c = settings.criterion
-    lines += ["", "Success criterion (docs/simulation.md): |base height - reference| <= "
-              f"{c.base_height_tol:g} m, |trunk pitch - reference| <= {c.pitch_tol:g} rad, sole tilt <= "
-              f"{c.sole_tilt_max:g} rad and lift <= {c.sole_lift_max:g} m, CoP at least "
-              f"{c.cop_margin_min * 1e3:g} mm inside the support polygon.", "",
-              f"Model: timestep {settings.timestep:g} s, control {settings.control_rate:g} Hz "
-              f"(setpoints: {settings.setpoint}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
-              f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "
-              f"{' x '.join(f'{v:g}' for v in settings.sole_size)} m.", "", "Files:", ""]
+    criterion = (f"Success criterion (docs/simulation.md): |base height - reference| <= "
+                 f"{c.base_height_tol:g} m, |trunk pitch - reference| <= {c.pitch_tol:g} rad, sole tilt <= "
+                 f"{c.sole_tilt_max:g} rad and lift <= {c.sole_lift_max:g} m, CoP at least "
+                 f"{c.cop_margin_min * 1e3:g} mm inside the support polygon.")
+    model = (f"Model: timestep {settings.timestep:g} s, control {settings.control_rate:g} Hz "
+             f"(setpoints: {settings.setpoint}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
+             f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "
+             f"{' x '.join(f'{v:g}' for v in settings.sole_size)} m.")
+    lines += ["", criterion, "", model, "", "Files:", ""]
     lines += [f"- [{f}]({f})" for f in files]
     return "\n".join(lines) + "\n"

@@ -83,7 +83,7 @@ def check_stream(controller: ManifoldController, stream, lower, upper):
     assert controller.flags["saturated"] == counts["saturated"]
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 @given(stream=streams(), options=OPTIONS)
 def test_wild_posture_any_stream_is_safe(stream, options):
     controller = ManifoldController(wild_posture, F_MAX, LOWER, UPPER, **options)
@@ -96,7 +96,8 @@ def robust_manifold(robust_solved):
     return robust_solved[2]
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=150, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(stream=streams(), options=OPTIONS)
 def test_manifold_controller_any_stream_is_safe(robust_manifold, stream, options):
     controller = ManifoldController.from_manifold(robust_manifold, **options)

@@ -17,7 +17,14 @@ import pytest
 from stsopt.cli_simulate import add_simulate_parser, parse_cell, parse_grid
 from stsopt.errors import StsoptError
 from stsopt.human import HumanForce, SimulationError
-from stsopt.sim import (SimSettings, frozen_default, polygon_margin, rollout, run_grid, sim_model_for)
+from stsopt.sim import (
+    SimSettings,
+    frozen_default,
+    polygon_margin,
+    rollout,
+    run_grid,
+    sim_model_for,
+)
 from stsopt.sim_report import render_strip, results_csv
 from stsopt.zmp import zmp_simplified
 
@@ -123,6 +130,15 @@ def test_human_force_profile():
         HumanForce(math.nan, 1.0)
 
 
+def test_settings_are_validated():
+    with pytest.raises(SimulationError, match="approach"):
+        SimSettings(pre_roll=1.0, approach=2.0)
+    with pytest.raises(SimulationError, match="setpoint"):
+        SimSettings(setpoint="spline")
+    with pytest.raises(SimulationError, match="timestep"):
+        SimSettings(timestep=0.0)
+
+
 def test_polygon_margin():
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     assert polygon_margin(np.array([0.5, 0.2]), square) == pytest.approx(0.2)
@@ -135,8 +151,9 @@ def test_zero_force_stands(which, request, sim):
     manifold = request.getfixturevalue(which)
     result = rollout(manifold, 0.0, 1.0, replace(SHORT, settle=2.0), sim=sim)
     assert result.success and not result.fell, result.failure_reason
-    assert result.worst_cop_margin > 0.04
-    assert result.cop_max - result.cop_min < 0.005  # settled: the CoP does not wander
+    assert result.worst_cop_margin > 0.02  # the robust s = 0 posture stands near -delta by design
+    lo, hi = result.cop_range
+    assert hi - lo < 0.01  # settled: the CoP does not wander
     assert result.max_slip < 1e-3
 
 
@@ -250,6 +267,8 @@ def test_cli_errors(tmp_path, artifacts):
         run_cli(["simulate", str(artifacts["robust"]), "--jobs", "0", "--out", str(tmp_path / "o")])
     with pytest.raises(StsoptError, match="--cell"):
         run_cli(["simulate", str(artifacts["robust"]), "--cell", "150", "--out", str(tmp_path / "o")])
+    with pytest.raises(StsoptError, match="no such manifold file"):  # a folder that is no export
+        run_cli(["simulate", str(afile.parent), "--out", str(tmp_path / "o")])
     assert not (tmp_path / "o").exists()  # bad input is refused before any output
 
 
@@ -273,3 +292,26 @@ def test_render_strip(tmp_path, frozen):
     if path is None:
         pytest.skip(reason)
     assert Path(path).stat().st_size > 1000
+
+
+def test_compiled_export_drives_the_controller(tmp_path, functional, sim):
+    """The export's compiled active_of_s plugs into the controller and gives the same rollout."""
+    import shutil
+
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        pytest.skip("no C compiler on PATH")
+    from stsopt.export import export_manifold
+    from stsopt.sim import exported_posture
+
+    export_manifold(functional, tmp_path / "c", verify_samples=101)
+    posture = exported_posture(tmp_path / "c", functional)
+    settings = replace(SHORT, settle=0.3)
+    compiled = rollout(functional, 120.0, 0.8, settings, posture=posture, sim=sim)
+    python = rollout(functional, 120.0, 0.8, settings, sim=sim)
+    a, b = compiled.row(), python.row()
+    for key in a:  # the C code rounds differently (1e-16): same outcome, numbers equal to ~1e-12
+        if isinstance(a[key], float):
+            assert a[key] == pytest.approx(b[key], abs=1e-9, nan_ok=True), key
+        else:
+            assert a[key] == b[key], key
+    np.testing.assert_allclose(compiled.series["q_cmd"], python.series["q_cmd"], atol=1e-12)

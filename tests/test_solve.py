@@ -119,8 +119,9 @@ def test_pointwise_independent_solves_match_the_joint_table(problem):
 
 def test_compiled_solve_matches_and_is_cached(problem, compile_cache):
     """--compile: same optimum as the uncompiled solve; an unchanged problem does not recompile."""
+    # a problem no other test compiles (the compile cache is shared by the test session)
     p = problem.with_overrides({"variant": "robust", "basis.n": 4, "sampling.manifold_samples": 6,
-                                "sampling.constraint_samples": 11, "sampling.force_samples": 5})
+                                "sampling.constraint_samples": 11, "sampling.force_samples": 5, "zmp.delta": 0.0475})
     plain = stsopt.solve(stsopt.build(p))
     first = stsopt.solve(stsopt.build(p.with_overrides({"solver.compile": True})))
     again = stsopt.solve(stsopt.build(p.with_overrides({"solver.compile": True})))

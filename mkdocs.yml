@@ -1,0 +1,69 @@
+# Documentation site: `make docs` builds it into site/ (mkdocs build --strict).
+site_name: stsopt
+site_description: Joint-space reference manifolds for humanoid robots that physically assist people.
+docs_dir: docs
+site_dir: site
+use_directory_urls: false   # site/*.html mirror docs/*.md, so the relative links of the pages work
+theme:
+  name: mkdocs              # built into MkDocs: no extra dependency
+
+strict: true
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+markdown_extensions:
+  - toc:
+      permalink: true
+  - tables
+  - fenced_code
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            extensions:   # reST roles, "::" and "[a] [b]" in docstrings to Markdown; see the file
+              - docs_ext/griffe_rest.py:RestToMarkdown
+            docstring_style: google
+            docstring_options:
+              warn_unknown_params: false
+              warn_missing_types: false
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_signature_annotations: true
+            members_order: source
+            filters: ["!^_"]
+            show_if_no_docstring: false
+            heading_level: 1
+
+nav:
+  - Home: index.md
+  - Method: method.md
+  - Problem files: problem.md
+  - Scripting: scripting.md
+  - Tutorial: tutorial.md
+  - Metrics: metrics.md
+  - Benchmark: bench.md
+  - Export to C: export.md
+  - Physics check in MuJoCo: simulation.md
+  - Command line: cli.md
+  - Reproducing the paper: reproduction.md
+  - API reference:
+      - stsopt: api/stsopt.md
+      - stsopt.problem: api/problem.md
+      - stsopt.builder: api/builder.md
+      - stsopt.solve: api/solve.md
+      - stsopt.manifold: api/manifold.md
+      - stsopt.verify: api/verify.md
+      - stsopt.compare: api/compare.md
+      - stsopt.metrics: api/metrics.md
+      - stsopt.bench: api/bench.md
+      - stsopt.export: api/export.md
+      - stsopt.errors: api/errors.md
