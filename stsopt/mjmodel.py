@@ -43,13 +43,30 @@ class MujocoRobot:
 
     def qpos(self, q_pin: np.ndarray) -> np.ndarray:
         """MuJoCo ``qpos`` for a Pinocchio configuration (root + joints by name)."""
-        qpos = np.array(self.model.qpos0, dtype=float)
-        qpos[0:3] = q_pin[0:3]
-        x, y, z, w = q_pin[3:7]
-        qpos[3:7] = (w, x, y, z)
-        for iq, adr in self.qpos_of_pin:
-            qpos[adr] = q_pin[iq]
-        return qpos
+        return qpos_from_pin(self.model.qpos0, self.qpos_of_pin, q_pin)
+
+
+def qpos_from_pin(qpos0: np.ndarray, qpos_of_pin: list[tuple[int, int]], q_pin: np.ndarray) -> np.ndarray:
+    """MuJoCo ``qpos`` of a Pinocchio configuration: root position, quaternion
+    (x, y, z, w) -> (w, x, y, z), one-dof joints through ``qpos_of_pin``."""
+    qpos = np.array(qpos0, dtype=float)
+    qpos[0:3] = q_pin[0:3]
+    x, y, z, w = q_pin[3:7]
+    qpos[3:7] = (w, x, y, z)
+    for iq, adr in qpos_of_pin:
+        qpos[adr] = q_pin[iq]
+    return qpos
+
+
+def pin_from_qpos(q_default: np.ndarray, qpos_of_pin: list[tuple[int, int]], qpos: np.ndarray) -> np.ndarray:
+    """Pinocchio configuration of a MuJoCo ``qpos`` (inverse of :func:`qpos_from_pin`)."""
+    q = np.array(q_default, dtype=float)
+    q[0:3] = qpos[0:3]
+    w, x, y, z = qpos[3:7]
+    q[3:7] = (x, y, z, w)
+    for iq, adr in qpos_of_pin:
+        q[iq] = qpos[adr]
+    return q
 
 
 def _urdf_text(robot: Robot) -> str:

@@ -54,7 +54,7 @@ import numpy as np
 
 from .human import HumanForce, SimulationError
 from .manifold import Manifold
-from .mjmodel import _root_link_name, _urdf_text, import_mujoco
+from .mjmodel import _root_link_name, _urdf_text, import_mujoco, pin_from_qpos, qpos_from_pin
 from .robot import Robot
 from .zmp import zmp_full
 
@@ -245,23 +245,11 @@ class SimModel:
 
     def qpos(self, q_pin: np.ndarray) -> np.ndarray:
         """MuJoCo ``qpos`` of a Pinocchio configuration (quaternion order converted)."""
-        qpos = np.array(self.model.qpos0, dtype=float)
-        qpos[0:3] = q_pin[0:3]
-        x, y, z, w = q_pin[3:7]
-        qpos[3:7] = (w, x, y, z)
-        for iq, adr in self.qpos_of_pin:
-            qpos[adr] = q_pin[iq]
-        return qpos
+        return qpos_from_pin(self.model.qpos0, self.qpos_of_pin, q_pin)
 
     def q_pin(self, qpos: np.ndarray) -> np.ndarray:
         """Pinocchio configuration of a MuJoCo ``qpos``."""
-        q = np.array(self.robot.q_default, dtype=float)
-        q[0:3] = qpos[0:3]
-        w, x, y, z = qpos[3:7]
-        q[3:7] = (x, y, z, w)
-        for iq, adr in self.qpos_of_pin:
-            q[iq] = qpos[adr]
-        return q
+        return pin_from_qpos(self.robot.q_default, self.qpos_of_pin, qpos)
 
 
 def _joint_classes(robot: Robot, hands: Sequence[str]) -> dict[str, str]:
