@@ -80,7 +80,8 @@ def check_run(violation: float, objective: float, solver_success: bool, best: fl
     st = SETTINGS[settings]
     if not (solver_success and math.isfinite(violation) and math.isfinite(objective)):
         return False
-    return violation <= st["violation"] and objective <= best + st["objective_rel"] * max(abs(best), 1e-12)
+    gap = max(st["objective_rel"] * abs(best), st["objective_abs"])
+    return violation <= st["violation"] and objective <= best + gap
 
 
 @dataclass
@@ -347,7 +348,7 @@ def write_report(out: Path, rows: list[dict], time_limit: float) -> Path:
         table = summarize(rows, st, time_limit)
         tol = SETTINGS[st]
         lines += [f"## Settings `{st}` (tol {tol['tol']:g}, violation {tol['violation']:g}, "
-                  f"objective within {tol['objective_rel']:g})", "",
+                  f"objective within {tol['objective_rel']:g} relative or {tol['objective_abs']:g} m^2)", "",
                   "| solver | success | status agrees | shifted GM (norm.) | median [s] | p90 [s] | vs " + BASELINE + " |",
                   "|---|---|---|---|---|---|---|"]
         for t in sorted([t for t in table if t["applicable"]], key=lambda t: t["sgm_norm"]):
@@ -408,8 +409,8 @@ def list_text() -> str:
     for s in SOLVERS.values():
         lines.append(f"  {s.name:<20} {s.description}" + (f"  [not applicable: {s.unavailable}]" if s.unavailable else ""))
     lines.append("settings:")
-    lines += [f"  {k:<20} solver tol {v['tol']:g}, violation {v['violation']:g}, objective within {v['objective_rel']:g}"
-              for k, v in SETTINGS.items()]
+    lines += [f"  {k:<20} solver tol {v['tol']:g}, violation {v['violation']:g}, objective within "
+              f"{v['objective_rel']:g} relative or {v['objective_abs']:g} m^2" for k, v in SETTINGS.items()]
     return "\n".join(lines)
 
 

@@ -23,11 +23,12 @@ from .solve import DEFAULT_OPTIONS, _iterations
 #: Named accuracy settings. ``tol``: the solver's optimality tolerance;
 #: ``violation``: largest constraint violation accepted by the success check
 #: [m, m^2 or rad]; ``objective_rel``: accepted relative gap to the best
-#: verified objective of the problem.
+#: verified objective of the problem; ``objective_abs``: an absolute floor for
+#: that gap [m^2] (the functional cost is ~0: a relative gap means nothing there).
 SETTINGS: dict[str, dict[str, float]] = {
-    "low": {"tol": 1e-4, "violation": 1e-4, "objective_rel": 2e-2},
-    "default": {"tol": 1e-6, "violation": 1e-6, "objective_rel": 5e-3},
-    "high": {"tol": 1e-8, "violation": 1e-8, "objective_rel": 1e-3},
+    "low": {"tol": 1e-4, "violation": 1e-4, "objective_rel": 2e-2, "objective_abs": 1e-5},
+    "default": {"tol": 1e-6, "violation": 1e-6, "objective_rel": 5e-3, "objective_abs": 1e-6},
+    "high": {"tol": 1e-8, "violation": 1e-8, "objective_rel": 1e-3, "objective_abs": 1e-7},
 }
 
 
@@ -135,18 +136,19 @@ def _scipy_run(method: str, exact: bool):
         key = ("scipy-fns", id(nlp))
         if key not in reuse:
             x = nlp.x
-            lam = ca.MX.sym("lam", nlp.g.numel())
             fns = {
                 "f": ca.Function("f", [x], [nlp.f]),
                 "g": ca.Function("g", [x], [nlp.g]),
                 "df": ca.Function("df", [x], [ca.gradient(nlp.f, x)]),
                 "dg": ca.Function("dg", [x], [ca.jacobian(nlp.g, x)]),
             }
-            if method == "trust-constr":
-                fns["hf"] = ca.Function("hf", [x], [ca.hessian(nlp.f, x)[0]])
-                fns["hg"] = ca.Function("hg", [x, lam], [ca.hessian(ca.dot(lam, nlp.g), x)[0]])
             reuse[key] = fns
         fns = reuse[key]
+        if method == "trust-constr" and "hf" not in fns:  # the SLSQP runs share the other functions
+            x = nlp.x
+            lam = ca.MX.sym("lam", nlp.g.numel())
+            fns["hf"] = ca.Function("hf", [x], [ca.hessian(nlp.f, x)[0]])
+            fns["hg"] = ca.Function("hg", [x, lam], [ca.hessian(ca.dot(lam, nlp.g), x)[0]])
         build = time.perf_counter() - t0
         clock = {"t": 0.0}
 
