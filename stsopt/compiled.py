@@ -39,12 +39,13 @@ def cache_dir() -> Path:
     return Path(root)
 
 
-def find_compiler() -> str:
-    """The system C compiler (``$CC``, gcc or cc), or a clear error."""
-    for name in (os.environ.get("CC"), "gcc", "cc"):
+def find_compiler(candidates: tuple[str, ...] = ("gcc", "cc")) -> str:
+    """Path of the system C compiler (``$CC``, then ``candidates`` on PATH), or a clear error."""
+    for name in (os.environ.get("CC"), *candidates):
         if name and shutil.which(name):
             return shutil.which(name)
-    raise StsoptError("no C compiler found on PATH (looked for $CC, gcc, cc); install gcc or solve without --compile")
+    raise StsoptError(f"no C compiler found on PATH (looked for $CC, {', '.join(candidates)}); install one "
+                      f"(e.g. apt-get install gcc) or add its folder to PATH")
 
 
 def problem_hash(nlp: ManifoldNLP, flags: tuple[str, ...]) -> str:

@@ -29,6 +29,10 @@ class ArtifactError(StsoptError):
     """A manifold artifact is missing, corrupt, truncated or not a manifold."""
 
 
+class SimulationError(StsoptError):
+    """A simulation setting (force profile, controller, grid, model) is invalid."""
+
+
 class SolverError(StsoptError):
     """The solver did not converge (maximum iterations, restoration failure, ...)."""
 

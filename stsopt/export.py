@@ -459,12 +459,12 @@ def find_compiler(candidates: Sequence[str] = ("gcc", "cc")) -> str:
     Raises:
         ExportError: none of ``candidates`` is on PATH.
     """
-    for name in candidates:
-        path = shutil.which(name)
-        if path:
-            return path
-    raise ExportError(f"no C compiler found on PATH (looked for {' and '.join(candidates)}); install one "
-                      f"(e.g. apt-get install gcc) or add its folder to PATH")
+    from .compiled import find_compiler as find_system_compiler
+
+    try:
+        return find_system_compiler(tuple(candidates))
+    except StsoptError as exc:
+        raise ExportError(str(exc)) from None
 
 
 def _check_out_dir(out: Path) -> None:

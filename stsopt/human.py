@@ -24,11 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import StsoptError
-
-
-class SimulationError(StsoptError):
-    """A simulation setting (force profile, controller, grid, model) is invalid."""
+from .errors import SimulationError
 
 
 def _check(name: str, value: float, condition: bool, expected: str) -> None:

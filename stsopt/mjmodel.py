@@ -69,7 +69,7 @@ def pin_from_qpos(q_default: np.ndarray, qpos_of_pin: list[tuple[int, int]], qpo
     return q
 
 
-def _urdf_text(robot: Robot) -> str:
+def urdf_text(robot: Robot) -> str:
     if not robot.urdf_path or not Path(robot.urdf_path).is_file():
         raise RobotError(f"robot.name = {robot.name!r}: the example-robot-data URDF was not found")
     text = Path(robot.urdf_path).read_text()
@@ -84,11 +84,11 @@ def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> Mujoc
     """
     mujoco = import_mujoco()
     try:
-        spec = mujoco.MjSpec.from_string(_urdf_text(robot))
+        spec = mujoco.MjSpec.from_string(urdf_text(robot))
     except Exception as exc:  # MuJoCo raises ValueError with the parser's message
         raise RobotError(f"robot.name = {robot.name!r}: MuJoCo cannot read its URDF ({exc})") from None
     spec.compiler.discardvisual = not visual
-    root = _root_link_name(robot)
+    root = root_link_name(robot)
     body = spec.body(root)
     if body is None:
         raise RobotError(f"MuJoCo model of {robot.name} has no body {root!r} for the free joint")
@@ -118,7 +118,7 @@ def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> Mujoc
     return MujocoRobot(model=model, qpos_of_pin=pairs, root_body=root)
 
 
-def _root_link_name(robot: Robot) -> str:
+def root_link_name(robot: Robot) -> str:
     """The link the free-flyer root joint carries (its first body frame)."""
     for frame in robot.model.frames:
         if frame.parentJoint == 1 and frame.type == robot.pin.FrameType.BODY:

@@ -381,7 +381,7 @@ def test_no_compiler_in_a_real_process_exits_2_with_one_line(artifact, tmp_path)
                          env=env, capture_output=True, text=True)
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [
-        "stsopt: error: no C compiler found on PATH (looked for gcc and cc); install one "
+        "stsopt: error: no C compiler found on PATH (looked for $CC, gcc, cc); install one "
         "(e.g. apt-get install gcc) or add its folder to PATH"]
     assert not (tmp_path / "c").exists()
 
