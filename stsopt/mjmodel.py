@@ -76,16 +76,12 @@ def urdf_text(robot: Robot) -> str:
     return text.replace("package://example-robot-data/robots/", robot.package_root.rstrip("/") + "/")
 
 
-def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> MujocoRobot:
-    """Compile the robot's URDF with MuJoCo, add a free joint (and a floor).
-
-    Args:
-        visual: keep the URDF's visual meshes and add a sky (for rendering).
-    """
+def robot_spec(robot: Robot, visual: bool):
+    """``MjSpec`` of the robot's URDF with a free joint on its root link; returns (spec, root name)."""
     mujoco = import_mujoco()
     try:
         spec = mujoco.MjSpec.from_string(urdf_text(robot))
-    except Exception as exc:  # MuJoCo raises ValueError with the parser's message
+    except ValueError as exc:  # MuJoCo raises ValueError with the parser's message
         raise RobotError(f"robot.name = {robot.name!r}: MuJoCo cannot read its URDF ({exc})") from None
     spec.compiler.discardvisual = not visual
     root = root_link_name(robot)
@@ -93,6 +89,17 @@ def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> Mujoc
     if body is None:
         raise RobotError(f"MuJoCo model of {robot.name} has no body {root!r} for the free joint")
     body.add_freejoint()
+    return spec, root
+
+
+def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> MujocoRobot:
+    """Compile the robot's URDF with MuJoCo, add a free joint (and a floor).
+
+    Args:
+        visual: keep the URDF's visual meshes and add a sky (for rendering).
+    """
+    mujoco = import_mujoco()
+    spec, root = robot_spec(robot, visual)
     if floor:
         spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05],
                                 rgba=[0.82, 0.84, 0.86, 1.0])

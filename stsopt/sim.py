@@ -54,7 +54,7 @@ import numpy as np
 
 from .human import HumanForce, SimulationError
 from .manifold import Manifold
-from .mjmodel import import_mujoco, pin_from_qpos, qpos_from_pin, root_link_name, urdf_text
+from .mjmodel import import_mujoco, pin_from_qpos, qpos_from_pin, robot_spec
 from .robot import Robot
 from .zmp import zmp_full
 
@@ -291,16 +291,7 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
     settings = settings or SimSettings()
     mujoco = import_mujoco()
     pin = robot.pin
-    try:
-        spec = mujoco.MjSpec.from_string(urdf_text(robot))
-    except ValueError as exc:  # MuJoCo raises ValueError with the parser's message
-        raise RobotError(f"robot.name = {robot.name!r}: MuJoCo cannot read its URDF ({exc})") from None
-    spec.compiler.discardvisual = not visual
-    root = root_link_name(robot)
-    root_spec = spec.body(root)
-    if root_spec is None:
-        raise RobotError(f"MuJoCo model of {robot.name} has no body {root!r} for the free joint")
-    root_spec.add_freejoint()
+    spec, root = robot_spec(robot, visual)
 
     # robot geometry never collides: delete it for physics, keep it (non-colliding) to render
     for geom in list(spec.geoms):
