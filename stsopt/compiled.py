@@ -127,3 +127,17 @@ def compile_nlp(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS, cache:
     functions = {name: ca.external(name, str(library)) for name in FUNCTIONS}
     return CompiledNLP(library=library, compiled=compiled,
                        compile_time=time.perf_counter() - t0 if compiled else 0.0, functions=functions)
+
+
+def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool, name: str = "stsopt",
+                progress=None) -> tuple[ca.Function, dict]:
+    """A ``casadi.nlpsol`` for ``nlp``, on compiled (cached) functions when ``compiled``.
+
+    Returns:
+        the solver and a dict describing the compilation (empty when not compiled).
+    """
+    if not compiled:
+        return ca.nlpsol(name, plugin, nlp.nlp_dict(), options), {}
+    lib = compile_nlp(nlp, progress=progress)
+    info = {"compile_time": lib.compile_time, "compiled_now": lib.compiled, "library": str(lib.library)}
+    return ca.nlpsol(name, plugin, lib.nlp_function(nlp), {**options, **lib.solver_options()}), info

@@ -47,7 +47,7 @@ def no_work(specs: list[dict]) -> bool:
 
 
 def public_header(info: dict, specs: list[dict]) -> str:
-    m, p = info["macro"], info["prefix"]
+    m = info["macro"]
     lines = [
         f"/* {info['base']}.h: C interface of an stsopt manifold ({info['robot']}, {info['variant']} variant).",
         " *",

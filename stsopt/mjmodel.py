@@ -92,6 +92,22 @@ def robot_spec(robot: Robot, visual: bool):
     return spec, root
 
 
+def add_sky(spec) -> None:
+    """A white-to-grey gradient sky (rendering only)."""
+    mujoco = import_mujoco()
+    spec.add_texture(name="stsopt_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[1.0, 1.0, 1.0],
+                     rgb2=[0.80, 0.84, 0.90], width=64, height=64)
+
+
+def set_render_lighting(spec) -> None:
+    """Headlight and an offscreen framebuffer large enough for the renderer [px]."""
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
+    spec.visual.global_.offwidth = 1600
+    spec.visual.global_.offheight = 1200
+
+
 def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> MujocoRobot:
     """Compile the robot's URDF with MuJoCo, add a free joint (and a floor).
 
@@ -105,13 +121,8 @@ def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> Mujoc
                                 rgba=[0.82, 0.84, 0.86, 1.0])
         spec.worldbody.add_light(pos=[0.5, -1.5, 3.0], dir=[-0.2, 0.5, -1.0], diffuse=[0.7, 0.7, 0.7])
     if visual:
-        spec.add_texture(name="stsopt_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                         builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[1.0, 1.0, 1.0],
-                         rgb2=[0.80, 0.84, 0.90], width=64, height=64)
-    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
-    spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
-    spec.visual.global_.offwidth = 1600  # offscreen framebuffer for the renderer [px]
-    spec.visual.global_.offheight = 1200
+        add_sky(spec)
+    set_render_lighting(spec)
     model = spec.compile()
     pairs = []
     for jid in range(2, robot.model.njoints):

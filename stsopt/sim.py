@@ -54,7 +54,7 @@ import numpy as np
 
 from .human import HumanForce, SimulationError
 from .manifold import Manifold
-from .mjmodel import import_mujoco, pin_from_qpos, qpos_from_pin, robot_spec
+from .mjmodel import add_sky, import_mujoco, pin_from_qpos, qpos_from_pin, robot_spec, set_render_lighting
 from .robot import Robot
 from .zmp import zmp_full
 
@@ -315,13 +315,8 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
                             friction=friction, contype=1, conaffinity=1, rgba=[0.82, 0.84, 0.86, 1.0])
     spec.worldbody.add_light(pos=[0.5, -1.5, 3.0], dir=[-0.2, 0.5, -1.0], diffuse=[0.7, 0.7, 0.7])
     if visual:
-        spec.add_texture(name="stsopt_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                         builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[1.0, 1.0, 1.0],
-                         rgb2=[0.80, 0.84, 0.90], width=64, height=64)
-        spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
-        spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
-        spec.visual.global_.offwidth = 1600
-        spec.visual.global_.offheight = 1200
+        add_sky(spec)
+        set_render_lighting(spec)
 
     body_of_joint = {}
     for joint in spec.joints:

@@ -10,7 +10,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .builder import ManifoldNLP, build
@@ -125,18 +124,10 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     user.update(options or {})
     opts = solver_options(settings.name, user)
     t0 = time.perf_counter()
-    compile_info = {}
-    try:
-        if settings.compile:
-            from .compiled import compile_nlp
+    from .compiled import make_nlpsol
 
-            compiled = compile_nlp(nlp, progress=progress)
-            compile_info = {"compile_time": compiled.compile_time, "compiled_now": compiled.compiled,
-                            "library": str(compiled.library)}
-            solver = ca.nlpsol("stsopt", settings.name, compiled.nlp_function(nlp),
-                               {**opts, **compiled.solver_options()})
-        else:
-            solver = ca.nlpsol("stsopt", settings.name, nlp.nlp_dict(), opts)
+    try:
+        solver, compile_info = make_nlpsol(nlp, settings.name, opts, settings.compile, progress=progress)
     except RuntimeError as exc:
         msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
         raise ProblemError(f"solver.name = {settings.name!r} / solver.options: casadi refused them ({msg})") from None

@@ -80,14 +80,10 @@ def _casadi_run(plugin: str, options: Callable[[dict, float], dict], compiled: b
         t0 = time.perf_counter()
         if key in reuse:
             solver = reuse[key]
-        elif compiled:
-            from .compiled import compile_nlp
-
-            lib = compile_nlp(nlp)
-            opts = {**options(st, time_limit), **lib.solver_options()}
-            solver = reuse[key] = ca.nlpsol("bench", plugin, lib.nlp_function(nlp), opts)
         else:
-            solver = ca.nlpsol("bench", plugin, nlp.nlp_dict(), options(st, time_limit))
+            from .compiled import make_nlpsol
+
+            solver, _ = make_nlpsol(nlp, plugin, options(st, time_limit), compiled, name="bench")
             reuse[key] = solver
         build = time.perf_counter() - t0
         t1 = time.perf_counter()
