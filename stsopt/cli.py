@@ -15,16 +15,21 @@ from pathlib import Path
 from . import __version__
 from .errors import InfeasibleError, SolverError, StsoptError
 
-DEFAULT_PROBLEM = "problems/talos_sts.toml"
+#: the bundled problem used when PROBLEM is omitted: the paper's Talos settings (problems/talos_sts.toml)
+DEFAULT_PROBLEM = "talos_sts"
 EXIT_VERIFY_FAILED = 1
 
 
-def _default_problem_path() -> Path:
-    """``problems/talos_sts.toml`` from the working folder, else from the source tree."""
-    here = Path(DEFAULT_PROBLEM)
-    if here.exists():
-        return here
-    return Path(__file__).resolve().parent.parent / DEFAULT_PROBLEM
+def _default_problem_path() -> str:
+    """The bundled ``talos_sts`` problem (shipped with the package; works from any folder)."""
+    return DEFAULT_PROBLEM
+
+
+def _problem_help() -> str:
+    from .problem import bundled_problems
+
+    return (f"problem TOML file, or the name of a problem shipped with stsopt ({', '.join(bundled_problems())}); "
+            f"default: {DEFAULT_PROBLEM}, the paper's settings (bundled, so it works from any folder)")
 
 
 def _load(problem_arg: str | None, sets: list[str], variant: str | None):
@@ -249,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def problem_args(p):
         p.add_argument("problem", nargs="?", metavar="PROBLEM",
-                       help=f"problem TOML file (default: {DEFAULT_PROBLEM}, the paper's settings)")
+                       help=_problem_help())
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a problem field, e.g. --set zmp.delta=0.04 (repeatable; "
                             "values in TOML syntax)")
@@ -304,7 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run every solver on every problem and accuracy setting, check each result "
                                    "independently and write DIR/results.csv (resumable) and DIR/report.md.")
     p.add_argument("problem", nargs="?", metavar="PROBLEM",
-                   help=f"base problem file the named problems modify (default: {DEFAULT_PROBLEM})")
+                   help=f"base problem the named problems modify: a TOML file or a bundled problem name "
+                        f"(default: {DEFAULT_PROBLEM}, shipped with stsopt)")
     p.add_argument("--list", action="store_true", help="list the problems, solvers and settings, then exit")
     p.add_argument("--problems", nargs="+", metavar="NAME", help="problem names (default: all)")
     p.add_argument("--solvers", nargs="+", metavar="NAME", help="solver names (default: all)")

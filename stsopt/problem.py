@@ -2,7 +2,10 @@
 
 A problem file has one table per section below; every key is optional except
 the robot description. ``Problem.with_overrides({"zmp.delta": 0.04})`` and the
-CLI's ``--set zmp.delta=0.04`` change one field and re-validate.
+CLI's ``--set zmp.delta=0.04`` change one field and re-validate (NumPy scalars
+and arrays are accepted as values). The problem files of the repository's
+``problems/`` folder ship with the package: ``load_problem("talos_sts")`` works
+from any folder (:func:`bundled_problems` lists them).
 
 Units: forces [N], lengths [m], angles [rad].
 """
@@ -17,6 +20,8 @@ import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .errors import ProblemError, close_matches
 
@@ -384,7 +389,14 @@ class Problem:
         return dataclasses.asdict(self)
 
     def with_overrides(self, overrides: dict[str, Any]) -> "Problem":
-        """A copy with ``{"section.key": value}`` fields replaced, re-validated."""
+        """A copy with ``{"section.key": value}`` fields replaced, re-validated.
+
+        Values may be Python or NumPy scalars (``np.float64``, ``np.int64``,
+        ``np.bool_``, ...) and, for list settings, lists, tuples or NumPy arrays,
+        so a sweep can pass ``np.arange``/``np.linspace`` values directly. A
+        value of the wrong type or out of range raises :class:`ProblemError`
+        naming the setting, the value and what was expected.
+        """
         data = self.to_dict()
         for key, value in overrides.items():
             _set_key(data, key, value)
@@ -417,8 +429,43 @@ def _set_key(data: dict, key: str, value: Any) -> None:
         sub[".".join(parts[2:])] = value
 
 
+def _plain(value: Any) -> Any:
+    """NumPy scalars as Python scalars, NumPy arrays and tuples as lists; anything else unchanged.
+
+    ``np.int64(7)`` becomes ``7``, ``np.bool_(True)`` ``True``, ``np.arange(3)``
+    ``[0, 1, 2]`` (a 0-d array its element). ``np.float64`` keeps its value;
+    other float widths go through their shortest decimal form, so
+    ``np.float32(0.04)`` becomes ``0.04`` rather than ``0.03999999910593033``.
+    The result is then checked like any value read from a TOML file.
+    """
+    if isinstance(value, np.floating) and value.dtype.itemsize != 8:
+        return float(str(value))
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return _plain(value[()]) if value.ndim == 0 else [_plain(v) for v in value]
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def _plain_deep(value: Any) -> Any:
+    """:func:`_plain` applied through lists and tables (for untyped values such as solver options)."""
+    value = _plain(value)
+    if isinstance(value, list):
+        return [_plain_deep(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain_deep(v) for k, v in value.items()}
+    return value
+
+
 def _coerce(key: str, value: Any, tp: Any) -> Any:
-    """Check ``value`` against the annotation ``tp``; ints are accepted as floats."""
+    """Check ``value`` against the annotation ``tp``; ints are accepted as floats.
+
+    NumPy scalars and arrays, and tuples, are accepted where the Python scalar
+    or list would be (converted first, by :func:`_plain`).
+    """
+    value = _plain(value)
     origin = typing.get_origin(tp)
     if tp is bool:
         if not isinstance(value, bool):
@@ -450,7 +497,7 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
             _fail(key, value, "a table")
         _, val_tp = typing.get_args(tp)
         if val_tp is Any:
-            return dict(value)
+            return {k: _plain_deep(v) for k, v in value.items()}
         return {k: _coerce(f"{key}.{k}", v, val_tp) for k, v in value.items()}
     return value
 
@@ -479,23 +526,80 @@ def problem_from_dict(data: dict[str, Any], source: str = "<dict>") -> Problem:
     return Problem(**kwargs).validate()
 
 
-def load_problem(path: str | Path) -> Problem:
-    """Read and validate a problem TOML file.
+#: the package holding the problem files shipped with stsopt (the repository's ``problems/``)
+BUNDLED_PACKAGE = "stsopt.problems"
+
+
+def _bundled_folder():
+    """The folder of the bundled problem files (an importlib.resources Traversable).
+
+    A wheel installs ``problems/*.toml`` as ``stsopt/problems/`` (pyproject.toml
+    maps the package ``stsopt.problems`` to ``problems/``). An editable install
+    does not make that folder importable (setuptools' editable finder only maps
+    folders with an ``__init__.py``), nor does running from an uninstalled
+    checkout; both have the source tree, whose ``problems/`` is used then.
+    """
+    from importlib import resources
+
+    try:
+        return resources.files(BUNDLED_PACKAGE)
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "problems"
+
+
+def bundled_problems() -> list[str]:
+    """Names of the problem files shipped with stsopt, sorted (e.g. ``["romeo_sts", "talos_sts"]``).
+
+    Each name can be passed to :func:`load_problem` from any folder.
+    """
+    return sorted(entry.name[: -len(".toml")] for entry in _bundled_folder().iterdir()
+                  if entry.name.endswith(".toml") and entry.is_file())
+
+
+def _bare_name(problem: str | Path) -> str | None:
+    """``talos_sts`` for ``"talos_sts"`` or ``"talos_sts.toml"``; None for anything with a folder part."""
+    path = Path(problem)
+    if path.is_absolute() or len(path.parts) != 1 or path.suffix not in ("", ".toml"):
+        return None
+    return path.name[: -len(".toml")] if path.suffix == ".toml" else path.name
+
+
+def load_problem(problem: str | Path) -> Problem:
+    """Read and validate a problem TOML file, or one of the problems shipped with stsopt.
+
+    ``problem`` is a path to a TOML file, or the bare name of a bundled problem
+    (with or without ``.toml``; see :func:`bundled_problems`), e.g.
+    ``load_problem("talos_sts")``, the paper's Talos settings, from any folder.
+    An existing file wins over a bundled problem of the same name.
 
     Raises:
-        ProblemError: unreadable or malformed file, unknown key, wrong type or value.
+        ProblemError: unreadable or malformed file, unknown bundled name (the
+            bundled names are listed), unknown key, wrong type or value.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ProblemError(f"{path}: cannot read problem file ({exc.strerror})") from None
+    path = Path(problem)
+    name = None if path.is_file() else _bare_name(problem)
+    if name is None:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ProblemError(f"{path}: cannot read problem file ({exc.strerror}; bundled problems, "
+                               f"loadable by name from any folder: {', '.join(bundled_problems())})") from None
+        source, stem = str(path), path.stem
+    else:
+        names = bundled_problems()
+        if name not in names:
+            raise ProblemError(f"{problem}: cannot read problem file (no such file) and no bundled problem "
+                               f"is named {name!r} ({close_matches(name, names)}; bundled problems, loadable "
+                               f"by name from any folder: {', '.join(names)})")
+        resource = _bundled_folder() / f"{name}.toml"
+        text = resource.read_text(encoding="utf-8")
+        source, stem = f"{name} (bundled: {resource})", name
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ProblemError(f"{path}: malformed TOML ({exc})") from None
-    data.setdefault("name", path.stem)
-    return problem_from_dict(data, source=str(path))
+        raise ProblemError(f"{source}: malformed TOML ({exc})") from None
+    data.setdefault("name", stem)
+    return problem_from_dict(data, source=source)
 
 
 def parse_override(text: str) -> tuple[str, Any]:

@@ -1,12 +1,16 @@
 """docs/tutorial.md cannot rot: its Python blocks run, in order, as a reader runs them.
 
-Every ```python block of the page is executed from the repository root in one
-shared namespace (the blocks build on each other), with the page's output
-folder ``OUT`` redirected to a temporary directory through
-``STSOPT_TUTORIAL_OUT``. A block that raises fails the test, naming the block.
-The output shown under each block (the ```text block after it) must still
-look like what the block prints (numbers masked: they differ between
-machines); refresh it with ``.venv/bin/python docs_ext/tutorial_outputs.py``.
+Every ```python block of the page is executed in one shared namespace (the
+blocks build on each other) from an empty temporary folder, not the
+repository root: a reader runs them wherever they are, so the problems must
+come from the package (``stsopt.load_problem("talos_sts")``), not from
+``problems/`` relative to the working folder. The page's output folder ``OUT``
+is redirected to another temporary directory through ``STSOPT_TUTORIAL_OUT``,
+and nothing may be written into the working folder. A block that raises
+fails the test, naming the block. The output shown under each block (the
+```text block after it) must still look like what the block prints (numbers
+masked: they differ between machines); refresh it with
+``.venv/bin/python docs_ext/tutorial_outputs.py``.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+
+from stsopt.problem import bundled_problems
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGE = ROOT / "docs" / "tutorial.md"
@@ -49,16 +55,17 @@ def tutorial_blocks() -> list[BlockRun]:
 
 
 @pytest.fixture(scope="module")
-def tutorial_run(tmp_path_factory) -> tuple[list[BlockRun], Path]:
-    """Run the blocks in order; stop at the first that raises (its error recorded)."""
+def tutorial_run(tmp_path_factory) -> tuple[list[BlockRun], Path, Path]:
+    """Run the blocks in order from an empty folder; stop at the first that raises (its error recorded)."""
     out = tmp_path_factory.mktemp("tutorial-out")
+    workdir = tmp_path_factory.mktemp("tutorial-cwd")
     blocks = tutorial_blocks()
     namespace: dict = {"__name__": "__tutorial__"}
     saved = {k: os.environ.get(k) for k in ("STSOPT_TUTORIAL_OUT", "MPLBACKEND")}
     cwd = os.getcwd()
     os.environ["STSOPT_TUTORIAL_OUT"] = str(out)
     os.environ["MPLBACKEND"] = "Agg"
-    os.chdir(ROOT)
+    os.chdir(workdir)
     try:
         for block in blocks:
             buffer = io.StringIO()
@@ -82,7 +89,7 @@ def tutorial_run(tmp_path_factory) -> tuple[list[BlockRun], Path]:
                 os.environ.pop(key, None)
             else:
                 os.environ[key] = value
-    return blocks, out
+    return blocks, out, workdir
 
 
 def test_tutorial_has_the_three_examples():
@@ -94,7 +101,7 @@ def test_tutorial_has_the_three_examples():
 
 
 def test_every_block_runs(tutorial_run):
-    blocks, out = tutorial_run
+    blocks, out, workdir = tutorial_run
     failed = [b for b in blocks if b.error]
     if failed:
         b = failed[0]
@@ -104,6 +111,7 @@ def test_every_block_runs(tutorial_run):
     # the examples wrote where they were told to, not into the work tree
     written = {p.name for p in out.rglob("*")}
     assert {"talos_robust_d0.03.json", "report.md", "romeo_robust.json"} <= written, written
+    assert not list(workdir.iterdir()), f"the examples wrote into the working folder: {list(workdir.iterdir())}"
 
 
 def _shape(text: str) -> list[str]:
@@ -118,7 +126,7 @@ def _shape(text: str) -> list[str]:
 
 
 def test_shown_outputs_are_current(tutorial_run):
-    blocks, _ = tutorial_run
+    blocks, _, _ = tutorial_run
     if any(b.error for b in blocks):
         pytest.skip("a block raised (see test_every_block_runs)")
     for b in blocks:
@@ -132,7 +140,7 @@ def test_shown_outputs_are_current(tutorial_run):
 
 
 def test_problem_files_shown_are_the_shipped_ones():
-    """A ```toml block with ``name = "X"`` shows problems/X.toml (same settings)."""
+    """A ```toml block with ``name = "X"`` shows problems/X.toml (same settings), a bundled problem."""
     shown = re.findall(r"```toml\n(.*?)```", PAGE.read_text(), flags=re.S)
     assert shown, "the tutorial shows the problem file of its second robot"
     for text in shown:
@@ -140,3 +148,4 @@ def test_problem_files_shown_are_the_shipped_ones():
         path = ROOT / "problems" / f"{data['name']}.toml"
         assert path.exists(), f"the tutorial shows {path.name}, which does not exist"
         assert data == tomllib.loads(path.read_text()), f"docs/tutorial.md shows an outdated {path.name}"
+        assert data["name"] in bundled_problems(), f"{path.name} is not shipped with the package"
