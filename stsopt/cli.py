@@ -111,18 +111,8 @@ def cmd_solve(args) -> int:
     if args.samples < 2:
         raise StsoptError(f"--samples {args.samples}: expected an integer >= 2 (default 2001)")
     problem = _load(args.problem, args.set, args.variant)
-    compile_ = args.compile
-    if compile_ is None:  # default: compiled when a compiler exists
-        from .compiled import find_compiler
-
-        try:
-            find_compiler()
-            compile_ = problem.variant != "pointwise"  # many tiny NLPs: compiling does not pay
-        except StsoptError:
-            _log("no C compiler on PATH: solving without compiled functions (--no-compile)")
-            compile_ = False
-    if compile_:
-        problem = problem.with_overrides({"solver.compile": True})
+    if args.compile is not None:  # default: the problem's solver.compile ("auto")
+        problem = problem.with_overrides({"solver.compile": args.compile})
     options = dict(parse_override(o) for o in args.option)
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -271,8 +261,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="solver option passed to casadi.nlpsol untouched, e.g. "
                         "--option ipopt.max_iter=200 (repeatable)")
     p.add_argument("--compile", dest="compile", action="store_true", default=None,
-                   help="generate and compile C for the NLP functions, cached by problem hash (the default "
-                        "when a C compiler is on PATH: the fastest verified configuration, see docs/bench.md)")
+                   help="compile C for the NLP functions now and solve compiled (waits for the compiler "
+                        "the first time a structure is seen; cached by the NLP's structure). Default: the "
+                        "problem's solver.compile, \"auto\": use a cached library, else solve uncompiled "
+                        "and compile in the background for the next solve")
     p.add_argument("--no-compile", dest="compile", action="store_false",
                    help="evaluate the NLP functions in CasADi's virtual machine (no compiler needed)")
     p.add_argument("--save-infeasible", action="store_true",

@@ -103,15 +103,26 @@ def _highlight(problem: Problem, results: dict[str, VariantResult], names: list[
 
 
 def solve_variants(problem: Problem, variants: list[str], out: Path, reuse: dict[str, Manifold] | None = None,
-                   progress: Callable[[str], None] = print) -> dict[str, VariantResult]:
-    """Solve (or reuse) each variant, save its artifact, verify and evaluate it."""
+                   progress: Callable[[str], None] = print,
+                   solved: dict[str, Manifold] | None = None) -> dict[str, VariantResult]:
+    """Solve (or reuse) each variant, save its artifact, verify and evaluate it.
+
+    Args:
+        reuse: manifolds given by the user (``--from``), reported as reused.
+        solved: manifolds this run already solved (e.g. by a sweep).
+    """
     from .solve import raise_for_status, solve_problem
 
     reuse = reuse or {}
+    solved = solved or {}
     results = {}
     for variant in variants:
         path = out / f"{problem.name}_{variant}.json"
-        if variant in reuse:
+        if variant in solved:
+            manifold = solved[variant]
+            solver = dict(manifold.payload.get("solver", {}))
+            reused = False
+        elif variant in reuse:
             manifold = reuse[variant]
             solver = dict(manifold.payload.get("solver", {}))
             progress(f"[{variant}] reusing the given artifact")
@@ -185,8 +196,13 @@ def markdown_table(rows: list[dict], columns=METRIC_TABLE) -> str:
 
 
 def compare(problem: Problem, out: Path, variants: list[str] | None = None, reuse: list[Path] | None = None,
-            render: bool = True, command: str = "", progress: Callable[[str], None] = print) -> Comparison:
-    """Solve/reuse, verify, measure and report the variants of ``problem`` into ``out``."""
+            render: bool = True, command: str = "", progress: Callable[[str], None] = print,
+            solved: dict[str, Manifold] | None = None) -> Comparison:
+    """Solve/reuse, verify, measure and report the variants of ``problem`` into ``out``.
+
+    Args:
+        solved: variants already solved by the caller (a sweep), by variant name.
+    """
     out = prepare_output(Path(out))
     variants = parse_variants(variants)
     given: dict[str, Manifold] = {}
@@ -197,7 +213,7 @@ def compare(problem: Problem, out: Path, variants: list[str] | None = None, reus
         given[m.variant] = m
         if m.variant not in variants:
             variants = [v for v in VARIANTS if v in variants or v == m.variant]
-    results = solve_variants(problem, variants, out, given, progress)
+    results = solve_variants(problem, variants, out, given, progress, solved=solved)
     names = next(iter(results.values())).manifold.joint_names
     highlight = _highlight(problem, results, names)
     evals = {v: r.evaluation for v, r in results.items()}
@@ -318,14 +334,29 @@ def _slug(value) -> str:
 def run_sweep(problem: Problem, key: str, values: list[Any], out: Path, variants: list[str] | None = None,
               render: bool = False, command: str = "", progress: Callable[[str], None] = print) -> Path:
     """Compare the variants for each value of ``key``; write the sweep table, plot and report."""
+    from .solve import raise_for_status
+    from .sweep import sweep
+
     out = prepare_output(Path(out))
     problems = [problem.with_overrides({key: v}) for v in values]  # validate every value first
+    # the functional and robust variants go through the sweep engine: one NLP
+    # structure and one compiled solver per variant when only values change,
+    # each solve warm-started from its neighbour's (the pointwise table is
+    # solved entry by entry by compare itself)
+    solved: dict[int, dict[str, Manifold]] = {i: {} for i in range(len(values))}
+    for variant in [v for v in parse_variants(variants) if v != "pointwise"]:
+        progress(f"[{variant}] solving {len(values)} values of {key} ...")
+        result = sweep(problem.with_variant(variant), {key: values}, verify_samples=201)
+        for i, point in enumerate(result.points):
+            raise_for_status(problems[i].with_variant(variant), point.solution)
+            solved[i][variant] = point.manifold
     rows = []
     sub_reports = []
-    for value, p in zip(values, problems):
+    for i, (value, p) in enumerate(zip(values, problems)):
         progress(f"== {key} = {value}")
         sub = out / f"{_slug(key)}={_slug(value)}"
-        result = compare(p, sub, variants=variants, render=render, command=command, progress=progress)
+        result = compare(p, sub, variants=variants, render=render, command=command, progress=progress,
+                         solved=solved[i])
         sub_reports.append((value, result.report.relative_to(out)))
         for r in result.results.values():
             rows.append({"key": key, "value": str(value), **r.row()})

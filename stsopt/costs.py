@@ -19,7 +19,7 @@ def hinge(x, smoothing: float = 0.0):
     numeric = isinstance(x, (np.ndarray, float, int, np.floating))
     fmax, fabs, log1p, exp = ((np.maximum, np.abs, np.log1p, np.exp) if numeric
                               else (ca.fmax, ca.fabs, ca.log1p, ca.exp))
-    if smoothing == 0.0:
+    if isinstance(smoothing, (int, float)) and smoothing == 0.0:  # a CasADi symbol is always smooth
         return fmax(x, 0.0)
     return fmax(x, 0.0) + smoothing * log1p(exp(-fabs(x) / smoothing))
 
@@ -43,10 +43,12 @@ def robust_cost(zmp_grid, band: tuple[float, float], weights, smoothing: float =
         zmp_grid: static ZMP, rows = manifold samples s_i, columns = force samples p_j.
         band: (delta_minus, delta_plus) [m].
         weights: weight of each force sample (columns), e.g. all ones (paper)
-            or a probability of each human behaviour.
+            or a probability of each human behaviour; numbers or a CasADi column.
         smoothing: softplus width [m]; 0 = exact ReLU.
     """
     v = band_violation(zmp_grid, band, smoothing)
+    if isinstance(weights, (ca.MX, ca.SX)):
+        return ca.sum1(ca.mtimes(v, ca.vec(weights)))
     w = np.asarray(weights, dtype=float).reshape(-1, 1)
     if isinstance(v, np.ndarray):
         return float(np.sum(v @ w))

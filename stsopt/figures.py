@@ -200,6 +200,58 @@ def sweep_plot(key: str, values: list, rows: list[dict], path: Path) -> Path:
         return _save(fig, path)
 
 
+SWEEP_PANELS = (("objective", "robust / standard cost [m$^2$]"), ("mean_tolerated_force", "mean tolerated force [N]"),
+                ("solve_time", "solve time [s]"))
+
+
+def sweep_heatmaps(result, path: Path) -> Path:
+    """Objective, mean tolerated force and solve time over a sweep grid.
+
+    Two swept settings: one heat map per quantity (first key on the y axis),
+    cells that failed or did not verify hatched. One setting: curves.
+    """
+    keys = result.keys
+    if len(keys) > 2:
+        raise ValueError(f"sweep plot: {len(keys)} swept settings; a figure shows one or two")
+    with plt.rc_context(RC):
+        fig, axes = plt.subplots(1, len(SWEEP_PANELS), figsize=(7.2, 2.5 if len(keys) == 2 else 2.2))
+        ok = result.grid("success") * result.grid("verified")
+        for ax, (column, label) in zip(axes, SWEEP_PANELS):
+            values = result.grid(column)
+            if len(keys) == 1:
+                x = _axis_values(result.values[keys[0]])
+                ax.plot(x, values, marker="o", markersize=3, color="#d62728")
+                ax.plot(x[ok == 0], values[ok == 0], "x", color="k", label="failed / not verified")
+                ax.set_xlabel(keys[0])
+                ax.set_ylabel(label)
+                ax.grid(alpha=0.3)
+                continue
+            ys, xs = _axis_values(result.values[keys[0]]), _axis_values(result.values[keys[1]])
+            image = ax.pcolormesh(_edges(xs), _edges(ys), values, shading="flat", cmap="viridis")
+            fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
+            bad = np.argwhere(ok == 0)
+            if len(bad):
+                ax.plot(xs[bad[:, 1]], ys[bad[:, 0]], "x", color="w", markersize=4)
+            ax.set_xlabel(keys[1])
+            ax.set_ylabel(keys[0])
+            ax.set_title(label)
+        fig.tight_layout()
+        return _save(fig, path)
+
+
+def _axis_values(values: list) -> np.ndarray:
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    return np.asarray(values, dtype=float) if numeric else np.arange(len(values), dtype=float)
+
+
+def _edges(centres: np.ndarray) -> np.ndarray:
+    """Cell edges around sorted or unsorted centres (midpoints; half a step beyond the ends)."""
+    if len(centres) == 1:
+        return np.array([centres[0] - 0.5, centres[0] + 0.5])
+    mid = 0.5 * (centres[1:] + centres[:-1])
+    return np.concatenate([[2 * centres[0] - mid[0]], mid, [2 * centres[-1] - mid[-1]]])
+
+
 def performance_profiles(times: dict[str, list[float]], path: Path, title: str = "") -> Path:
     """Fraction of problems solved within tau times the best solver's time (log tau axis)."""
     from .bench import performance_profile

@@ -295,8 +295,12 @@ class SolverSettings:
         tolerance: largest constraint violation accepted as feasible [m or rad].
         lifted: add the coordinates at each sample as variables tied to the
             control points by linear equalities (block-diagonal Hessian; faster).
-        compile: generate C for the NLP functions and compile them (cached by
-            a hash of the problem; CLI ``--compile``).
+        compile: compiled NLP functions: ``"auto"`` (use the compiled library
+            of this NLP structure when it is cached, else solve uncompiled
+            and compile it in the background for the next solve), ``true``
+            (compile now and wait; CLI ``--compile``) or ``false`` (never;
+            ``--no-compile``). Libraries are cached by the NLP's structure,
+            so changing a value (band, f_max, ...) never recompiles.
         pointwise: how the pointwise table is solved: ``independent`` (the
             paper's lookup table: one NLP per force sample, each started from
             the default posture) or ``joint`` (one NLP holding all postures).
@@ -306,7 +310,7 @@ class SolverSettings:
     options: dict[str, Any] = field(default_factory=dict)
     tolerance: float = 1e-6
     lifted: bool = True
-    compile: bool = False
+    compile: Any = "auto"
     pointwise: str = "independent"
 
     def validate(self, p: str) -> None:
@@ -314,6 +318,9 @@ class SolverSettings:
             _fail(f"{p}.name", self.name, "a casadi nlpsol plugin name such as 'ipopt'")
         if not self.tolerance > 0:
             _fail(f"{p}.tolerance", self.tolerance, "a tolerance > 0")
+        if self.compile not in (True, False, "auto") or isinstance(self.compile, (int, float)) and \
+                not isinstance(self.compile, bool):
+            _fail(f"{p}.compile", self.compile, 'true, false or "auto"')
         if self.pointwise not in ("independent", "joint"):
             _fail(f"{p}.pointwise", self.pointwise, "'independent' or 'joint'")
 

@@ -6,6 +6,7 @@ defaults the user did not set (:data:`DEFAULT_OPTIONS`).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -13,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .builder import ManifoldNLP, build
+from .compiled import check_compiled, make_nlpsol
 from .errors import InfeasibleError, ProblemError, SolverError
 from .problem import Problem
 
@@ -53,7 +55,9 @@ class Solution:
         max_violation: largest constraint/bound violation at ``x``, computed
             from the NLP functions, not from the solver's report [m, m^2 or rad].
         build_time, solve_time: wall times [s] (build includes ``nlpsol`` set-up).
-        stats: the solver's stats dict (JSON-friendly subset).
+        stats: the solver's stats dict (JSON-friendly subset) and how it was
+            compiled (``compiled``, ``compile_policy``, ``library``, ...).
+        multipliers: ``lam_x`` and ``lam_g`` at the solver's return (for warm starts).
     """
 
     x: np.ndarray
@@ -71,6 +75,7 @@ class Solution:
     stats: dict[str, Any] = field(default_factory=dict)
     worst: list[tuple[str, float]] = field(default_factory=list)
     nlp_objective: float = float("nan")
+    multipliers: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -111,32 +116,50 @@ def _json_stats(stats: dict) -> dict:
     return keep
 
 
-def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, progress=None) -> Solution:
+def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, progress=None,
+          warm_start: "Solution | None" = None) -> Solution:
     """Solve ``nlp`` with the problem's solver and options.
+
+    Compiled functions are used according to ``solver.compile`` (see
+    :mod:`stsopt.compiled`); a compiled result is always checked against the
+    uncompiled NLP before it is returned.
 
     Args:
         nlp: the built problem.
         x0: initial guess (default: the default posture at every control point).
         options: extra solver options, on top of the problem's ``solver.options``.
+        progress: callable taking one line of text (compilation notices).
+        warm_start: a solution of a neighbouring problem of the same
+            structure: its x and multipliers start the solver.
+
+    Raises:
+        CompiledMismatchError: the compiled library disagrees with the NLP.
     """
     settings = nlp.problem.solver
     user = dict(settings.options)
     user.update(options or {})
     opts = solver_options(settings.name, user)
     t0 = time.perf_counter()
-    from .compiled import make_nlpsol
-
     try:
-        solver, compile_info = make_nlpsol(nlp, settings.name, opts, settings.compile, progress=progress)
+        solver, compile_info, library = make_nlpsol(nlp, settings.name, opts, settings.compile, progress=progress)
     except RuntimeError as exc:
         msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
         raise ProblemError(f"solver.name = {settings.name!r} / solver.options: casadi refused them ({msg})") from None
     setup = time.perf_counter() - t0
+    args = {"x0": nlp.x0 if x0 is None else x0, "p": nlp.p_value,
+            "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
+    if warm_start is not None and len(warm_start.x) == nlp.x.numel():
+        args["x0"] = warm_start.x if x0 is None else x0
+        if warm_start.multipliers:
+            args["lam_x0"] = warm_start.multipliers["lam_x"]
+            args["lam_g0"] = warm_start.multipliers["lam_g"]
     t1 = time.perf_counter()
-    out = solver(x0=nlp.x0 if x0 is None else x0, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    out = solver(**args)
     solve_time = time.perf_counter() - t1
     stats = solver.stats()
     x_solver = np.array(out["x"]).ravel()
+    if library is not None:
+        check_compiled(nlp, library, x_solver)
     # Interior-point solvers may relax bounds by ~1e-8: project the control
     # points onto the box so the convex-hull argument gives joint limits that
     # hold exactly, and recompute the lifted part from them.
@@ -145,6 +168,7 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     nlp_objective, _ = nlp.evaluate(x)
     objective = nlp.cost(x)
     violation = nlp.max_violation(x)
+    multipliers = {"lam_x": np.array(out["lam_x"]).ravel(), "lam_g": np.array(out["lam_g"]).ravel()}
     return Solution(nlp_objective=nlp_objective,
         x=x, weights=nlp.weights(x), status=str(stats.get("return_status", "unknown")),
         solver_success=bool(stats.get("success", False)),
@@ -152,7 +176,25 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
         iterations=_iterations(stats), objective=objective,
         max_violation=violation, build_time=nlp.build_time + setup, solve_time=solve_time,
         solver=settings.name, options={k: v for k, v in opts.items()},
-        stats={**_json_stats(stats), **compile_info}, worst=nlp.worst_constraints(x))
+        stats={**_json_stats(stats), **compile_info}, worst=nlp.worst_constraints(x), multipliers=multipliers)
+
+
+def table_entry(single: ManifoldNLP, s: float) -> ManifoldNLP:
+    """A one-posture pointwise NLP moved to the table entry at ``s``.
+
+    Only the parameter ``samples.s`` (the entry's own force s f_max) and the
+    labels change, so every entry shares one NLP structure (and one compiled
+    library).
+    """
+    if single.basis.kind != "table" or single.basis.n != 1:
+        raise ValueError("table_entry needs a one-posture pointwise NLP (build(problem, samples=[s]))")
+    old = float(single.sample_s[0])
+    values = single.layout.unpack(single.p_value)
+    values["samples.s"] = np.array([s])
+    label_old, label_new = f"s={old:.4f}", f"s={s:.4f}"
+    return dataclasses.replace(
+        single, p_value=single.layout.vector(values), sample_s=np.array([s]), cost_samples=np.array([s]),
+        constraint_samples=np.array([s]), labels=[lbl.replace(label_old, label_new) for lbl in single.labels])
 
 
 def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
@@ -162,6 +204,7 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
     With ``variant = "pointwise"`` and ``solver.pointwise = "independent"``
     (default) every table entry is its own NLP (one posture, the force of its
     sample), solved from the default posture, as a lookup table is built; the
+    entries differ only in a parameter, so they share one NLP structure. The
     returned NLP is the joint table problem, used to evaluate the result.
     """
     nlp = build(problem)
@@ -169,14 +212,17 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
         return nlp, solve(nlp, options=options, progress=progress)
     columns, iterations, build_time, solve_time = [], 0, nlp.build_time, 0.0
     statuses = []
+    single = build(problem, samples=nlp.cost_samples[:1])
+    build_time += single.build_time
+    compiled = []
     for s in nlp.cost_samples:
-        single = build(problem, samples=np.array([s]))
-        sol = solve(single, options=options)
+        sol = solve(table_entry(single, float(s)), options=options, progress=progress)
         columns.append(sol.weights[:, 0])
         iterations += max(sol.iterations, 0)
-        build_time += sol.build_time
+        build_time += sol.build_time - single.build_time
         solve_time += sol.solve_time
-        statuses.append((s, sol.status, sol.solver_success))
+        statuses.append((s, sol.status, sol.success))
+        compiled.append(bool(sol.stats.get("compiled")))
     weights = np.column_stack(columns)
     x = nlp.complete(weights)
     objective = nlp.cost(x)
@@ -191,7 +237,7 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
         max_violation=violation, build_time=build_time, solve_time=solve_time,
         solver=f"{settings.name} x {len(columns)} (independent)",
         options=solver_options(settings.name, {**settings.options, **(options or {})}),
-        stats={"samples": len(columns)}, worst=nlp.worst_constraints(x))
+        stats={"samples": len(columns), "compiled_entries": sum(compiled)}, worst=nlp.worst_constraints(x))
 
 
 def raise_for_status(problem: Problem, solution: Solution) -> None:

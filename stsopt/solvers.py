@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from .builder import ManifoldNLP
+from .compiled import check_compiled, make_nlpsol
 from .solve import DEFAULT_OPTIONS, _iterations
 
 #: Named accuracy settings. ``tol``: the solver's optimality tolerance;
@@ -78,19 +79,19 @@ def _casadi_run(plugin: str, options: Callable[[dict, float], dict], compiled: b
     def run(nlp: ManifoldNLP, st: dict, x0, time_limit: float, reuse: dict) -> SolverRun:
         key = ("casadi", plugin, compiled, id(nlp), st["tol"])
         t0 = time.perf_counter()
-        if key in reuse:
-            solver = reuse[key]
-        else:
-            from .compiled import make_nlpsol
-
-            solver, _ = make_nlpsol(nlp, plugin, options(st, time_limit), compiled, name="bench")
-            reuse[key] = solver
+        if key not in reuse:
+            solver, _, library = make_nlpsol(nlp, plugin, options(st, time_limit), compiled, name="bench")
+            reuse[key] = solver, library
+        solver, library = reuse[key]
         build = time.perf_counter() - t0
         t1 = time.perf_counter()
-        out = solver(x0=nlp.x0 if x0 is None else x0, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        out = solver(x0=nlp.x0 if x0 is None else x0, p=nlp.p_value, lbx=nlp.lbx, ubx=nlp.ubx,
+                     lbg=nlp.lbg, ubg=nlp.ubg)
         wall = time.perf_counter() - t1
         stats = solver.stats()
         x = np.array(out["x"]).ravel()
+        if library is not None:
+            check_compiled(nlp, library, x)
         fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_") and isinstance(v, float))
         return SolverRun(weights=nlp.weights(x), status=str(stats.get("return_status", stats.get("success"))),
                          solver_success=bool(stats.get("success", False)), iterations=_iterations(stats),
@@ -131,20 +132,20 @@ def _scipy_run(method: str, exact: bool):
         t0 = time.perf_counter()
         key = ("scipy-fns", id(nlp))
         if key not in reuse:
-            x = nlp.x
+            x, p = nlp.x, nlp.p
             fns = {
-                "f": ca.Function("f", [x], [nlp.f]),
-                "g": ca.Function("g", [x], [nlp.g]),
-                "df": ca.Function("df", [x], [ca.gradient(nlp.f, x)]),
-                "dg": ca.Function("dg", [x], [ca.jacobian(nlp.g, x)]),
+                "f": ca.Function("f", [x, p], [nlp.f]),
+                "g": ca.Function("g", [x, p], [nlp.g]),
+                "df": ca.Function("df", [x, p], [ca.gradient(nlp.f, x)]),
+                "dg": ca.Function("dg", [x, p], [ca.jacobian(nlp.g, x)]),
             }
             reuse[key] = fns
         fns = reuse[key]
         if method == "trust-constr" and "hf" not in fns:  # the SLSQP runs share the other functions
-            x = nlp.x
+            x, p = nlp.x, nlp.p
             lam = ca.MX.sym("lam", nlp.g.numel())
-            fns["hf"] = ca.Function("hf", [x], [ca.hessian(nlp.f, x)[0]])
-            fns["hg"] = ca.Function("hg", [x, lam], [ca.hessian(ca.dot(lam, nlp.g), x)[0]])
+            fns["hf"] = ca.Function("hf", [x, p], [ca.hessian(nlp.f, x)[0]])
+            fns["hg"] = ca.Function("hg", [x, p, lam], [ca.hessian(ca.dot(lam, nlp.g), x)[0]])
         build = time.perf_counter() - t0
         clock = {"t": 0.0}
 
@@ -156,10 +157,11 @@ def _scipy_run(method: str, exact: bool):
                 return out
             return wrapped
 
-        f = timed(lambda v: float(fns["f"](v)))
-        g = timed(lambda v: np.array(fns["g"](v)).ravel())
-        df = timed(lambda v: np.array(fns["df"](v)).ravel())
-        dg = timed(lambda v: np.array(fns["dg"](v)))
+        pv = nlp.p_value
+        f = timed(lambda v: float(fns["f"](v, pv)))
+        g = timed(lambda v: np.array(fns["g"](v, pv)).ravel())
+        df = timed(lambda v: np.array(fns["df"](v, pv)).ravel())
+        dg = timed(lambda v: np.array(fns["dg"](v, pv)))
         bounds = [(None if np.isinf(lo) else lo, None if np.isinf(hi) else hi) for lo, hi in zip(nlp.lbx, nlp.ubx)]
         start = nlp.x0 if x0 is None else x0
         deadline = time.perf_counter() + time_limit
@@ -189,8 +191,8 @@ def _scipy_run(method: str, exact: bool):
                 res = minimize(guard, start, jac=df if exact else None, method="SLSQP", bounds=bounds,
                                constraints=cons, options={"maxiter": 500, "ftol": st["tol"] * 1e-2})
             else:
-                hf = timed(lambda v: np.array(fns["hf"](v)))
-                hg = timed(lambda v, w: np.array(fns["hg"](v, w)))
+                hf = timed(lambda v: np.array(fns["hf"](v, pv)))
+                hg = timed(lambda v, w: np.array(fns["hg"](v, pv, w)))
                 con = NonlinearConstraint(g, nlp.lbg, nlp.ubg, jac=dg, hess=hg)
                 res = minimize(guard, start, jac=df, hess=hf, method="trust-constr", bounds=bounds,
                                constraints=[con], options={"maxiter": 1000, "gtol": st["tol"],

@@ -97,6 +97,39 @@ def evaluate_dense(manifold: Manifold, s: np.ndarray) -> dict[str, np.ndarray]:
     return {"com": com, "hands": hand, "soles": sole, "active": manifold.active(np.asarray(s)), "q": q_all}
 
 
+def evaluate_dense_casadi(manifold: Manifold, s: np.ndarray) -> dict[str, np.ndarray]:
+    """The same positions as :func:`evaluate_dense`, from the symbolic kinematics.
+
+    One CasADi kinematics function (CoM, hand and sole frames), mapped over
+    all values of s in one call: about 100 times faster than the Python loop
+    over numeric Pinocchio, for sweeps that verify many manifolds. Checked
+    against :func:`evaluate_dense` in the tests. Returns ``com``, ``hands``,
+    ``soles`` and ``active`` (no full configurations).
+    """
+    s = np.asarray(s, dtype=float)
+    active = manifold.active(s)
+    fn, n_hands = _dense_kinematics(manifold)
+    com, frames = fn.map(len(s))(active.T)
+    com = np.array(com).T
+    frames = np.array(frames).reshape(3, len(s), -1).transpose(1, 2, 0)  # N x frames x 3
+    return {"com": com, "hands": frames[:, :n_hands], "soles": frames[:, n_hands:], "active": active}
+
+
+def _dense_kinematics(manifold: Manifold):
+    """The symbolic kinematics of ``manifold`` (hands, then soles), built once per manifold."""
+    cached = getattr(manifold, "_dense_kinematics", None)
+    if cached is None:
+        from .kinematics import SymbolicKinematics
+
+        robot = manifold.load_robot()
+        joints = [robot.active_joint(n, "joint_names") for n in manifold.joint_names]
+        soles = [robot.model.frames[f].name for f in robot.sole_frames]
+        kin = SymbolicKinematics(robot, joints, list(manifold.hand_frames) + soles)
+        cached = (kin.function, len(manifold.hand_frames))
+        manifold._dense_kinematics = cached
+    return cached
+
+
 def default_positions(manifold: Manifold) -> dict[str, np.ndarray]:
     """Hand and sole world positions at the default posture [m] (numeric Pinocchio)."""
     import pinocchio as pin
@@ -110,13 +143,22 @@ def default_positions(manifold: Manifold) -> dict[str, np.ndarray]:
     }
 
 
-def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = None) -> VerifyReport:
-    """Check the manifold's constraints at ``samples`` equally spaced values of s."""
+def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = None,
+           method: str = "pinocchio") -> VerifyReport:
+    """Check the manifold's constraints at ``samples`` equally spaced values of s.
+
+    Args:
+        method: ``pinocchio`` (numeric Pinocchio at every s: independent of the
+            CasADi expressions the solver used) or ``casadi`` (the symbolic
+            kinematics mapped over s in one call; fast, for sweeps).
+    """
     tol = dict(DEFAULT_TOLERANCES)
     tol.update(tolerances or {})
     problem = manifold.payload["problem"]
     s = np.linspace(0.0, 1.0, samples)
-    dense = evaluate_dense(manifold, s)
+    if method not in ("pinocchio", "casadi"):
+        raise ValueError(f"method = {method!r}: expected 'pinocchio' or 'casadi'")
+    dense = evaluate_dense(manifold, s) if method == "pinocchio" else evaluate_dense_casadi(manifold, s)
     robot = manifold.load_robot()
     mass = float(sum(i.mass for i in robot.model.inertias))
 
@@ -135,7 +177,7 @@ def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = No
     iq = [robot.model.joints[robot.joint_id(n)].idx_q for n in manifold.joint_names]
     lower = robot.model.lowerPositionLimit[iq]
     upper = robot.model.upperPositionLimit[iq]
-    q_act = dense["q"][:, iq]
+    q_act = dense["active"]
     lim = np.maximum(np.maximum(lower - q_act, q_act - upper), 0.0)
     worst_joint = int(np.unravel_index(np.argmax(lim), lim.shape)[1])
 

@@ -21,17 +21,20 @@ DEFAULT_PROBLEM = ROOT / "problems" / "talos_sts.toml"
 
 @pytest.fixture(scope="session", autouse=True)
 def compile_cache(tmp_path_factory):
-    """Compiled NLP libraries go to a per-run folder, not the user's cache."""
+    """Compiled NLP libraries go to a per-run folder, not the user's cache; no background
+    compiles (they would compete for the CI machine's two cores) unless a test asks."""
     import os
 
     path = tmp_path_factory.mktemp("stsopt-cache")
-    old = os.environ.get("STSOPT_CACHE")
+    saved = {k: os.environ.get(k) for k in ("STSOPT_CACHE", "STSOPT_BACKGROUND_COMPILE")}
     os.environ["STSOPT_CACHE"] = str(path)
+    os.environ["STSOPT_BACKGROUND_COMPILE"] = "0"
     yield path
-    if old is None:
-        os.environ.pop("STSOPT_CACHE", None)
-    else:
-        os.environ["STSOPT_CACHE"] = old
+    for key, old in saved.items():
+        if old is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = old
 
 
 @pytest.fixture(scope="session")

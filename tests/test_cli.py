@@ -23,9 +23,9 @@ def run(argv, capsys):
 
 def test_solve_then_verify(tmp_path, capsys):
     path = tmp_path / "m.json"
-    # the default path: compiled NLP functions (cached by problem hash)
-    code, out, err = run(["solve", str(DEFAULT_PROBLEM), "--variant", "functional", "--out", str(path), *SMALL[1:]],
-                         capsys)
+    # --compile: compiled NLP functions now (cached by the NLP's structure)
+    code, out, err = run(["solve", str(DEFAULT_PROBLEM), "--variant", "functional", "--out", str(path), "--compile",
+                          *SMALL[1:]], capsys)
     assert code == 0, err
     assert "compiling the NLP functions" in err
     assert "functional" in out and "verified" in out and path.exists()

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -115,21 +113,3 @@ def test_pointwise_independent_solves_match_the_joint_table(problem):
     assert joint.success
     # the robust objective decomposes over the entries: both paths reach optima of similar quality
     assert sol.objective == pytest.approx(joint.objective, rel=0.05)
-
-
-def test_compiled_solve_matches_and_is_cached(problem, compile_cache):
-    """--compile: same optimum as the uncompiled solve; an unchanged problem does not recompile."""
-    # a problem no other test compiles (the compile cache is shared by the test session)
-    p = problem.with_overrides({"variant": "robust", "basis.n": 4, "sampling.manifold_samples": 6,
-                                "sampling.constraint_samples": 11, "sampling.force_samples": 5, "zmp.delta": 0.0475})
-    plain = stsopt.solve(stsopt.build(p))
-    first = stsopt.solve(stsopt.build(p.with_overrides({"solver.compile": True})))
-    again = stsopt.solve(stsopt.build(p.with_overrides({"solver.compile": True})))
-    assert first.stats["compiled_now"] and not again.stats["compiled_now"]
-    assert again.stats["compile_time"] == 0.0
-    np.testing.assert_allclose(first.weights, plain.weights, atol=1e-9)
-    assert first.objective == pytest.approx(plain.objective, rel=1e-9)
-    before = set(compile_cache.glob("stsopt_nlp_*.so"))
-    changed = stsopt.solve(stsopt.build(p.with_overrides({"solver.compile": True, "zmp.delta": 0.045})))
-    assert changed.stats["compiled_now"]
-    assert set(compile_cache.glob("stsopt_nlp_*.so")) - before == {Path(changed.stats["library"])}
