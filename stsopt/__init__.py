@@ -19,10 +19,11 @@ from .export import load_exported  # noqa: E402
 from .manifold import Manifold, load_manifold  # noqa: E402
 from .problem import Problem, load_problem  # noqa: E402
 from .solve import Solution, solve, solve_problem  # noqa: E402
+from .sweep import SweepResult, sweep  # noqa: E402
 from .verify import VerifyReport, verify  # noqa: E402
 
 __all__ = [
     "ArtifactError", "InfeasibleError", "Manifold", "ManifoldNLP", "Problem", "ProblemError",
     "RobotError", "Solution", "StsoptError", "VerifyReport", "build", "load_exported", "load_manifold",
-    "load_problem", "solve", "solve_problem", "verify", "__version__",
+    "load_problem", "solve", "solve_problem", "sweep", "SweepResult", "verify", "__version__",
 ]

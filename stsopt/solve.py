@@ -7,6 +7,7 @@ defaults the user did not set (:data:`DEFAULT_OPTIONS`).
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,6 +32,46 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
         "ipopt.max_iter": 3000,
     },
 }
+
+
+#: IPOPT options added for a warm start from a neighbouring solution (primal
+#: point and multipliers): measured on the robust Talos problem, 6 iterations
+#: and about 21 ms instead of 20 iterations and about 65 ms cold (docs/bench.md).
+WARM_START_OPTIONS: dict[str, Any] = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.mu_init": 1e-6,
+    "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_mult_bound_push": 1e-6,
+}
+
+
+def single_thread_solver_blas() -> None:
+    """One thread for the OpenBLAS that CasADi's IPOPT/MUMPS use, unless the user chose.
+
+    With two threads on a two-core machine that has other work, each solve
+    waits for BLAS threads (measured: 376 ms against 193 ms with one thread
+    when one core is busy); on an idle machine both are equally fast. The
+    user's ``$OPENBLAS_NUM_THREADS`` wins; NumPy's own BLAS is not touched.
+    """
+    global _BLAS_SET
+    if _BLAS_SET or os.environ.get("OPENBLAS_NUM_THREADS"):
+        return
+    _BLAS_SET = True
+    import ctypes
+
+    import casadi
+
+    for name in ("libcasadi-tp-openblas.so.0", "libcasadi-tp-openblas.so"):
+        path = os.path.join(os.path.dirname(casadi.__file__), name)
+        if os.path.exists(path):
+            try:
+                ctypes.CDLL(path).openblas_set_num_threads(1)
+            except (OSError, AttributeError):
+                pass
+            return
+
+
+_BLAS_SET = False
 
 
 #: Solver statuses that mean the input (options, numbers), not the problem, is at fault.
@@ -130,7 +171,8 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
         options: extra solver options, on top of the problem's ``solver.options``.
         progress: callable taking one line of text (compilation notices).
         warm_start: a solution of a neighbouring problem of the same
-            structure: its x and multipliers start the solver.
+            structure: its x and multipliers start the solver (with
+            :data:`WARM_START_OPTIONS` for IPOPT, under the user's options).
 
     Raises:
         CompiledMismatchError: the compiled library disagrees with the NLP.
@@ -138,7 +180,11 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     settings = nlp.problem.solver
     user = dict(settings.options)
     user.update(options or {})
+    warm = warm_start is not None and len(warm_start.x) == nlp.x.numel() and bool(warm_start.multipliers)
+    if warm and settings.name == "ipopt":
+        user = {**WARM_START_OPTIONS, **user}
     opts = solver_options(settings.name, user)
+    single_thread_solver_blas()
     t0 = time.perf_counter()
     try:
         solver, compile_info, library = make_nlpsol(nlp, settings.name, opts, settings.compile, progress=progress)
@@ -148,11 +194,10 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     setup = time.perf_counter() - t0
     args = {"x0": nlp.x0 if x0 is None else x0, "p": nlp.p_value,
             "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
-    if warm_start is not None and len(warm_start.x) == nlp.x.numel():
+    if warm:
         args["x0"] = warm_start.x if x0 is None else x0
-        if warm_start.multipliers:
-            args["lam_x0"] = warm_start.multipliers["lam_x"]
-            args["lam_g0"] = warm_start.multipliers["lam_g"]
+        args["lam_x0"] = warm_start.multipliers["lam_x"]
+        args["lam_g0"] = warm_start.multipliers["lam_g"]
     t1 = time.perf_counter()
     out = solver(**args)
     solve_time = time.perf_counter() - t1

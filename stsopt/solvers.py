@@ -19,7 +19,7 @@ import numpy as np
 
 from .builder import ManifoldNLP
 from .compiled import check_compiled, make_nlpsol
-from .solve import DEFAULT_OPTIONS, _iterations
+from .solve import DEFAULT_OPTIONS, _iterations, single_thread_solver_blas
 
 #: Named accuracy settings. ``tol``: the solver's optimality tolerance;
 #: ``violation``: largest constraint violation accepted by the success check
@@ -79,6 +79,7 @@ def _casadi_run(plugin: str, options: Callable[[dict, float], dict], compiled: b
     def run(nlp: ManifoldNLP, st: dict, x0, time_limit: float, reuse: dict) -> SolverRun:
         key = ("casadi", plugin, compiled, id(nlp), st["tol"])
         t0 = time.perf_counter()
+        single_thread_solver_blas()
         if key not in reuse:
             solver, _, library = make_nlpsol(nlp, plugin, options(st, time_limit), compiled, name="bench")
             reuse[key] = solver, library
@@ -218,7 +219,7 @@ SOLVERS: dict[str, Solver] = {s.name: s for s in [
     Solver("ipopt", "IPOPT, exact Hessian (stsopt's default options)", _casadi_run("ipopt", _ipopt_options({}))),
     Solver("ipopt_lbfgs", "IPOPT, limited-memory Hessian",
            _casadi_run("ipopt", _ipopt_options({"ipopt.hessian_approximation": "limited-memory"}))),
-    Solver("ipopt_compiled", "IPOPT, exact Hessian, NLP functions compiled with gcc -O1 (cached per problem)",
+    Solver("ipopt_compiled", "IPOPT, exact Hessian, NLP functions compiled with gcc -O1 (cached per NLP structure)",
            _casadi_run("ipopt", _ipopt_options({}), compiled=True)),
     Solver("sqpmethod_qrqp", "CasADi sqpmethod with the qrqp QP solver (eigen-clip convexified Hessian)",
            _casadi_run("sqpmethod", _sqp_options("sqpmethod", "qrqp",
