@@ -52,6 +52,44 @@ DEFAULT_PROBLEMS = [p for p in PROBLEMS if not p.endswith("_tiny")]
 #: A neighbouring problem of the same size whose solution warm-starts the warm runs.
 NEIGHBOURS = {"talos_robust": "talos_functional", "talos_functional": "talos_robust"}
 SHIFT = 10.0  # [s], shifted geometric mean
+
+#: ``stsopt bench --quick``: a small set that finishes in about a minute on a 2-core machine (docs/bench.md).
+#: ``ipopt_compiled`` is left out: its cold compile alone takes 12-30 s per problem. The SLSQP runs on
+#: talos_robust stop at the time limit. Explicit --problems/--solvers/... override these entries.
+QUICK: dict = {"problems": ["talos_robust", "talos_functional"],
+               "solvers": ["ipopt", "slsqp_exact", "slsqp_fd"],
+               "settings": ["default"], "repeats": 2, "time_limit": 4.0}
+
+#: Typical wall time [s] of one (cold solve, warm solve) of each solver at the default settings, for the
+#: estimate ``stsopt bench`` prints before it starts. Measured once with ``run_one`` (time limit 60 s) on
+#: 2026-12-13 on the 2-core Xeon of docs/bench.md with other jobs running: the median over the seven
+#: default problems (warm: over talos_robust and talos_functional, the two with a neighbour), except
+#: sqpmethod_qrqp (talos_robust; 42 s cold on talos_robust_n7) and feasiblesqpmethod (talos_robust: the
+#: cold solve stops at once, no feasible start; the warm one ran 423 s). 60 = stopped by that time limit.
+#: Other settings and machines differ: the estimate is a rough guide, not a prediction.
+TYPICAL_SOLVE: dict[str, tuple[float, float]] = {
+    "ipopt": (0.43, 0.53),
+    "ipopt_lbfgs": (10.2, 4.5),
+    "ipopt_compiled": (0.09, 0.23),  # plus COMPILE_TIME once per problem
+    "sqpmethod_qrqp": (104.0, 125.0),
+    "sqpmethod_qpoases": (21.6, 11.0),
+    "sqpmethod_osqp": (0.96, 0.60),
+    "feasiblesqpmethod": (0.01, 423.0),
+    "slsqp_exact": (14.8, 14.7),
+    "slsqp_fd": (34.2, 18.4),
+    "trust_constr": (60.0, 60.0),  # 40 s when it converged within the limit
+}
+#: Solvers whose adapter passes no time limit (CasADi's SQP methods): charged their typical time, uncapped.
+UNCAPPED = {"sqpmethod_qrqp", "sqpmethod_qpoases", "sqpmethod_osqp", "feasiblesqpmethod"}
+#: The rest of a run [s]: solver construction and the independent check (same measurement).
+RUN_OVERHEAD = 0.1
+#: ``ipopt_compiled``: generating and compiling the NLP functions, once per NLP structure with a cold
+#: cache [s] (same measurement: 12 s for most problems, 20-30 s for the first ones under load).
+COMPILE_TIME = 15.0
+#: Building a problem's NLPs (lifted and compact) and, for a problem with a neighbour, solving the
+#: neighbour for the warm starts [s] (same measurement: 0.1-2.4 s).
+PROBLEM_BUILD = 1.0
+
 COLUMNS = ["problem", "solver", "settings", "repeat", "status", "solver_success", "success", "status_agrees",
            "iterations", "build_time", "solve_time", "function_time", "solver_time", "warm_time",
            "warm_iterations", "objective", "violation", "best_objective", "reason"]
@@ -227,6 +265,50 @@ def select(names: list[str] | None, known: dict, what: str) -> list[str]:
     return out
 
 
+def expected_seconds(todo: list[tuple], time_limit: float) -> float:
+    """Expected wall time of the (problem, solver, settings, repeat) runs in ``todo``, from TYPICAL_SOLVE.
+
+    Each solve is charged min(typical, time limit) (uncapped for UNCAPPED solvers); a run on a problem
+    with a neighbour also does a warm solve. Every problem adds PROBLEM_BUILD, and ``ipopt_compiled``
+    COMPILE_TIME once per problem (as if the compile cache were cold). Figures are the same for every
+    problem and setting.
+    """
+    cap = max(time_limit, 0.0)
+    total = 0.0
+    for p in dict.fromkeys(r[0] for r in todo):
+        total += PROBLEM_BUILD
+        if any(r[0] == p and r[1] == "ipopt_compiled" for r in todo):
+            total += COMPILE_TIME
+    for p, s, _, _ in todo:
+        if SOLVERS[s].unavailable:
+            continue
+        cold, warm = TYPICAL_SOLVE.get(s, (time_limit, time_limit))
+        solves = [cold] + ([warm] if p in NEIGHBOURS else [])
+        total += RUN_OVERHEAD + sum(t if s in UNCAPPED else min(t, cap) for t in solves)
+    return total
+
+
+def format_duration(seconds: float) -> str:
+    """``42 s``, ``21 min``, ``2.5 h``."""
+    if seconds < 99.5:
+        return f"{seconds:.0f} s"
+    if seconds < 99.5 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def plan_line(problems: list[str], solvers: list[str], settings: list[str], repeats: int, time_limit: float,
+              todo: list[tuple] | None = None) -> str:
+    """The line ``stsopt bench`` prints before it starts: the size of the bench and its expected duration."""
+    runs = len(problems) * len(solvers) * len(settings) * repeats
+    todo = [(p, s, st, k) for p in problems for st in settings for s in solvers for k in range(repeats)] \
+        if todo is None else todo
+    left = "" if len(todo) == runs else f" ({runs - len(todo)} done, {len(todo)} to run)"
+    return (f"bench: {len(problems)} problems x {len(solvers)} solvers x {len(settings)} settings x "
+            f"{repeats} repeats = {runs} runs{left}; expected about "
+            f"{format_duration(expected_seconds(todo, time_limit))} (time limit {time_limit:g} s per solve)")
+
+
 def run_bench(base: Problem, out: Path, problems: list[str], solvers: list[str], settings: list[str],
               repeats: int = 1, time_limit: float = 120.0, progress: Callable[[str], None] = print) -> Path:
     """Run (or resume) the benchmark into ``out`` and write the report."""
@@ -241,6 +323,7 @@ def run_bench(base: Problem, out: Path, problems: list[str], solvers: list[str],
     ctx = BenchContext(base=base, time_limit=time_limit, nlps={}, reuse={}, warm_x={})
     if done:
         progress(f"resuming: {len(done)} rows already in {csv_path}, {len(todo)} to run")
+    progress(plan_line(problems, solvers, settings, repeats, time_limit, todo))
     start = time.perf_counter()
     for i, (p, s, st, k) in enumerate(todo, 1):
         row = run_one(ctx, p, s, st, k)
@@ -411,6 +494,11 @@ def list_text() -> str:
     lines.append("settings:")
     lines += [f"  {k:<20} solver tol {v['tol']:g}, violation {v['violation']:g}, objective within "
               f"{v['objective_rel']:g} relative or {v['objective_abs']:g} m^2" for k, v in SETTINGS.items()]
+    lines += ["quick (--quick):",
+              f"  problems {' '.join(QUICK['problems'])}; solvers {' '.join(QUICK['solvers'])}; settings "
+              f"{' '.join(QUICK['settings'])}; {QUICK['repeats']} repeats; time limit {QUICK['time_limit']:g} s",
+              "  " + plan_line(QUICK["problems"], QUICK["solvers"], QUICK["settings"], QUICK["repeats"],
+                               QUICK["time_limit"])]
     return "\n".join(lines)
 
 

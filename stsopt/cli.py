@@ -202,8 +202,50 @@ def cmd_compare(args) -> int:
     return 0 if ok else EXIT_VERIFY_FAILED
 
 
+def cmd_sweep(args) -> int:
+    from .compare import parse_sweep, prepare_output
+    from .sweep import sweep
+
+    if args.samples < 2:
+        raise StsoptError(f"--samples {args.samples}: expected an integer >= 2 (default 2001)")
+    grid: dict = {}
+    fixed = []
+    for item in args.set:
+        one_fixed, swept = parse_sweep([item])
+        if swept is None:
+            fixed.append(item)
+        elif swept[0] in grid:
+            raise StsoptError(f"--set {item!r}: {swept[0]} is already swept")
+        else:
+            grid[swept[0]] = swept[1]
+    if not grid:
+        raise StsoptError("stsopt sweep: give at least one swept value list, e.g. --set zmp.delta=0.03,0.04,0.05")
+    if len(grid) > 2:
+        raise StsoptError(f"stsopt sweep: {len(grid)} swept settings ({', '.join(grid)}); expected one or two")
+    problem = _load(args.problem, fixed, args.variant)
+    if args.compile is not None:
+        problem = problem.with_overrides({"solver.compile": args.compile})
+    for key, values in grid.items():  # every value checked before any solve
+        for v in values:
+            problem.with_overrides({key: v})
+    out = prepare_output(Path(args.out))
+    count = 1
+    for values in grid.values():
+        count *= len(values)
+    _log(f"sweep: {count} problems ({' x '.join(f'{len(v)} {k}' for k, v in grid.items())}), "
+         f"variant {problem.variant}, compile policy {problem.solver.compile}")
+    result = sweep(problem, grid, verify_samples=args.samples, progress=_log)
+    result.write_csv(out / "sweep.csv")
+    result.plot(out / "sweep.png")
+    ok = sum(p.solution.success and p.verified for p in result.points)
+    print(f"{ok}/{len(result.points)} solved and verified; solves {result.solve_wall:.1f} s "
+          f"({result.compiled_solves} compiled), dense checks {result.verify_wall:.1f} s; "
+          f"table {out / 'sweep.csv'}, figure {out / 'sweep.png'}")
+    return 0 if ok == len(result.points) else EXIT_VERIFY_FAILED
+
+
 def cmd_bench(args) -> int:
-    from .bench import DEFAULT_PROBLEMS, PROBLEMS, list_text, run_bench, select
+    from .bench import DEFAULT_PROBLEMS, PROBLEMS, QUICK, list_text, run_bench, select
     from .problem import load_problem
     from .solvers import SETTINGS, SOLVERS
 
@@ -212,16 +254,21 @@ def cmd_bench(args) -> int:
         return 0
     if args.out is None:
         raise StsoptError("--out DIR is required (or --list)")
-    if args.repeats < 1:
-        raise StsoptError(f"--repeats {args.repeats}: expected an integer >= 1")
-    if not args.time_limit > 0:
-        raise StsoptError(f"--time-limit {args.time_limit}: expected seconds > 0")
-    problems = select(args.problems, PROBLEMS, "problems") if args.problems else list(DEFAULT_PROBLEMS)
-    solvers = select(args.solvers, SOLVERS, "solvers")
-    settings = select(args.settings, SETTINGS, "settings")
+    # --quick fills in what was not given explicitly
+    quick = QUICK if args.quick else {"problems": DEFAULT_PROBLEMS, "solvers": None, "settings": None,
+                                      "repeats": 1, "time_limit": 120.0}
+    repeats = quick["repeats"] if args.repeats is None else args.repeats
+    time_limit = quick["time_limit"] if args.time_limit is None else args.time_limit
+    if repeats < 1:
+        raise StsoptError(f"--repeats {repeats}: expected an integer >= 1")
+    if not time_limit > 0:
+        raise StsoptError(f"--time-limit {time_limit}: expected seconds > 0")
+    problems = select(args.problems or quick["problems"], PROBLEMS, "problems")
+    solvers = select(args.solvers or quick["solvers"], SOLVERS, "solvers")
+    settings = select(args.settings or quick["settings"], SETTINGS, "settings")
     base = load_problem(args.problem or _default_problem_path())
-    report = run_bench(base, Path(args.out), problems, solvers, settings, repeats=args.repeats,
-                       time_limit=args.time_limit, progress=_log)
+    report = run_bench(base, Path(args.out), problems, solvers, settings, repeats=repeats,
+                       time_limit=time_limit, progress=_log)
     print(f"report: {report}")
     return 0
 
@@ -299,16 +346,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmark NLP solvers and formulations on named problems",
                        description="Run every solver on every problem and accuracy setting, check each result "
-                                   "independently and write DIR/results.csv (resumable) and DIR/report.md.")
+                                   "independently and write DIR/results.csv (resumable) and DIR/report.md. "
+                                   "Prints the expected duration first; everything takes hours, --quick "
+                                   "about a minute.")
     p.add_argument("problem", nargs="?", metavar="PROBLEM",
                    help=f"base problem the named problems modify: a TOML file or a bundled problem name "
                         f"(default: {DEFAULT_PROBLEM}, shipped with stsopt)")
     p.add_argument("--list", action="store_true", help="list the problems, solvers and settings, then exit")
-    p.add_argument("--problems", nargs="+", metavar="NAME", help="problem names (default: all)")
+    p.add_argument("--quick", action="store_true",
+                   help="a small set that takes about a minute (listed by --list); --problems, --solvers, "
+                        "--settings, --repeats and --time-limit given with it override its choices")
+    p.add_argument("--problems", nargs="+", metavar="NAME",
+                   help="problem names (default: all but talos_robust_tiny)")
     p.add_argument("--solvers", nargs="+", metavar="NAME", help="solver names (default: all)")
     p.add_argument("--settings", nargs="+", metavar="NAME", help="accuracy settings (default: all)")
-    p.add_argument("--repeats", type=int, default=1, help="repeats of each run (default 1)")
-    p.add_argument("--time-limit", type=float, default=120.0, help="seconds per run (default 120)")
+    p.add_argument("--repeats", type=int, default=None, help="repeats of each run (default 1)")
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="seconds per solve; a run with a warm start solves twice (default 120)")
     p.add_argument("--out", metavar="DIR", help="output folder")
     p.set_defaults(func=cmd_bench)
 
@@ -317,6 +371,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_export_parser(sub)
     add_simulate_parser(sub)
+
+    p = sub.add_parser("sweep", help="solve a grid of problem values (one NLP, one compiled solver, warm starts)",
+                       description="Solve every combination of the swept values (--set key=v1,v2,... for one "
+                                   "or two keys), verify each manifold densely and write sweep.csv and "
+                                   "sweep.png (heat maps of objective, mean tolerated force and solve time).")
+    problem_args(p)
+    p.add_argument("--variant", choices=["functional", "robust"], help="variant to sweep (default: the problem's)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder (sweep.csv, sweep.png)")
+    p.add_argument("--compile", dest="compile", action="store_true", default=None,
+                   help="compile the NLP functions first and wait (default: the problem's solver.compile, "
+                        "\"auto\": solve uncompiled until the background compile is done)")
+    p.add_argument("--no-compile", dest="compile", action="store_false", help="never compile")
+    p.add_argument("--samples", type=int, default=2001, help="s values of each dense check (default 2001)")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("run", help="the main job: the full comparison on a problem (default: Talos)",
                        description="Run the full comparison of the three variants on a problem and print "

@@ -10,7 +10,7 @@ import pytest
 import stsopt
 from stsopt import bench
 from stsopt.cli import main
-from stsopt.solvers import SOLVERS
+from stsopt.solvers import SETTINGS, SOLVERS
 
 from conftest import DEFAULT_PROBLEM
 
@@ -93,11 +93,79 @@ def test_bench_command_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
     assert len(rows) == 2
     text = (tmp_path / "report.md").read_text()
     assert "| solver | success |" in text and "Machine:" in text and "blocksqp" in text
+    first = capsys.readouterr().err
+    assert "bench: 1 problems x 2 solvers x 1 settings x 1 repeats = 2 runs; expected about " in first
+    assert first.index("bench: 1 problems") < first.index("[####")  # the estimate comes before the first run
     calls = []
     monkeypatch.setattr(bench, "run_one", lambda *a, **k: calls.append(a) or {})
     assert main(argv) == 0
     assert calls == []  # everything was already done
-    assert "resuming: 2 rows" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "resuming: 2 rows" in err and "= 2 runs (2 done, 0 to run); expected about 0 s" in err
+
+
+def test_plan_line_states_size_and_expected_duration():
+    line = bench.plan_line([TINY, "talos_robust"], ["ipopt", "slsqp_fd", "blocksqp"], ["default", "low"], 3, 20.0)
+    assert line.startswith("bench: 2 problems x 3 solvers x 2 settings x 3 repeats = 36 runs; expected about ")
+    assert line.endswith("(time limit 20 s per solve)")
+    todo = [(TINY, "ipopt", "default", k) for k in range(2)]
+    assert "= 36 runs (34 done, 2 to run); expected about" in bench.plan_line(
+        [TINY, "talos_robust"], ["ipopt", "slsqp_fd", "blocksqp"], ["default", "low"], 3, 20.0, todo)
+    assert [bench.format_duration(s) for s in (42.0, 1260.0, 9000.0)] == ["42 s", "21 min", "2.5 h"]
+
+
+def test_expected_seconds_charges_at_most_the_time_limit():
+    def expected(solver, problem="talos_robust_n7", time_limit=60.0, repeats=1):
+        return bench.expected_seconds([(problem, solver, "default", k) for k in range(repeats)], time_limit)
+
+    assert expected("slsqp_fd", repeats=4) > expected("slsqp_fd", repeats=2) > expected("ipopt", repeats=2)
+    # a slow solver is charged the time limit, not its typical time
+    assert expected("slsqp_fd", time_limit=1.0) <= bench.PROBLEM_BUILD + bench.RUN_OVERHEAD + 1.0 + 1e-9
+    # a run with a neighbour also solves warm: two solves
+    assert expected("slsqp_fd", "talos_robust", 1.0) == pytest.approx(expected("slsqp_fd", "talos_robust_n7", 1.0) + 1.0)
+    # the cold compile of ipopt_compiled, once per problem
+    assert expected("ipopt_compiled", repeats=3) >= bench.COMPILE_TIME
+    assert expected("blocksqp") == pytest.approx(bench.PROBLEM_BUILD)  # not applicable: nothing runs
+
+
+@pytest.fixture
+def planned(monkeypatch):
+    """What cmd_bench would run, without running it."""
+    seen = {}
+
+    def fake(base, out, problems, solvers, settings, repeats=1, time_limit=120.0, progress=print):
+        seen.update(problems=problems, solvers=solvers, settings=settings, repeats=repeats, time_limit=time_limit)
+        return out / "report.md"
+
+    monkeypatch.setattr(bench, "run_bench", fake)
+    return seen
+
+
+def test_quick_selects_the_quick_set(planned, tmp_path):
+    assert main(["bench", "--quick", "--out", str(tmp_path)]) == 0
+    assert planned == bench.QUICK
+    assert set(bench.QUICK["problems"]) <= set(bench.DEFAULT_PROBLEMS)
+    assert set(bench.QUICK["solvers"]) <= set(SOLVERS) and bench.QUICK["time_limit"] < 120.0
+
+
+def test_explicit_options_override_quick(planned, tmp_path):
+    assert main(["bench", "--quick", "--problems", TINY, "--solvers", "ipopt", "--repeats", "1",
+                 "--out", str(tmp_path)]) == 0
+    assert planned == {**bench.QUICK, "problems": [TINY], "solvers": ["ipopt"], "repeats": 1}
+    assert main(["bench", "--quick", "--settings", "low", "--time-limit", "7", "--out", str(tmp_path)]) == 0
+    assert planned == {**bench.QUICK, "settings": ["low"], "time_limit": 7.0}
+
+
+def test_without_quick_everything_runs(planned, tmp_path):
+    assert main(["bench", "--out", str(tmp_path)]) == 0
+    assert planned == {"problems": bench.DEFAULT_PROBLEMS, "solvers": list(SOLVERS),
+                       "settings": list(SETTINGS), "repeats": 1, "time_limit": 120.0}
+
+
+def test_list_shows_the_quick_set(capsys):
+    assert main(["bench", "--list"]) == 0
+    out = capsys.readouterr().out
+    assert "quick (--quick):" in out and "bench: " in out and "expected about" in out
 
 
 @pytest.mark.parametrize("argv,message", [
@@ -105,6 +173,7 @@ def test_bench_command_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
     (["bench", "--problems", "talos", "--out", "x"], "unknown problem"),
     (["bench", "--settings", "extreme", "--out", "x"], "unknown setting"),
     (["bench", "--repeats", "0", "--out", "x"], "--repeats 0"),
+    (["bench", "--quick", "--time-limit", "0", "--out", "x"], "--time-limit 0"),
     (["bench"], "--out DIR is required"),
 ])
 def test_bench_bad_input(argv, message, capsys):

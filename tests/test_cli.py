@@ -146,3 +146,25 @@ def test_verify_catches_a_real_violation(tmp_path, capsys):
     stsopt.Manifold(payload).save(path)
     code, out, _ = run(["verify", str(path)], capsys)
     assert code == 1 and "FAIL joint-limit violation" in out and "leg_left_4_joint" in out
+
+
+def test_sweep_command_writes_table_and_figure(tmp_path, capsys):
+    out = tmp_path / "sw"
+    code, stdout, err = run(["sweep", *SMALL, "--set", "zmp.delta=0.04,0.05", "--set", "force.f_max=150,200",
+                             "--samples", "201", "--out", str(out)], capsys)
+    assert code == 0, err
+    assert "4/4 solved and verified" in stdout and "sweep 4/4" in err
+    rows = (out / "sweep.csv").read_text().splitlines()
+    assert rows[0].startswith("zmp.delta,force.f_max,objective") and len(rows) == 5
+    assert (out / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("sets, message", [
+    (["--set", "zmp.delta=0.04"], "at least one swept value list"),
+    (["--set", "zmp.delta=0.04,-1"], "zmp.delta"),
+    (["--set", "zmp.delta=0.04,0.05", "--set", "force.f_max=1,2", "--set", "basis.n=4,5"], "expected one or two"),
+])
+def test_sweep_command_refuses_bad_grids(tmp_path, capsys, sets, message):
+    code, _, err = run(["sweep", *SMALL, *sets, "--out", str(tmp_path / "x")], capsys)
+    assert code == 2 and message in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
