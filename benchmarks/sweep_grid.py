@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 import stsopt
-from stsopt.compiled import compile_nlp
-from stsopt.sweep import sweep
+from stsopt.solver.compiled import compile_nlp
+from stsopt.report.sweep import sweep
 
 
 def main() -> None:

@@ -4,7 +4,7 @@ stsopt's docstrings are Google style with a few reStructuredText habits that
 Markdown renders badly. Before mkdocstrings parses a docstring, this rewrites
 them, outside inline code:
 
-- roles such as ``:class:`~stsopt.builder.ManifoldNLP``` or
+- roles such as ``:class:`~stsopt.nlp.builder.ManifoldNLP``` or
   ``:func:`load_exported``` become inline code (```ManifoldNLP```,
   ```load_exported```; ``~`` keeps the last component, as in Sphinx);
 - a paragraph ending in ``::`` before an indented literal block ends in ``:``

@@ -11,16 +11,16 @@ Scripting in a few lines::
     stsopt.verify(manifold)                # dense check with numeric Pinocchio
 """
 
-__version__ = "0.1.0"
+from stsopt.version import __version__  # noqa: E402
 
-from .builder import ManifoldNLP, build  # noqa: E402
-from .errors import ArtifactError, InfeasibleError, ProblemError, RobotError, StsoptError  # noqa: E402
-from .export import load_exported  # noqa: E402
-from .manifold import Manifold, load_manifold  # noqa: E402
-from .problem import Problem, load_problem  # noqa: E402
-from .solve import Solution, solve, solve_problem  # noqa: E402
-from .sweep import SweepResult, sweep  # noqa: E402
-from .verify import VerifyReport, verify  # noqa: E402
+from stsopt.nlp.builder import ManifoldNLP, build  # noqa: E402
+from stsopt.errors import ArtifactError, InfeasibleError, ProblemError, RobotError, StsoptError  # noqa: E402
+from stsopt.export.export import load_exported  # noqa: E402
+from stsopt.manifold.manifold import Manifold, load_manifold  # noqa: E402
+from stsopt.problem.settings import Problem, load_problem  # noqa: E402
+from stsopt.solver.solve import Solution, solve, solve_problem  # noqa: E402
+from stsopt.report.sweep import SweepResult, sweep  # noqa: E402
+from stsopt.analysis.verify import VerifyReport, verify  # noqa: E402
 
 __all__ = [
     "ArtifactError", "InfeasibleError", "Manifold", "ManifoldNLP", "Problem", "ProblemError",

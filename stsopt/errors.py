@@ -48,7 +48,7 @@ class InfeasibleError(SolverError):
     """The solver did not find a point that satisfies the constraints.
 
     Attributes:
-        solution: the :class:`stsopt.solve.Solution` that failed, for inspection.
+        solution: the :class:`stsopt.solver.solve.Solution` that failed, for inspection.
         worst: list of ``(label, violation)`` pairs, worst first.
     """
 

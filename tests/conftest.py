@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import stsopt
-from stsopt.coordination import build_coordination
-from stsopt.kinematics import SymbolicKinematics
-from stsopt.robot import load_robot
+from stsopt.model.coordination import build_coordination
+from stsopt.model.kinematics import SymbolicKinematics
+from stsopt.model.robot import load_robot
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PROBLEM = ROOT / "problems" / "talos_sts.toml"

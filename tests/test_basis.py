@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stsopt.basis import Basis
+from stsopt.manifold.basis import Basis
 
 S = np.linspace(0.0, 1.0, 2001)
 KINDS = [("bernstein", 11), ("bernstein", 2), ("rbf", 11), ("table", 21)]

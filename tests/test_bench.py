@@ -10,7 +10,7 @@ import pytest
 import stsopt
 from stsopt import bench
 from stsopt.cli import main
-from stsopt.solvers import SETTINGS, SOLVERS
+from stsopt.solver.adapters import SETTINGS, SOLVERS
 
 from conftest import DEFAULT_PROBLEM
 

@@ -13,8 +13,8 @@ import pytest
 import stsopt
 from stsopt import metrics
 from stsopt.cli import main
-from stsopt.compare import comparable_metrics, compare
-from stsopt.figures import DPI
+from stsopt.report.compare import comparable_metrics, compare
+from stsopt.report.figures import DPI
 
 from conftest import DEFAULT_PROBLEM
 

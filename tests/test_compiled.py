@@ -19,7 +19,7 @@ import pytest
 
 import stsopt
 from stsopt import compiled
-from stsopt.compiled import CompiledMismatchError
+from stsopt.solver.compiled import CompiledMismatchError
 
 #: a small robust problem (compiles in a few seconds)
 SMALL = {"variant": "robust", "basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,

@@ -14,8 +14,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from stsopt.control import ManifoldController
-from stsopt.human import SimulationError
+from stsopt.sim.control import ManifoldController
+from stsopt.sim.human import SimulationError
 
 F_MAX = 200.0
 LOWER = np.array([-1.0, -0.5, 0.0])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stsopt.coordination import build_coordination
+from stsopt.model.coordination import build_coordination
 from stsopt.errors import RobotError
 from stsopt.problem import JointSettings
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from stsopt.costs import band_violation, hinge, robust_cost, standard_cost
+from stsopt.nlp.costs import band_violation, hinge, robust_cost, standard_cost
 
 
 def test_hinge_and_softplus():

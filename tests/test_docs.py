@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from stsopt.docgen import main as docgen
+from stsopt.cli.docgen import main as docgen
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -34,7 +34,7 @@ def test_scripting_examples_run(capsys):
 
 
 def test_generated_reference_pages_are_current():
-    assert docgen(["--check"]) == 0, "run: python -m stsopt.docgen"
+    assert docgen(["--check"]) == 0, "run: python -m stsopt.cli.docgen"
 
 
 @pytest.mark.parametrize("page", ["index.md", "method.md", "problem.md", "scripting.md", "cli.md", "metrics.md", "bench.md", "export.md"])

@@ -23,13 +23,13 @@ import pytest
 
 import stsopt
 from stsopt import cli_export
-from stsopt.basis import Basis
+from stsopt.manifold.basis import Basis
 from stsopt.errors import ArtifactError, StsoptError
 from stsopt.export import (FUNCTIONS, STATUS_NONFINITE_INPUT, STATUS_NONFINITE_RESULT, EvaluationError,
                            ExportError, export_manifold, load_exported,
                            quaternion_from_rotation, root_placement, symbolic_basis)
-from stsopt.kinematics import SymbolicKinematics
-from stsopt.zmp import GRAVITY, zmp_full, zmp_simplified
+from stsopt.model.kinematics import SymbolicKinematics
+from stsopt.model.zmp import GRAVITY, zmp_full, zmp_simplified
 
 TOL = 1e-12
 SMALL = {"basis.n": 5, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
@@ -377,7 +377,7 @@ def test_no_compiler_in_a_real_process_exits_2_with_one_line(artifact, tmp_path)
     empty = tmp_path / "empty-bin"
     empty.mkdir()
     env = {**os.environ, "PATH": str(empty)}
-    run = subprocess.run([sys.executable, "-m", "stsopt.cli_export", str(artifact), "--out", str(tmp_path / "c")],
+    run = subprocess.run([sys.executable, "-m", "stsopt.cli", "export", str(artifact), "--out", str(tmp_path / "c")],
                          env=env, capture_output=True, text=True)
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [

@@ -7,10 +7,10 @@ import pinocchio as pin
 import pytest
 
 import stsopt
-from stsopt.coordination import build_coordination
-from stsopt.kinematics import SymbolicKinematics
+from stsopt.model.coordination import build_coordination
+from stsopt.model.kinematics import SymbolicKinematics
 from stsopt.problem import JointSettings, RobotSettings
-from stsopt.robot import load_robot
+from stsopt.model.robot import load_robot
 
 from conftest import ROOT
 

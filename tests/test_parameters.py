@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import stsopt
-from stsopt.sweep import sweep
-from stsopt.verify import evaluate_dense, evaluate_dense_casadi
+from stsopt.report.sweep import sweep
+from stsopt.analysis.verify import evaluate_dense, evaluate_dense_casadi
 
 SMALL = {"variant": "robust", "basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
          "sampling.force_samples": 5, "solver.compile": False}
@@ -75,8 +75,8 @@ def test_with_values_refuses_a_change_of_structure(small):
 
 
 def test_pointwise_entries_share_one_structure(problem):
-    from stsopt.builder import build
-    from stsopt.solve import table_entry
+    from stsopt.nlp.builder import build
+    from stsopt.solver.solve import table_entry
 
     p = problem.with_overrides({"variant": "pointwise", "sampling.manifold_samples": 5})
     single = build(p, samples=np.array([0.0]))

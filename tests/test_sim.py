@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stsopt.cli_simulate import add_simulate_parser, parse_cell, parse_grid
+from stsopt.cli.simulate import add_simulate_parser, parse_cell, parse_grid
 from stsopt.errors import StsoptError
-from stsopt.human import HumanForce, SimulationError
+from stsopt.sim.human import HumanForce, SimulationError
 from stsopt.sim import (
     SimSettings,
     frozen_default,
@@ -25,8 +25,8 @@ from stsopt.sim import (
     run_grid,
     sim_model_for,
 )
-from stsopt.sim_report import render_strip, results_csv
-from stsopt.zmp import zmp_simplified
+from stsopt.sim.report import render_strip, results_csv
+from stsopt.model.zmp import zmp_simplified
 
 SHORT = SimSettings(settle=0.5)
 

@@ -79,7 +79,7 @@ def test_api_reference_is_generated_from_the_docstrings(site):
     out, result = site
     assert result.returncode == 0
     text = (out / "api" / "solve.html").read_text(encoding="utf-8")
-    assert "solve_problem" in text and "Build and solve" in text  # the docstring of stsopt.solve.solve_problem
+    assert "solve_problem" in text and "Build and solve" in text  # the docstring of stsopt.solver.solve.solve_problem
     text = (out / "api" / "manifold.html").read_text(encoding="utf-8")
     assert "s_of_force" in text and "clamped to [0, 1]" in text
 

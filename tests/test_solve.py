@@ -48,9 +48,9 @@ def test_robust_cost_beats_functional_on_the_robust_objective(robust_solved, fun
 
 def test_objective_matches_an_independent_numeric_evaluation(robust_solved):
     """The robust cost recomputed from numeric Pinocchio at the cost samples."""
-    from stsopt.costs import robust_cost
-    from stsopt.verify import evaluate_dense
-    from stsopt.zmp import zmp_simplified
+    from stsopt.nlp.costs import robust_cost
+    from stsopt.analysis.verify import evaluate_dense
+    from stsopt.model.zmp import zmp_simplified
 
     nlp, solution, manifold = robust_solved
     s = nlp.cost_samples

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from stsopt.zmp import GRAVITY, zmp_full, zmp_simplified
+from stsopt.model.zmp import GRAVITY, zmp_full, zmp_simplified
 
 
 def wrench_balance_zmp(com, hands, fx, fz, mass):

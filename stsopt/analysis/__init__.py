@@ -1,0 +1,2 @@
+"""Analysis of a solved manifold: dense verification in s and comparison metrics."""
+

@@ -1,0 +1,198 @@
+"""Dense verification of a manifold with numeric Pinocchio.
+
+Constraints are imposed at samples of s; between the samples they can be
+violated. ``verify`` evaluates the manifold at many values of s (default 2001)
+with numeric Pinocchio (``pin.centerOfMass``, frame placements; independent of
+the CasADi expressions the solver used) and reports the worst ZMP-band excess
+at the own force, hand-displacement excess and joint-limit violation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from stsopt.manifold.manifold import Manifold
+from stsopt.model.zmp import zmp as zmp_model
+
+#: Default tolerances: ZMP and hand excess [m], joint-limit violation [rad]
+#: (zero up to floating-point rounding).
+DEFAULT_TOLERANCES = {"zmp": 1e-3, "hand": 1e-3, "limits": 1e-12, "sole": 1e-3}
+
+
+@dataclass
+class VerifyReport:
+    """Worst values over the dense s grid.
+
+    Attributes:
+        samples: number of s values checked.
+        zmp_excess, zmp_excess_s: worst distance of the own-force ZMP outside
+            the band [m] and where (s).
+        hand_excess, hand_excess_s: worst hand distance beyond the radius [m].
+        limit_violation, limit_violation_joint: worst joint-limit violation [rad].
+        sole_drift: largest displacement of the non-anchor sole from its
+            default ground position [m] (0 for mirror-symmetric motions; the
+            feet must not move, assumption 1).
+        zmp_min, zmp_max: range of the own-force ZMP over s [m].
+        zmp_start, zmp_end: own-force ZMP at s = 0 and s = 1 [m].
+        tolerances: the thresholds used; ``passed`` is True when all hold.
+    """
+
+    samples: int
+    zmp_excess: float
+    zmp_excess_s: float
+    hand_excess: float
+    hand_excess_s: float
+    limit_violation: float
+    limit_violation_joint: str
+    sole_drift: float
+    zmp_min: float
+    zmp_max: float
+    zmp_start: float
+    zmp_end: float
+    tolerances: dict
+    passed: bool
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def lines(self) -> list[str]:
+        t = self.tolerances
+        mark = lambda ok: "ok " if ok else "FAIL"  # noqa: E731
+        return [
+            f"{mark(self.zmp_excess <= t['zmp'])} ZMP band excess at own force  {self.zmp_excess * 1e3:9.4f} mm"
+            f"  (at s = {self.zmp_excess_s:.4f}; tolerance {t['zmp'] * 1e3:g} mm)",
+            f"{mark(self.hand_excess <= t['hand'])} hand displacement excess      {self.hand_excess * 1e3:9.4f} mm"
+            f"  (at s = {self.hand_excess_s:.4f}; tolerance {t['hand'] * 1e3:g} mm)",
+            f"{mark(self.limit_violation <= t['limits'])} joint-limit violation         {self.limit_violation:9.2e} rad"
+            f"  ({self.limit_violation_joint or 'none'}; tolerance {t['limits']:g} rad)",
+            f"{mark(self.sole_drift <= t['sole'])} sole drift (non-anchor sole)  {self.sole_drift * 1e3:9.4f} mm"
+            f"  (tolerance {t['sole'] * 1e3:g} mm)",
+            f"     own-force ZMP range           [{self.zmp_min:+.4f}, {self.zmp_max:+.4f}] m; "
+            f"s=0: {self.zmp_start:+.4f} m, s=1: {self.zmp_end:+.4f} m",
+        ]
+
+
+def evaluate_dense(manifold: Manifold, s: np.ndarray) -> dict[str, np.ndarray]:
+    """Numeric Pinocchio CoM, hand and sole positions along the manifold.
+
+    Returns arrays ``com`` (N x 3), ``hands`` (N x n_hands x 3), ``soles``
+    (N x 2 x 3) [m], ``active`` (N x d) [rad] and ``q`` (N x nq).
+    """
+    import pinocchio as pin
+
+    robot = manifold.load_robot()
+    model, data = robot.model, robot.model.createData()
+    q_all = manifold.configuration(np.asarray(s, dtype=float))
+    hands = [robot.frame_id(n) for n in manifold.hand_frames]
+    com = np.empty((len(s), 3))
+    hand = np.empty((len(s), len(hands), 3))
+    sole = np.empty((len(s), len(robot.sole_frames), 3))
+    for k, q in enumerate(q_all):
+        com[k] = pin.centerOfMass(model, data, q)
+        pin.framesForwardKinematics(model, data, q)
+        hand[k] = [data.oMf[h].translation for h in hands]
+        sole[k] = [data.oMf[f].translation for f in robot.sole_frames]
+    return {"com": com, "hands": hand, "soles": sole, "active": manifold.active(np.asarray(s)), "q": q_all}
+
+
+def evaluate_dense_casadi(manifold: Manifold, s: np.ndarray) -> dict[str, np.ndarray]:
+    """The same positions as :func:`evaluate_dense`, from the symbolic kinematics.
+
+    One CasADi kinematics function (CoM, hand and sole frames), mapped over
+    all values of s in one call: about 100 times faster than the Python loop
+    over numeric Pinocchio, for sweeps that verify many manifolds. Checked
+    against :func:`evaluate_dense` in the tests. Returns ``com``, ``hands``,
+    ``soles`` and ``active`` (no full configurations).
+    """
+    s = np.asarray(s, dtype=float)
+    active = manifold.active(s)
+    fn, n_hands = _dense_kinematics(manifold)
+    com, frames = fn.map(len(s))(active.T)
+    com = np.array(com).T
+    frames = np.array(frames).reshape(3, len(s), -1).transpose(1, 2, 0)  # N x frames x 3
+    return {"com": com, "hands": frames[:, :n_hands], "soles": frames[:, n_hands:], "active": active}
+
+
+def _dense_kinematics(manifold: Manifold):
+    """The symbolic kinematics of ``manifold`` (hands, then soles), built once per manifold."""
+    cached = getattr(manifold, "_dense_kinematics", None)
+    if cached is None:
+        from stsopt.model.kinematics import SymbolicKinematics
+
+        robot = manifold.load_robot()
+        joints = [robot.active_joint(n, "joint_names") for n in manifold.joint_names]
+        soles = [robot.model.frames[f].name for f in robot.sole_frames]
+        kin = SymbolicKinematics(robot, joints, list(manifold.hand_frames) + soles)
+        cached = (kin.function, len(manifold.hand_frames))
+        manifold._dense_kinematics = cached
+    return cached
+
+
+def default_positions(manifold: Manifold) -> dict[str, np.ndarray]:
+    """Hand and sole world positions at the default posture [m] (numeric Pinocchio)."""
+    import pinocchio as pin
+
+    robot = manifold.load_robot()
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot.place_root(robot.q_default))
+    return {
+        "hands": np.array([data.oMf[robot.frame_id(n)].translation for n in manifold.hand_frames]),
+        "soles": np.array([data.oMf[f].translation for f in robot.sole_frames]),
+    }
+
+
+def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = None,
+           method: str = "pinocchio") -> VerifyReport:
+    """Check the manifold's constraints at ``samples`` equally spaced values of s.
+
+    Args:
+        method: ``pinocchio`` (numeric Pinocchio at every s: independent of the
+            CasADi expressions the solver used) or ``casadi`` (the symbolic
+            kinematics mapped over s in one call; fast, for sweeps).
+    """
+    tol = dict(DEFAULT_TOLERANCES)
+    tol.update(tolerances or {})
+    problem = manifold.payload["problem"]
+    s = np.linspace(0.0, 1.0, samples)
+    if method not in ("pinocchio", "casadi"):
+        raise ValueError(f"method = {method!r}: expected 'pinocchio' or 'casadi'")
+    dense = evaluate_dense(manifold, s) if method == "pinocchio" else evaluate_dense_casadi(manifold, s)
+    robot = manifold.load_robot()
+    mass = float(sum(i.mass for i in robot.model.inertias))
+
+    hands = dense["hands"]
+    zmp = zmp_model(problem["zmp"]["model"], dense["com"][:, 0], hands[:, :, 0].mean(axis=1),
+                    hands[:, :, 2].mean(axis=1), s * manifold.f_max,
+                    problem["force"]["vertical_ratio"], mass)
+    lo, hi = manifold.band
+    zmp_exc = np.maximum(np.maximum(lo - zmp, zmp - hi), 0.0)
+
+    defaults = default_positions(manifold)
+    radius = problem["hands"]["radius"]
+    dist = np.linalg.norm(hands - defaults["hands"][None], axis=2).max(axis=1)
+    hand_exc = np.maximum(dist - radius, 0.0)
+
+    iq = [robot.model.joints[robot.joint_id(n)].idx_q for n in manifold.joint_names]
+    lower = robot.model.lowerPositionLimit[iq]
+    upper = robot.model.upperPositionLimit[iq]
+    q_act = dense["active"]
+    lim = np.maximum(np.maximum(lower - q_act, q_act - upper), 0.0)
+    worst_joint = int(np.unravel_index(np.argmax(lim), lim.shape)[1])
+
+    anchor = robot.sole_frames.index(robot.anchor_frame)
+    others = [k for k in range(len(robot.sole_frames)) if k != anchor]
+    drift = np.linalg.norm(dense["soles"][:, others] - defaults["soles"][None, others], axis=2).max()
+
+    report = VerifyReport(
+        samples=samples,
+        zmp_excess=float(zmp_exc.max()), zmp_excess_s=float(s[np.argmax(zmp_exc)]),
+        hand_excess=float(hand_exc.max()), hand_excess_s=float(s[np.argmax(hand_exc)]),
+        limit_violation=float(lim.max()),
+        limit_violation_joint=manifold.joint_names[worst_joint] if lim.max() > 0 else "",
+        sole_drift=float(drift), zmp_min=float(zmp.min()), zmp_max=float(zmp.max()),
+        zmp_start=float(zmp[0]), zmp_end=float(zmp[-1]), tolerances=tol, passed=False)
+    report.passed = (report.zmp_excess <= tol["zmp"] and report.hand_excess <= tol["hand"]
+                     and report.limit_violation <= tol["limits"] and report.sole_drift <= tol["sole"])
+    return report

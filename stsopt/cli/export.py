@@ -1,0 +1,56 @@
+"""``stsopt export ARTIFACT --out DIR [--prefix NAME] [--cflags FLAGS]``.
+
+Wire it into :mod:`stsopt.cli.main` with::
+
+    from stsopt.cli.export import add_export_parser
+    add_export_parser(sub)          # in build_parser(), next to the other commands
+
+Exit codes as for the other commands: 0 exported, 2 bad input (corrupt or
+unverified artifact, unusable output folder, no compiler, compile failure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+
+def add_export_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``export`` command to an ``argparse`` sub-parser collection."""
+    p = subparsers.add_parser(
+        "export", help="compile a verified manifold into a C library (header, shared library, example)",
+        description="Generate C code for a verified manifold with CasADi's code generator (q_of_s, "
+                    "active_of_s, dq_ds, s_of_f, zmp_static, com, hands), wrap it in a checked C layer "
+                    "(s clamped to [0, 1]; NaN or infinite inputs return status 1 and leave the outputs "
+                    "untouched), compile it with the system C compiler (gcc or cc) into DIR/lib<prefix>"
+                    "manifold.so, and write DIR/README.md and DIR/main.c. Artifacts that do not pass "
+                    "`stsopt verify` are refused; nothing is written unless everything succeeded.")
+    p.add_argument("artifact", metavar="ARTIFACT", help="manifold artifact (JSON) written by stsopt solve")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder: new, empty, or a previous export (replaced)")
+    p.add_argument("--prefix", metavar="NAME", default="",
+                   help="C prefix of every symbol, e.g. --prefix talos gives talos_q_of_s (default: none)")
+    p.add_argument("--cflags", metavar="FLAGS", default=None,
+                   help="compiler flags as one string, e.g. --cflags='-O3 -march=native' (default: -O2; "
+                        "-fPIC -shared -fvisibility=hidden are always added)")
+    p.set_defaults(func=cmd_export)
+    return p
+
+
+def cmd_export(args) -> int:
+    """Run ``stsopt export``; errors are :class:`~stsopt.errors.StsoptError` (exit code 2)."""
+    from stsopt.export.export import export_manifold
+
+    result = export_manifold(args.artifact, args.out, prefix=args.prefix, cflags=args.cflags,
+                             progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    meta = result.metadata
+    worst = max(result.self_check.values()) if result.self_check else 0.0
+    print(f"{args.artifact}: {meta['robot']} {meta['variant']} manifold exported to {result.out_dir}/")
+    print(f"  library  {result.library.name} ({meta['build_command']}, {result.compile_time:.2f} s)")
+    print(f"  header   {result.base}.h; functions "
+          + ", ".join(f["c_name"] for f in meta["functions"]))
+    print(f"  checked  against the toolkit: largest deviation {worst:.2g} "
+          f"(tolerance {meta['self_check_tolerance']:g})")
+    print(f"  see {result.out_dir / 'README.md'}; example: {result.out_dir / 'main.c'}")
+    return 0

@@ -1,0 +1,250 @@
+"""``stsopt simulate``: the robustness grid over human force profiles in MuJoCo.
+
+Wire it into :mod:`stsopt.cli.main` with::
+
+    from stsopt.cli.simulate import add_simulate_parser
+    add_simulate_parser(sub)          # in build_parser(), after the other commands
+
+(``add_simulate_parser`` sets ``func=cmd_simulate``.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from stsopt.errors import StsoptError
+
+DEFAULT_GRID = "M=100:200:11,h=1:4:7"
+GRID_KEYS = {"M": "peak force [N]", "h": "rise time [s]"}
+
+
+def parse_grid(text: str) -> dict[str, np.ndarray]:
+    """``M=100:200:11,h=1:4:7`` -> {"M": linspace(100, 200, 11), "h": linspace(1, 4, 7)}.
+
+    Each part is KEY=START:STOP:COUNT (COUNT values from START to STOP, both
+    included) or KEY=VALUE (one value). Both M and h must be given.
+
+    Raises:
+        StsoptError: naming the offending part and what was expected.
+    """
+    hint = f"expected KEY=START:STOP:COUNT or KEY=VALUE for KEY in M, h, e.g. --grid {DEFAULT_GRID}"
+    out: dict[str, np.ndarray] = {}
+    for part in [p.strip() for p in str(text).split(",")]:
+        if not part:
+            raise StsoptError(f"--grid {text!r}: empty part; {hint}")
+        key, sep, spec = part.partition("=")
+        key = key.strip()
+        if not sep:
+            raise StsoptError(f"--grid {text!r}: part {part!r} has no '='; {hint}")
+        if key not in GRID_KEYS:
+            raise StsoptError(f"--grid {text!r}: unknown key {key!r}; {hint}")
+        if key in out:
+            raise StsoptError(f"--grid {text!r}: {key} is given twice")
+        fields = spec.split(":")
+        try:
+            numbers = [float(f) for f in fields[:2]]
+        except ValueError:
+            raise StsoptError(f"--grid {text!r}: {part!r} is not numeric; {hint}") from None
+        if not all(math.isfinite(v) and v > 0 for v in numbers):
+            raise StsoptError(f"--grid {text!r}: {key} ({GRID_KEYS[key]}) values must be finite and > 0")
+        if len(fields) == 1:
+            values = np.array(numbers)
+        elif len(fields) == 3:
+            try:
+                count = int(fields[2])
+            except ValueError:
+                raise StsoptError(f"--grid {text!r}: COUNT {fields[2]!r} of {key} is not an integer") from None
+            if count < 1:
+                raise StsoptError(f"--grid {text!r}: COUNT of {key} is {count}; expected an integer >= 1")
+            if count > 1000:
+                raise StsoptError(f"--grid {text!r}: COUNT of {key} is {count}; expected at most 1000")
+            start, stop = numbers
+            if count > 1 and stop < start:
+                raise StsoptError(f"--grid {text!r}: {key} goes from {start:g} down to {stop:g}; "
+                                  f"expected START <= STOP")
+            if count == 1 and start != stop:
+                raise StsoptError(f"--grid {text!r}: {key} has COUNT 1 but START != STOP; give {key}=VALUE")
+            values = np.linspace(start, stop, count)
+        else:
+            raise StsoptError(f"--grid {text!r}: {part!r} has {len(fields)} ':'-separated fields; {hint}")
+        out[key] = values
+    missing = [k for k in GRID_KEYS if k not in out]
+    if missing:
+        raise StsoptError(f"--grid {text!r}: {', '.join(missing)} is missing; {hint}")
+    return out
+
+
+def parse_cell(text: str) -> tuple[float, float]:
+    """``150,2.5`` -> (150.0, 2.5): M [N] and h [s] of the time-series cell."""
+    parts = str(text).split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        peak, rise = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise StsoptError(f"--cell {text!r}: expected M,h (peak force [N], rise time [s]), e.g. --cell 150,2.5") from None
+    if not (math.isfinite(peak) and peak >= 0 and math.isfinite(rise) and rise > 0):
+        raise StsoptError(f"--cell {text!r}: expected M >= 0 [N] and h > 0 [s]")
+    return peak, rise
+
+
+def prepare_out_dir(out: Path) -> Path:
+    """Create the output folder if needed and check that it can be written, before any work."""
+    if out.exists() and not out.is_dir():
+        raise StsoptError(f"--out {out}: is a file; expected a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StsoptError(f"--out {out}: cannot create the folder ({exc.strerror or exc})") from None
+    try:
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise StsoptError(f"--out {out}: folder is not writable ({exc.strerror or exc})") from None
+    return out
+
+
+def _labels(manifolds, paths) -> list[str]:
+    base = [m.variant for m in manifolds]
+    return [f"{b}:{Path(p).stem}" if base.count(b) > 1 else b for b, p in zip(base, paths)]
+
+
+def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``simulate`` to the ``stsopt`` sub-commands."""
+    p = subparsers.add_parser(
+        "simulate", help="physics check in MuJoCo: success grid over human force profiles",
+        description="Simulate each manifold (and, as the reference, the robot frozen at its default "
+                    "posture) in MuJoCo under human pulls f(t) = M sin(pi t / 2h), 0 <= t <= 2h, for every "
+                    "(M, h) of the grid; write DIR/results.csv, DIR/grid.png (success per cell, one panel "
+                    "per manifold), DIR/timeseries.png for one cell and DIR/summary.md.")
+    p.add_argument("artifacts", nargs="+", metavar="ARTIFACT",
+                   help="manifold artifacts (JSON), or export folders (stsopt export): then the controller "
+                        "calls the compiled C function active_of_s")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if needed)")
+    p.add_argument("--grid", default=DEFAULT_GRID, metavar="SPEC",
+                   help=f"M [N] and h [s] values as KEY=START:STOP:COUNT or KEY=VALUE (default {DEFAULT_GRID})")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="worker processes (default: the number of CPUs; results do not depend on it)")
+    p.add_argument("--cell", metavar="M,h", help="cell of the time-series figure (default: the grid's middle cell)")
+    p.add_argument("--render", action="store_true",
+                   help="also render a frame strip of the first manifold at --cell (MuJoCo offscreen, MUJOCO_GL=egl)")
+    p.add_argument("--no-frozen", action="store_true", help="leave out the frozen default-posture reference")
+    p.add_argument("--settle", type=float, default=2.0, metavar="S",
+                   help="time after the force returns to zero [s] (default 2)")
+    p.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="controller rate [Hz] (default 20)")
+    p.add_argument("--vertical-ratio", type=float, default=0.0, metavar="R",
+                   help="vertical force fz = R * fx, positive up (default 0; pushing down: negative)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="N",
+                   help="std of the measured-force noise [N] (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the force noise (default 0)")
+    p.set_defaults(func=cmd_simulate)
+    return p
+
+
+def _progress(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def cmd_simulate(args) -> int:
+    """Run the grid and write the results (see :func:`add_simulate_parser`)."""
+    from dataclasses import replace
+
+    from stsopt.files import write_atomic
+    from stsopt.manifold.manifold import load_manifold
+    from stsopt.sim.sim import SimSettings, exported_posture, frozen_default, rollout, run_grid
+    from stsopt.sim.report import (
+        grid_figure,
+        render_strip,
+        summary_markdown,
+        timeseries_figure,
+        write_results_csv,
+    )
+
+    grid = parse_grid(args.grid)
+    if args.jobs is None or args.jobs < 1:
+        raise StsoptError(f"--jobs {args.jobs}: expected an integer >= 1")
+    cell = parse_cell(args.cell) if args.cell else None
+    checks = [("--settle", args.settle, lambda v: v >= 0, "a finite time >= 0 [s]"),
+              ("--rate", args.rate, lambda v: v > 0, "a finite rate > 0 [Hz]"),
+              ("--noise", args.noise, lambda v: v >= 0, "a finite standard deviation >= 0 [N]"),
+              ("--vertical-ratio", args.vertical_ratio, lambda v: True, "a finite number")]
+    for flag, value, ok, expected in checks:
+        if not (math.isfinite(value) and ok(value)):
+            raise StsoptError(f"{flag} {value:g}: expected {expected}")
+    if args.seed < 0:
+        raise StsoptError(f"--seed {args.seed}: expected an integer >= 0")
+    settings = SimSettings(settle=args.settle, control_rate=args.rate, vertical_ratio=args.vertical_ratio,
+                           noise_std=args.noise, seed=args.seed)
+    manifolds, exports = [], []
+    for p in args.artifacts:
+        if Path(p).is_dir():  # an export folder: simulate its compiled C functions
+            manifold = load_manifold(Path(p) / "manifold.json")
+            exported_posture(p, manifold)  # refuse a broken export before any work
+            exports.append(str(p))
+        else:
+            manifold = load_manifold(p)
+            exports.append(None)
+        manifolds.append(manifold)
+    out = prepare_out_dir(Path(args.out))
+
+    labels = _labels(manifolds, args.artifacts)
+    artifacts = {label: str(p) for label, p in zip(labels, args.artifacts)}
+    variants = {label: m.variant for label, m in zip(labels, manifolds)}
+    if not args.no_frozen:
+        robots = {}
+        for m in manifolds:
+            robots.setdefault(m.robot, m)
+        for name, m in robots.items():
+            label = "frozen" if len(robots) == 1 else f"frozen:{name}"
+            manifolds.append(frozen_default(m))
+            exports.append(None)
+            labels.append(label)
+            variants[label] = "frozen"
+            artifacts[label] = ""
+
+    total = len(manifolds) * len(grid["M"]) * len(grid["h"])
+    _progress(f"[simulate] {len(manifolds)} manifold(s) x {len(grid['M'])} M x {len(grid['h'])} h = {total} "
+              f"rollouts on {args.jobs} process(es)")
+    result = run_grid(manifolds, grid["M"], grid["h"], settings, jobs=args.jobs, labels=labels, progress=True,
+                      exports=exports)
+    files = [write_results_csv(result, out / "results.csv", variants, artifacts).name,
+             grid_figure(result, out / "grid.png").name]
+
+    if cell is None:
+        cell = (float(grid["M"][len(grid["M"]) // 2]), float(grid["h"][len(grid["h"]) // 2]))
+    _progress(f"[simulate] time series at M = {cell[0]:g} N, h = {cell[1]:g} s")
+    series_settings = replace(settings, after_failure=1.0)
+    items = [(m, rollout(m, cell[0], cell[1], series_settings, record=True, label=label,
+                         posture=exported_posture(e, m) if e else None))
+             for m, label, e in zip(manifolds, labels, exports)]
+    edges = manifolds[0].payload.get("problem", {}).get("zmp", {}).get("foot_edges")
+    if edges is None:
+        half = 0.5 * settings.sole_size[0]
+        edges = (-half, half)
+    files.append(timeseries_figure(items, out / "timeseries.png", foot_edges=tuple(edges)).name)
+    if args.render:
+        path, reason = render_strip(items[0][0], items[0][1], out / "frames.png", series_settings)
+        if path is None:
+            _progress(f"[simulate] --render skipped: {reason}")
+        else:
+            files.append(path.name)
+    write_atomic(out / "summary.md", summary_markdown(result, settings, artifacts, files + ["summary.md"],
+                                                      getattr(args, "command_line", "")))
+    files.append("summary.md")
+
+    counts, upright = result.counts(), result.upright_counts()
+    cells = len(grid["M"]) * len(grid["h"])
+    width = max(len(label) for label in labels)
+    print(f"{'manifold':<{width}}  success  did not fall")
+    for label in labels:
+        print(f"{label:<{width}}  {counts[label]:>3}/{cells:<3}  {upright[label]:>3}/{cells}")
+    print(f"\n{total} rollouts in {result.wall_time:.1f} s on {args.jobs} process(es); "
+          f"results in {out}/ ({', '.join(files)})")
+    return 0

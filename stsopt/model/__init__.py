@@ -1,0 +1,2 @@
+"""The robot model: Pinocchio robot, symbolic kinematics, left/right coordination, static ZMP, MuJoCo model."""
+

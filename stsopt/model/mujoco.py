@@ -1,0 +1,144 @@
+"""MuJoCo model of a problem's robot, from the same URDF as the Pinocchio model.
+
+Used for offscreen rendering (and, later, physics). Joints are mapped to
+Pinocchio by name; the free-flyer root becomes a MuJoCo free joint on the
+root link, which restores the root link's mass (MuJoCo fuses a fixed-base
+root into the world) and gives the exact Pinocchio mass and CoM.
+Quaternions: Pinocchio stores (x, y, z, w), MuJoCo (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from stsopt.errors import RobotError
+from stsopt.model.robot import Robot
+
+
+def import_mujoco():
+    """Import MuJoCo with the headless EGL back-end unless the user chose one."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    return mujoco
+
+
+@dataclass
+class MujocoRobot:
+    """A compiled MuJoCo model with the Pinocchio -> MuJoCo configuration map.
+
+    Attributes:
+        model: ``mujoco.MjModel``.
+        qpos_of_pin: list of (pinocchio idx_q, mujoco qposadr) for 1-dof joints.
+        root_body: name of the body carrying the free joint.
+    """
+
+    model: object
+    qpos_of_pin: list[tuple[int, int]]
+    root_body: str
+
+    def qpos(self, q_pin: np.ndarray) -> np.ndarray:
+        """MuJoCo ``qpos`` for a Pinocchio configuration (root + joints by name)."""
+        return qpos_from_pin(self.model.qpos0, self.qpos_of_pin, q_pin)
+
+
+def qpos_from_pin(qpos0: np.ndarray, qpos_of_pin: list[tuple[int, int]], q_pin: np.ndarray) -> np.ndarray:
+    """MuJoCo ``qpos`` of a Pinocchio configuration: root position, quaternion
+    (x, y, z, w) -> (w, x, y, z), one-dof joints through ``qpos_of_pin``."""
+    qpos = np.array(qpos0, dtype=float)
+    qpos[0:3] = q_pin[0:3]
+    x, y, z, w = q_pin[3:7]
+    qpos[3:7] = (w, x, y, z)
+    for iq, adr in qpos_of_pin:
+        qpos[adr] = q_pin[iq]
+    return qpos
+
+
+def pin_from_qpos(q_default: np.ndarray, qpos_of_pin: list[tuple[int, int]], qpos: np.ndarray) -> np.ndarray:
+    """Pinocchio configuration of a MuJoCo ``qpos`` (inverse of :func:`qpos_from_pin`)."""
+    q = np.array(q_default, dtype=float)
+    q[0:3] = qpos[0:3]
+    w, x, y, z = qpos[3:7]
+    q[3:7] = (x, y, z, w)
+    for iq, adr in qpos_of_pin:
+        q[iq] = qpos[adr]
+    return q
+
+
+def urdf_text(robot: Robot) -> str:
+    if not robot.urdf_path or not Path(robot.urdf_path).is_file():
+        raise RobotError(f"robot.name = {robot.name!r}: the example-robot-data URDF was not found")
+    text = Path(robot.urdf_path).read_text()
+    return text.replace("package://example-robot-data/robots/", robot.package_root.rstrip("/") + "/")
+
+
+def robot_spec(robot: Robot, visual: bool):
+    """``MjSpec`` of the robot's URDF with a free joint on its root link; returns (spec, root name)."""
+    mujoco = import_mujoco()
+    try:
+        spec = mujoco.MjSpec.from_string(urdf_text(robot))
+    except ValueError as exc:  # MuJoCo raises ValueError with the parser's message
+        raise RobotError(f"robot.name = {robot.name!r}: MuJoCo cannot read its URDF ({exc})") from None
+    spec.compiler.discardvisual = not visual
+    root = root_link_name(robot)
+    body = spec.body(root)
+    if body is None:
+        raise RobotError(f"MuJoCo model of {robot.name} has no body {root!r} for the free joint")
+    body.add_freejoint()
+    return spec, root
+
+
+def add_sky(spec) -> None:
+    """A white-to-grey gradient sky (rendering only)."""
+    mujoco = import_mujoco()
+    spec.add_texture(name="stsopt_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[1.0, 1.0, 1.0],
+                     rgb2=[0.80, 0.84, 0.90], width=64, height=64)
+
+
+def set_render_lighting(spec) -> None:
+    """Headlight and an offscreen framebuffer large enough for the renderer [px]."""
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.55, 0.55, 0.55]
+    spec.visual.global_.offwidth = 1600
+    spec.visual.global_.offheight = 1200
+
+
+def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> MujocoRobot:
+    """Compile the robot's URDF with MuJoCo, add a free joint (and a floor).
+
+    Args:
+        visual: keep the URDF's visual meshes and add a sky (for rendering).
+    """
+    mujoco = import_mujoco()
+    spec, root = robot_spec(robot, visual)
+    if floor:
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05],
+                                rgba=[0.82, 0.84, 0.86, 1.0])
+        spec.worldbody.add_light(pos=[0.5, -1.5, 3.0], dir=[-0.2, 0.5, -1.0], diffuse=[0.7, 0.7, 0.7])
+    if visual:
+        add_sky(spec)
+    set_render_lighting(spec)
+    model = spec.compile()
+    pairs = []
+    for jid in range(2, robot.model.njoints):
+        name = robot.model.names[jid]
+        if robot.model.joints[jid].nq != 1:
+            continue
+        mj_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if mj_id < 0:
+            raise RobotError(f"joint {name!r} of {robot.name} is missing from the MuJoCo model")
+        pairs.append((int(robot.model.joints[jid].idx_q), int(model.jnt_qposadr[mj_id])))
+    return MujocoRobot(model=model, qpos_of_pin=pairs, root_body=root)
+
+
+def root_link_name(robot: Robot) -> str:
+    """The link the free-flyer root joint carries (its first body frame)."""
+    for frame in robot.model.frames:
+        if frame.parentJoint == 1 and frame.type == robot.pin.FrameType.BODY:
+            return frame.name
+    raise RobotError(f"{robot.name}: no body frame on the root joint")

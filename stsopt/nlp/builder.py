@@ -1,0 +1,419 @@
+"""Problem builder: assembles basis, coordination, kinematics, ZMP, costs and
+constraints into one NLP (paper eq. 8) that CasADi's ``nlpsol`` can solve.
+
+Decision variables: the coordinated control points W (r x n), stacked as
+x = vec(W) = [w_1; ...; w_n], so that q(s) = (phi(s) kron C) x = C W phi(s)^T.
+
+Compact structure (facts.md: the naive form is 40x slower): the kinematics
+are evaluated once per manifold sample; the ZMP for every force sample is then
+a cheap (affine, for the simplified model) function of the CoM and hand
+positions at that sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from stsopt.nlp import constraints as cons
+from stsopt.nlp import costs
+from stsopt.nlp import parameters as params
+from stsopt.manifold.basis import Basis, uniform_samples
+from stsopt.model.coordination import Coordination, build_coordination
+from stsopt.errors import ProblemError
+from stsopt.model.kinematics import SymbolicKinematics
+from stsopt.nlp.parameters import ParameterLayout
+from stsopt.problem.settings import Problem
+from stsopt.model.robot import Robot, load_robot
+from stsopt.model.zmp import GRAVITY
+from stsopt.model.zmp import zmp as zmp_model
+
+
+@dataclass
+class ManifoldNLP:
+    """An inspectable NLP: ``min f(x, p) s.t. lbg <= g(x, p) <= ubg, lbx <= x <= ubx``.
+
+    Attributes:
+        problem: the validated problem it was built from.
+        robot, coordination, basis, kinematics: the model pieces.
+        x, p, f, g: CasADi MX decision vector, parameter vector, cost and constraints.
+        p_value: numeric value of ``p`` for ``problem`` (see :mod:`stsopt.nlp.parameters`).
+        layout: names and sizes of the blocks of ``p``.
+        lbx, ubx, lbg, ubg, x0: numeric bounds and initial guess.
+        labels: one label per row of g (e.g. ``zmp_band[s=0.5000]``).
+        rows: row range of each named constraint block in g (``zmp_band``, ...).
+        cost_samples, constraint_samples, force_samples: s and force grids
+            (forces [N]); sample_s: every manifold sample of the NLP.
+        hand_defaults: default hand positions (3 x n_hands) [m].
+        structure: the settings that shape the NLP (:func:`stsopt.nlp.parameters.structure_key`).
+        build_time: wall time to build [s].
+    """
+
+    problem: Problem
+    robot: Robot
+    coordination: Coordination
+    basis: Basis
+    kinematics: SymbolicKinematics
+    x: ca.MX
+    f: ca.MX
+    g: ca.MX
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    x0: np.ndarray
+    labels: list[str]
+    cost_samples: np.ndarray
+    constraint_samples: np.ndarray
+    force_samples: np.ndarray
+    force_weights: np.ndarray
+    hand_defaults: np.ndarray
+    p: ca.MX
+    layout: ParameterLayout
+    p_value: np.ndarray
+    sample_s: np.ndarray
+    rows: dict
+    x_default: np.ndarray
+    structure: dict
+    lift_basis: np.ndarray | None = None
+    f_base: ca.MX | None = None
+    w_sym: ca.MX | None = None
+    build_time: float = 0.0
+    extra_terms: list[str] = field(default_factory=list)
+    _user_terms: object = 0
+    _functions: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(number of columns of W: coordinates, number of control points)."""
+        return self.coordination.matrix.shape[1], self.basis.n
+
+    def weights(self, x) -> np.ndarray:
+        """Control points W (r x n) from a decision vector."""
+        r, n = self.shape
+        return np.asarray(x, dtype=float)[: r * n].reshape((n, r)).T
+
+    def complete(self, weights: np.ndarray) -> np.ndarray:
+        """Decision vector for control points W (r x n), lifted part made consistent."""
+        weights = np.asarray(weights, dtype=float)
+        x = weights.T.ravel()
+        if self.lift_basis is not None:
+            x = np.concatenate([x, (weights @ self.lift_basis.T).T.ravel()])
+        return x
+
+    def nlp_dict(self) -> dict:
+        """``{"x", "p", "f", "g"}`` for ``casadi.nlpsol``."""
+        return {"x": self.x, "p": self.p, "f": self.f, "g": self.g}
+
+    def function(self) -> ca.Function:
+        """The NLP as one ``casadi.Function`` (x, p) -> (f, g); its serialization is the structure."""
+        if "nlp" not in self._functions:
+            self._functions["nlp"] = ca.Function("nlp", [self.x, self.p], [self.f, self.g],
+                                                 ["x", "p"], ["f", "g"])
+        return self._functions["nlp"]
+
+    def evaluate(self, x, p=None) -> tuple[float, np.ndarray]:
+        """NLP objective (with regularization and user terms) and constraints at ``x``
+        (parameters ``p``, default the problem's own values)."""
+        f, g = self.function()(np.asarray(x, dtype=float), self.p_value if p is None else p)
+        return float(f), np.array(g).ravel()
+
+    def cost(self, x) -> float:
+        """The problem's own cost at ``x``: the paper's standard or robust cost [m^2],
+        without the regularization (user cost terms are included)."""
+        if "cost" not in self._functions:
+            base = self.f_base if self.f_base is not None else self.f
+            self._functions["cost"] = ca.Function("cost_eval", [self.x, self.p], [base + self._user_terms])
+        return float(self._functions["cost"](np.asarray(x, dtype=float), self.p_value))
+
+    def violations(self, x) -> np.ndarray:
+        """Per-row violation of the constraints at ``x`` (0 when satisfied)."""
+        _, g = self.evaluate(x)
+        return np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
+
+    def max_violation(self, x) -> float:
+        """Largest violation of g and of the variable bounds at ``x``."""
+        x = np.asarray(x, dtype=float)
+        v = self.violations(x)
+        vx = np.maximum(np.maximum(self.lbx - x, x - self.ubx), 0.0)
+        return float(max(v.max(initial=0.0), vx.max(initial=0.0)))
+
+    def worst_constraints(self, x, count: int = 5) -> list[tuple[str, float]]:
+        v = self.violations(x)
+        order = np.argsort(-v)[:count]
+        return [(self.labels[i], float(v[i])) for i in order if v[i] > 0]
+
+    def add_cost(self, term: ca.MX, name: str = "user_cost") -> None:
+        """Add a user cost term (an MX expression of ``self.x`` and ``self.p``)."""
+        self.f = self.f + term
+        self._user_terms = self._user_terms + term
+        self.extra_terms.append(name)
+        self._functions = {}  # a new store: NLPs made by with_values keep theirs
+
+    def add_constraint(self, expr: ca.MX, lower, upper, name: str = "user") -> None:
+        """Add user constraint rows ``lower <= expr <= upper`` (MX of ``self.x`` and ``self.p``)."""
+        expr = ca.vec(expr)
+        n = expr.numel()
+        self.rows[name] = slice(self.g.numel(), self.g.numel() + n)
+        self.g = ca.vertcat(self.g, expr)
+        self.lbg = np.concatenate([self.lbg, np.broadcast_to(np.asarray(lower, float), (n,))])
+        self.ubg = np.concatenate([self.ubg, np.broadcast_to(np.asarray(upper, float), (n,))])
+        self.labels += [f"{name}[{i}]" for i in range(n)]
+        self.extra_terms.append(name)
+        self._functions = {}  # a new store: NLPs made by with_values keep theirs
+
+    def with_values(self, problem: Problem | dict) -> "ManifoldNLP":
+        """The same NLP for another problem that differs only in values.
+
+        Args:
+            problem: a :class:`Problem`, or ``{"section.key": value}`` overrides
+                of this NLP's problem.
+
+        Returns:
+            a new ManifoldNLP sharing x, p, f and g (so a compiled library is
+            reused) with the new parameter values, bounds and initial guess.
+
+        Raises:
+            ProblemError: ``problem`` changes the structure (e.g. ``basis.n``);
+                build it instead.
+        """
+        if isinstance(problem, dict):
+            problem = self.problem.with_overrides(problem)
+        key = params.structure_key(problem)
+        if key != self.structure:
+            diff = sorted(f"{sec}.{k}" for sec in key if isinstance(key[sec], dict)
+                          for k in key[sec] if key[sec].get(k) != self.structure.get(sec, {}).get(k))
+            diff += sorted(k for k in key if not isinstance(key[k], dict) and key[k] != self.structure.get(k))
+            raise ProblemError(f"{', '.join(diff) or 'the structure'}: changes the NLP's structure; "
+                               f"with_values only changes values ({', '.join(params.VALUE_FIELDS[1:])}); "
+                               f"build the problem instead")
+        _check_values(problem, self.kinematics.mass)
+        r, n = self.shape
+        bounds = _bounds(problem, self.coordination, n, len(self.constraint_samples))
+        lbg, ubg = self.lbg.copy(), self.ubg.copy()
+        for name in ("zmp_band", "hand_radius", "joint_limit"):
+            if name in self.rows and name in bounds:
+                lbg[self.rows[name]], ubg[self.rows[name]] = bounds[name]
+        lbx, ubx = bounds["x"]
+        x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r)
+        n_lift = self.x.numel() - r * n
+        lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
+        ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
+        values = params.parameter_values(problem, self.sample_s)
+        return dataclasses.replace(
+            self, problem=problem, p_value=self.layout.vector(values), lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx,
+            x0=x0, force_samples=np.linspace(0.0, problem.force.f_max, len(self.force_samples)),
+            force_weights=values["cost.force_weights"], rows=dict(self.rows), labels=list(self.labels),
+            extra_terms=list(self.extra_terms), build_time=0.0, _functions=self._functions)
+
+    # Symbolic helpers for user terms --------------------------------------
+    def active_at(self, s: float) -> ca.MX:
+        """Active joint values q(s) as an MX expression of the control points."""
+        r, n = self.shape
+        w = ca.reshape(self.w_sym, r, n)
+        phi = self.basis(np.array([s]))
+        return ca.mtimes(ca.mtimes(ca.DM(self.coordination.matrix), w), ca.DM(phi.T))
+
+
+def _bounds(problem: Problem, coordination: Coordination, n: int, n_con: int) -> dict[str, tuple]:
+    """Numeric bounds of the value-dependent rows and of the control points.
+
+    Returns a dict: ``zmp_band``, ``hand_radius`` (per constraint sample and
+    hand), ``joint_limit`` (only when the limits are constraint rows) and
+    ``x`` (control-point bounds), each a (lower, upper) pair of arrays.
+    """
+    lo_band, hi_band = problem.zmp.band
+    n_hands = len(problem.robot.hands)
+    out = {
+        "zmp_band": (np.full(n_con, lo_band), np.full(n_con, hi_band)),
+        "hand_radius": (np.full(n_con * n_hands, -np.inf), np.full(n_con * n_hands, problem.hands.radius**2)),
+    }
+    r = coordination.matrix.shape[1]
+    lbx, ubx = np.full(r * n, -np.inf), np.full(r * n, np.inf)
+    margin = problem.limits.margin
+    if problem.limits.mode == "control_points":
+        bounds = cons.coordinate_bounds(coordination, margin)
+        if bounds is not None:
+            lbx, ubx = np.tile(bounds[0], n), np.tile(bounds[1], n)
+        else:
+            lo_q, hi_q = cons.joint_limits(coordination, margin)
+            out["joint_limit"] = (np.tile(lo_q, n), np.tile(hi_q, n))
+    else:
+        lo_q, hi_q = cons.joint_limits(coordination, margin)
+        out["joint_limit"] = (np.tile(lo_q, n_con), np.tile(hi_q, n_con))
+    out["x"] = (lbx, ubx)
+    return out
+
+
+def _check_values(problem: Problem, mass: float) -> None:
+    """Value checks that need the robot (the vertical force must not cancel the weight)."""
+    f_max = problem.force.f_max
+    if problem.zmp.model == "full" and abs(problem.force.vertical_ratio) * f_max >= 0.9 * mass * GRAVITY:
+        raise ProblemError(f"force.vertical_ratio = {problem.force.vertical_ratio}: the vertical force "
+                           f"{abs(problem.force.vertical_ratio) * f_max:.0f} N at f_max nearly cancels the weight "
+                           f"{mass * GRAVITY:.0f} N; expected |ratio| * f_max < 0.9 m g")
+
+
+def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
+    """Build the NLP of ``problem`` (its variant picks basis and cost).
+
+    The problem's values (band, f_max, force weights, regularization,
+    smoothing width) are NLP parameters and bounds (see
+    :mod:`stsopt.nlp.parameters`); :meth:`ManifoldNLP.with_values` changes them
+    without rebuilding.
+
+    Args:
+        problem: validated problem.
+        samples: for the pointwise variant only: build the table for these
+            values of s instead of ``sampling.manifold_samples`` (one posture
+            per value; a single value gives a one-posture NLP).
+    """
+    start = time.perf_counter()
+    robot = load_robot(problem.robot)
+    coordination = build_coordination(robot, problem.joints)
+    if samples is not None and problem.variant != "pointwise":
+        raise ValueError("samples= is only meaningful for the pointwise variant")
+    n_basis = problem.basis_size if samples is None else len(samples)
+    basis = Basis(problem.basis_kind, n_basis, problem.basis.rbf_width)
+    hands = list(problem.robot.hands)
+    kin = SymbolicKinematics(robot, coordination.joints, hands)
+    _check_values(problem, kin.mass)
+
+    m = problem.sampling
+    cost_s = uniform_samples(m.manifold_samples) if samples is None else np.asarray(samples, dtype=float)
+    if problem.variant == "pointwise":
+        constraint_s = cost_s  # the lookup table: constraints at its own entries only
+    else:
+        constraint_s = uniform_samples(m.constraint_samples)
+    all_s = np.unique(np.round(np.concatenate([cost_s, constraint_s]), 12))
+    index = {float(s): i for i, s in enumerate(all_s)}
+    cost_idx = [index[float(np.round(s, 12))] for s in cost_s]
+    con_idx = [index[float(np.round(s, 12))] for s in constraint_s]
+
+    c = coordination.matrix
+    r, n = c.shape[1], basis.n
+    n_s = len(all_s)
+    phi = basis(all_s)
+    weights_sym = ca.MX.sym("w", r * n)
+    w = ca.reshape(weights_sym, r, n)
+    lifted = problem.solver.lifted and not (basis.kind == "table" and n == n_s)
+    if lifted:
+        # Lifted form: the coordinates at each sample are variables of their own,
+        # tied to the control points by linear equalities. The Hessian of the
+        # Lagrangian is then block-diagonal in the samples (cheap to compute).
+        v_sym = ca.MX.sym("v", r * n_s)
+        v = ca.reshape(v_sym, r, n_s)
+        x = ca.vertcat(weights_sym, v_sym)
+        lift = ca.vec(v - ca.mtimes(w, ca.DM(phi.T)))
+    else:
+        x = weights_sym
+        v = ca.mtimes(w, ca.DM(phi.T))
+    q_samples = ca.mtimes(ca.DM(c), v)  # d x N
+    # One kinematics function, mapped over the samples: CasADi differentiates
+    # it once, not N inlined copies.
+    com, frames = kin.function.map(len(all_s))(q_samples)  # 3 x N, 3 x (n_hands N)
+    nh = len(hands)
+    com_x = com[0, :].T
+    hand_x = ca.mtimes(ca.reshape(frames[0, :], nh, len(all_s)).T, ca.DM.ones(nh, 1)) / nh
+    hand_z = ca.mtimes(ca.reshape(frames[2, :], nh, len(all_s)).T, ca.DM.ones(nh, 1)) / nh
+    hand_cols = [frames[:, i * nh:(i + 1) * nh] for i in range(len(all_s))]
+
+    # Parameters: the problem's numbers, passed at solve time ----------------
+    layout = params.layout(m.force_samples, n_s)
+    p_sym = ca.MX.sym("p", layout.size)
+    center = layout.symbol(p_sym, "zmp.center")
+    delta = layout.symbol(p_sym, "zmp.delta")
+    f_max = layout.symbol(p_sym, "force.f_max")
+    ratio = layout.symbol(p_sym, "force.vertical_ratio")
+    s_par = layout.symbol(p_sym, "samples.s")
+    band = (center - delta, center + delta)
+    smoothing = layout.symbol(p_sym, "cost.smoothing") if problem.cost.smoothing > 0 else 0.0
+    mass = kin.mass
+    force_frac = np.linspace(0.0, 1.0, m.force_samples)  # force samples p_j = f_max * j / (P - 1)
+
+    def zmp_at(idx, forces):
+        """ZMP for samples ``idx`` (rows) and forces (columns or one per row)."""
+        cx, hx, hz = com_x[idx], hand_x[idx], hand_z[idx]
+        return zmp_model(problem.zmp.model, cx, hx, hz, forces, ratio, mass)
+
+    def own_force(idx):
+        return s_par[idx] * f_max  # [N], the force of sample s: s f_max
+
+    # Cost ---------------------------------------------------------------
+    if problem.cost_kind == "robust" and problem.cost.integration == "exact":
+        slope = hand_z[cost_idx] / (mass * GRAVITY)
+        f = costs.robust_cost_exact(com_x[cost_idx], slope, band, f_max, f_max / (m.force_samples - 1))
+    elif problem.cost_kind == "robust":
+        if problem.zmp.model == "simplified":  # affine in the force: one outer product
+            ones = ca.DM.ones(1, m.force_samples)
+            grid = (ca.mtimes(com_x[cost_idx], ones)
+                    + ca.mtimes(hand_z[cost_idx], f_max * ca.DM(force_frac).T) / (mass * GRAVITY))
+        else:
+            grid = ca.horzcat(*[zmp_at(cost_idx, f_max * float(fj)) for fj in force_frac])
+        f = costs.robust_cost(grid, band, layout.symbol(p_sym, "cost.force_weights"), smoothing)
+    else:
+        f = costs.standard_cost(zmp_at(cost_idx, own_force(cost_idx)), center)
+
+    v_default = coordination.coordinate_values(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
+    x_default = np.tile(v_default, n)
+    f_base = f  # the paper's cost, without solver-side terms
+    if problem.variant != "pointwise":
+        f = f + layout.symbol(p_sym, "cost.regularization") * ca.sumsqr(weights_sym - ca.DM(x_default))
+
+    # Constraints --------------------------------------------------------
+    # the robot's own default posture (not its projection onto the range of C)
+    hand_defaults = kin.frame_position(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
+    bounds = _bounds(problem, coordination, n, len(con_idx))
+    named = [
+        ("zmp_band", cons.zmp_band_block(zmp_at(con_idx, own_force(con_idx)), constraint_s, problem.zmp.band)),
+        ("hand_radius", cons.hand_radius_block([hand_cols[i] for i in con_idx], hand_defaults, hands,
+                                               constraint_s, problem.hands.radius)),
+    ]
+    if lifted:
+        named.append(("lift", cons.ConstraintBlock(
+            lift, np.zeros(r * n_s), np.zeros(r * n_s),
+            [f"lift[{name}, s={s:.4f}]" for s in all_s for name in coordination.coordinates])))
+    lbx, ubx = bounds["x"]
+    if problem.limits.mode == "control_points":
+        if "joint_limit" in bounds:
+            cw = ca.mtimes(ca.DM(c), w)
+            labels = [f"joint_limit[{j.name}, control point {k}]" for k in range(n) for j in coordination.joints]
+            named.append(("joint_limit", cons.ConstraintBlock(ca.vec(cw), *bounds["joint_limit"], labels)))
+    else:
+        named.append(("joint_limit", cons.sample_limit_block(q_samples[:, con_idx], coordination,
+                                                             constraint_s, problem.limits.margin)))
+
+    rows, row = {}, 0
+    for name, block in named:
+        rows[name] = slice(row, row + block.expr.numel())
+        row += block.expr.numel()
+    g = ca.vertcat(*[b.expr for _, b in named])
+    lbg = np.concatenate([b.lower for _, b in named])
+    ubg = np.concatenate([b.upper for _, b in named])
+    labels = [label for _, b in named for label in b.labels]
+    n_lift = r * n_s if lifted else 0
+    x0 = _initial_guess(x_default, lbx, ubx, phi if lifted else None, n, r)
+    if lifted:
+        lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
+        ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
+    return ManifoldNLP(
+        problem=problem, robot=robot, coordination=coordination, basis=basis, kinematics=kin,
+        x=x, f=f, g=g, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, x0=x0, labels=labels,
+        cost_samples=cost_s, constraint_samples=constraint_s, force_samples=force_frac * problem.force.f_max,
+        force_weights=params.parameter_values(problem, all_s)["cost.force_weights"],
+        hand_defaults=hand_defaults, lift_basis=phi if lifted else None,
+        w_sym=weights_sym, f_base=f_base, p=p_sym, layout=layout, sample_s=all_s,
+        p_value=layout.vector(params.parameter_values(problem, all_s)), rows=rows, x_default=x_default,
+        structure=params.structure_key(problem), build_time=time.perf_counter() - start)
+
+
+def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int) -> np.ndarray:
+    """The default posture at every control point (clipped to the bounds), lifted part consistent."""
+    w0 = np.clip(x_default, lbx, ubx)
+    if phi is None:
+        return w0
+    return np.concatenate([w0, (w0.reshape(n, r).T @ phi.T).T.ravel()])

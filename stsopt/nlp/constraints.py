@@ -1,0 +1,96 @@
+"""Constraint terms: ZMP in the support band, hands near their default, joint limits.
+
+Each builder returns a :class:`ConstraintBlock` (expression, bounds, one label
+per row) so the NLP can name its worst constraints when it is infeasible.
+Joint limits on the control points are bounds on the decision variables
+(:func:`control_point_bounds`): with a non-negative partition-of-unity basis
+they hold for every s, not only at the samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from stsopt.model.coordination import Coordination
+from stsopt.errors import ProblemError
+
+
+@dataclass
+class ConstraintBlock:
+    """Rows ``lower <= expr <= upper`` with a label per row."""
+
+    expr: ca.MX
+    lower: np.ndarray
+    upper: np.ndarray
+    labels: list[str] = field(default_factory=list)
+
+
+def zmp_band_block(zmp_own, s_values, band) -> ConstraintBlock:
+    """ZMP at the own force f = s f_max inside the band, one row per sample."""
+    n = len(s_values)
+    labels = [f"zmp_band[s={s:.4f}]" for s in s_values]
+    return ConstraintBlock(ca.vec(zmp_own), np.full(n, band[0]), np.full(n, band[1]), labels)
+
+
+def hand_radius_block(hand_positions, hand_defaults, hand_names, s_values, radius) -> ConstraintBlock:
+    """||p_hand(s) - p_hand_default||^2 <= r^2 for each hand and sample [m^2].
+
+    Args:
+        hand_positions: list over samples of 3 x n_hands expressions [m].
+        hand_defaults: 3 x n_hands default positions [m].
+    """
+    rows, labels = [], []
+    for s, pos in zip(s_values, hand_positions):
+        for h, name in enumerate(hand_names):
+            rows.append(ca.sumsqr(pos[:, h] - hand_defaults[:, h]))
+            labels.append(f"hand_radius[{name}, s={s:.4f}]")
+    n = len(rows)
+    return ConstraintBlock(ca.vertcat(*rows), np.full(n, -np.inf), np.full(n, radius**2), labels)
+
+
+def joint_limits(coordination: Coordination, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper limits of the active joints, shrunk by ``margin`` [rad]."""
+    lo = np.array([j.lower for j in coordination.joints]) + margin
+    hi = np.array([j.upper for j in coordination.joints]) - margin
+    for j, a, b in zip(coordination.joints, lo, hi):
+        if a > b:
+            raise ProblemError(f"limits.margin = {margin}: leaves no range for joint {j.name} "
+                               f"(limits [{j.lower}, {j.upper}])")
+    return lo, hi
+
+
+def coordinate_bounds(coordination: Coordination, margin: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Bounds on each coordinate v with C v inside the joint limits, or None.
+
+    Only possible when every row of C has one non-zero entry (each joint is
+    a signed copy of one coordinate); the bound is the intersection of the
+    limits of all joints that copy the coordinate.
+    """
+    c = coordination.matrix
+    if np.any(np.count_nonzero(c, axis=1) != 1):
+        return None
+    lo_q, hi_q = joint_limits(coordination, margin)
+    lo = np.full(c.shape[1], -np.inf)
+    hi = np.full(c.shape[1], np.inf)
+    for row in range(c.shape[0]):
+        col = int(np.flatnonzero(c[row])[0])
+        a = c[row, col]
+        bounds = sorted((lo_q[row] / a, hi_q[row] / a))
+        lo[col] = max(lo[col], bounds[0])
+        hi[col] = min(hi[col], bounds[1])
+    for col, name in enumerate(coordination.coordinates):
+        if lo[col] > hi[col]:
+            raise ProblemError(f"joints: the limits of the joints tied to coordinate {name} do not "
+                               f"overlap once mirrored ([{lo[col]:.4f}, {hi[col]:.4f}])")
+    return lo, hi
+
+
+def sample_limit_block(q_samples, coordination: Coordination, s_values, margin: float) -> ConstraintBlock:
+    """The paper's form: joint limits only at the samples (d rows per sample)."""
+    lo_q, hi_q = joint_limits(coordination, margin)
+    labels = [f"joint_limit[{j.name}, s={s:.4f}]" for s in s_values for j in coordination.joints]
+    n = len(s_values)
+    return ConstraintBlock(ca.vec(q_samples), np.tile(lo_q, n), np.tile(hi_q, n), labels)

@@ -1,0 +1,121 @@
+"""A problem's numbers as NLP parameters.
+
+Every number that does not change the NLP's structure enters the NLP as part
+of a CasADi parameter vector ``p`` (passed at solve time) or of the bounds
+(``lbg``/``ubg``/``lbx``/``ubx``). Changing such a value therefore never
+changes the NLP functions, and a compiled library of those functions is
+reused (``stsopt.solver.compiled``). The structure is everything else:
+:func:`structure_key` names it.
+
+Parameters (in this order in ``p``):
+
+- ``zmp.center``, ``zmp.delta``: support band [m] (robust and standard costs);
+- ``force.f_max`` [N] and ``force.vertical_ratio`` [-];
+- ``cost.force_weights``: weight of each robust force sample (ones when empty);
+- ``cost.regularization`` [1/rad^2] (0 for the pointwise table);
+- ``cost.smoothing``: softplus width [m] (structural whether it is 0 or not);
+- ``samples.s``: the value of s at each manifold sample, which sets the own
+  force s f_max there (a one-entry pointwise table has one sample whose s
+  differs between entries).
+
+Bounds: the ZMP band at the own force, the hand radius and the joint limits
+(with ``limits.margin``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from stsopt.problem.settings import Problem
+
+#: Problem fields that are values, not structure: changing them keeps the NLP
+#: functions (parameters, bounds, or not part of the NLP at all).
+VALUE_FIELDS = (
+    "name", "zmp.center", "zmp.delta", "zmp.foot_edges", "force.f_max", "force.vertical_ratio",
+    "cost.force_weights", "cost.regularization", "cost.smoothing", "hands.radius", "limits.margin",
+    "solver.name", "solver.options", "solver.tolerance", "solver.compile",
+)
+
+
+def structure_key(problem: Problem) -> dict:
+    """The problem settings that shape the NLP (everything but :data:`VALUE_FIELDS`).
+
+    Two problems with equal keys build NLPs with the same functions; only
+    the parameter values and bounds differ.
+    """
+    data = problem.to_dict()
+    for name in VALUE_FIELDS:
+        section, _, key = name.partition(".")
+        if key:
+            data[section].pop(key, None)
+        else:
+            data.pop(section, None)
+    data["cost"]["smoothed"] = problem.cost.smoothing > 0  # softplus or exact hinge
+    data["cost"]["resolved_kind"] = problem.cost_kind
+    return data
+
+
+@dataclass(frozen=True)
+class ParameterLayout:
+    """Names and sizes of the blocks of the parameter vector ``p``."""
+
+    names: tuple[str, ...]
+    sizes: tuple[int, ...]
+
+    @property
+    def size(self) -> int:
+        return int(sum(self.sizes))
+
+    def slice(self, name: str) -> slice:
+        start = 0
+        for n, size in zip(self.names, self.sizes):
+            if n == name:
+                return slice(start, start + size)
+            start += size
+        raise KeyError(f"no NLP parameter {name!r} (parameters: {', '.join(self.names)})")
+
+    def symbol(self, p: ca.MX, name: str) -> ca.MX:
+        """The block ``name`` of the symbolic parameter vector ``p``."""
+        sl = self.slice(name)
+        return p[sl.start:sl.stop]
+
+    def vector(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """Stack named values into ``p`` (every block must be given, with its size)."""
+        parts = []
+        for name, size in zip(self.names, self.sizes):
+            v = np.atleast_1d(np.asarray(values[name], dtype=float)).ravel()
+            if v.size != size:
+                raise ValueError(f"NLP parameter {name}: {v.size} values, expected {size}")
+            parts.append(v)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def unpack(self, p: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: np.asarray(p)[self.slice(name)] for name in self.names}
+
+
+def layout(force_samples: int, manifold_samples: int) -> ParameterLayout:
+    """The parameter layout for ``force_samples`` force and ``manifold_samples`` s samples."""
+    names = ("zmp.center", "zmp.delta", "force.f_max", "force.vertical_ratio", "cost.force_weights",
+             "cost.regularization", "cost.smoothing", "samples.s")
+    sizes = (1, 1, 1, 1, force_samples, 1, 1, manifold_samples)
+    return ParameterLayout(names, sizes)
+
+
+def parameter_values(problem: Problem, s_values: np.ndarray) -> dict[str, np.ndarray]:
+    """The numeric value of each parameter block for ``problem``.
+
+    Args:
+        s_values: s at each manifold sample of the NLP (its ``samples.s``).
+    """
+    n_f = problem.sampling.force_samples
+    weights = np.array(problem.cost.force_weights or np.ones(n_f), dtype=float)
+    regularization = problem.cost.regularization if problem.variant != "pointwise" else 0.0
+    return {
+        "zmp.center": problem.zmp.center, "zmp.delta": problem.zmp.delta,
+        "force.f_max": problem.force.f_max, "force.vertical_ratio": problem.force.vertical_ratio,
+        "cost.force_weights": weights, "cost.regularization": regularization,
+        "cost.smoothing": problem.cost.smoothing, "samples.s": np.asarray(s_values, dtype=float),
+    }

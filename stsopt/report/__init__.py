@@ -1,0 +1,2 @@
+"""Reports people look at: figures, rendered postures, the comparison of variants and value sweeps."""
+

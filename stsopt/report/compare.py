@@ -1,0 +1,370 @@
+"""Compare pointwise, functional and robust manifolds of one problem.
+
+``compare`` solves (or reuses) each variant, verifies it densely, computes the
+metrics of :mod:`stsopt.analysis.metrics`, draws the figures of :mod:`stsopt.report.figures`
+and writes ``report.md``, ``metrics.csv``, the PNGs and the artifacts into one
+folder. ``sweep`` repeats that for each value of one setting and adds a table
+and a plot of the metrics against it.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import io
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stsopt.version import __version__
+from stsopt.report import figures
+from stsopt.errors import StsoptError, close_matches
+from stsopt.files import prepare_output_dir, write_atomic
+from stsopt.manifold.manifold import Manifold, load_manifold
+from stsopt.analysis.metrics import ManifoldEvaluation, ManifoldMetrics, evaluate, manifold_metrics
+from stsopt.problem.settings import VARIANTS, Problem
+from stsopt.analysis.verify import VerifyReport, verify
+
+TIMING_COLUMNS = ("build_time", "solve_time")
+
+
+@dataclass
+class VariantResult:
+    """One variant of a comparison."""
+
+    variant: str
+    manifold: Manifold
+    solver: dict
+    report: VerifyReport
+    metrics: ManifoldMetrics
+    evaluation: ManifoldEvaluation
+    artifact: Path
+    reused: bool = False
+
+    def row(self) -> dict[str, Any]:
+        row = self.metrics.to_row()
+        row.update({
+            "status": self.solver.get("status", ""), "iterations": self.solver.get("iterations", ""),
+            "objective": self.solver.get("objective", ""),
+            "build_time": self.solver.get("build_time", ""), "solve_time": self.solver.get("solve_time", ""),
+            "verified": self.report.passed, "dense_zmp_excess": self.report.zmp_excess,
+            "dense_hand_excess": self.report.hand_excess, "artifact": self.artifact.name,
+        })
+        return row
+
+
+@dataclass
+class Comparison:
+    """What ``compare`` produced."""
+
+    out: Path
+    results: dict[str, VariantResult]
+    report: Path
+    render_method: str
+    files: list[Path] = field(default_factory=list)
+
+
+def parse_variants(text: str | list[str] | None) -> list[str]:
+    """``"pointwise,robust"`` -> ["pointwise", "robust"]; unknown names are refused."""
+    if text is None:
+        return list(VARIANTS)
+    items = text if isinstance(text, list) else [t.strip() for t in text.split(",")]
+    items = [t for t in items if t]
+    if not items:
+        raise StsoptError("--variants: empty list; expected some of pointwise, functional, robust")
+    for item in items:
+        if item not in VARIANTS:
+            raise StsoptError(f"--variants {item!r}: unknown variant; expected one of {', '.join(VARIANTS)} "
+                              f"({close_matches(item, VARIANTS)})")
+    return [v for v in VARIANTS if v in items]
+
+
+def _highlight(problem: Problem, results: dict[str, VariantResult], names: list[str]) -> str:
+    wanted = problem.joints.highlight
+    if wanted:
+        if wanted not in names:
+            raise StsoptError(f"joints.highlight = {wanted!r}: not an active joint ({close_matches(wanted, names)})")
+        return wanted
+    first = results.get("pointwise") or next(iter(results.values()))
+    return first.metrics.max_jump_joint
+
+
+def solve_variants(problem: Problem, variants: list[str], out: Path, reuse: dict[str, Manifold] | None = None,
+                   progress: Callable[[str], None] = print,
+                   solved: dict[str, Manifold] | None = None) -> dict[str, VariantResult]:
+    """Solve (or reuse) each variant, save its artifact, verify and evaluate it.
+
+    Args:
+        reuse: manifolds given by the user (``--from``), reported as reused.
+        solved: manifolds this run already solved (e.g. by a sweep).
+    """
+    from stsopt.solver.solve import raise_for_status, solve_problem
+
+    reuse = reuse or {}
+    solved = solved or {}
+    results = {}
+    for variant in variants:
+        path = out / f"{problem.name}_{variant}.json"
+        if variant in solved:
+            manifold = solved[variant]
+            solver = dict(manifold.payload.get("solver", {}))
+            reused = False
+        elif variant in reuse:
+            manifold = reuse[variant]
+            solver = dict(manifold.payload.get("solver", {}))
+            progress(f"[{variant}] reusing the given artifact")
+            reused = True
+        else:
+            progress(f"[{variant}] solving {problem.name} ...")
+            variant_problem = problem.with_variant(variant)
+            nlp, solution = solve_problem(variant_problem)
+            progress(f"[{variant}] {solution.status}: {solution.iterations} iterations, "
+                     f"build {solution.build_time:.2f} s, solve {solution.solve_time:.2f} s")
+            raise_for_status(variant_problem, solution)
+            manifold = Manifold.from_solution(nlp, solution)
+            solver = {**solution.summary(), "stats": solution.stats}
+            reused = False
+        manifold.save(path)
+        progress(f"[{variant}] verifying densely and computing metrics ...")
+        report = verify(manifold)
+        evaluation = evaluate(manifold)
+        results[variant] = VariantResult(variant, manifold, solver, report, manifold_metrics(manifold, evaluation),
+                                         evaluation, path, reused)
+    return results
+
+
+def _csv_text(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _fmt_csv(v) for k, v in row.items()})
+    return buf.getvalue()
+
+
+def _fmt_csv(v):
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+METRIC_TABLE = [
+    ("variant", "variant", "{}"),
+    ("max_jump", "largest jump [rad]", "{:.4f}"),
+    ("max_jump_joint", "at joint", "{}"),
+    ("total_variation", "total variation [rad]", "{:.3f}"),
+    ("zmp_own_min", "ZMP own min [m]", "{:+.4f}"),
+    ("zmp_own_max", "ZMP own max [m]", "{:+.4f}"),
+    ("mean_tolerated_force", "mean tolerated force [N]", "{:.1f}"),
+    ("mean_tolerated_fraction", "of f_max", "{:.1%}"),
+    ("worst_excursion", "worst excursion [m]", "{:.4f}"),
+    ("max_hand_displacement", "max hand displ. [m]", "{:.4f}"),
+    ("limit_margin", "limit margin [rad]", "{:.4f}"),
+    ("status", "status", "{}"),
+    ("iterations", "iter", "{}"),
+    ("build_time", "build [s]", "{:.2f}"),
+    ("solve_time", "solve [s]", "{:.2f}"),
+    ("verified", "verified", "{}"),
+]
+
+
+def _cell(fmt: str, value) -> str:
+    try:
+        return fmt.format(value)
+    except (ValueError, TypeError):
+        return str(value)
+
+
+def markdown_table(rows: list[dict], columns=METRIC_TABLE) -> str:
+    head = "| " + " | ".join(title for _, title, _ in columns) + " |"
+    sep = "|" + "|".join("---" for _ in columns) + "|"
+    body = ["| " + " | ".join(_cell(fmt, row.get(key, "")) for key, _, fmt in columns) + " |" for row in rows]
+    return "\n".join([head, sep, *body])
+
+
+def compare(problem: Problem, out: Path, variants: list[str] | None = None, reuse: list[Path] | None = None,
+            render: bool = True, command: str = "", progress: Callable[[str], None] = print,
+            solved: dict[str, Manifold] | None = None) -> Comparison:
+    """Solve/reuse, verify, measure and report the variants of ``problem`` into ``out``.
+
+    Args:
+        solved: variants already solved by the caller (a sweep), by variant name.
+    """
+    out = prepare_output_dir(Path(out))
+    variants = parse_variants(variants)
+    given: dict[str, Manifold] = {}
+    for path in reuse or []:
+        m = load_manifold(path)
+        if m.variant in given:
+            raise StsoptError(f"--from {path}: a {m.variant} artifact was already given")
+        given[m.variant] = m
+        if m.variant not in variants:
+            variants = [v for v in VARIANTS if v in variants or v == m.variant]
+    results = solve_variants(problem, variants, out, given, progress, solved=solved)
+    names = next(iter(results.values())).manifold.joint_names
+    highlight = _highlight(problem, results, names)
+    evals = {v: r.evaluation for v, r in results.items()}
+    f_max = problem.force.f_max
+    band = problem.zmp.band
+    progress("drawing figures ...")
+    files = [
+        figures.joint_angles(evals, names, f_max, highlight, out / "joint_angles.png"),
+        figures.zmp_own_force(evals, band, problem.zmp.foot_edges, f_max, out / "zmp_own_force.png"),
+        figures.stability_maps(evals, band, f_max, out / "stability_maps.png"),
+    ]
+    method, reason = "none", "posture strip not requested (--no-render)"
+    if render:
+        from stsopt.report.render import render_postures
+
+        progress("rendering postures ...")
+        views = {v: render_postures(r.manifold) for v, r in results.items()}
+        first = next(iter(views.values()))
+        method, reason = first.method, first.reason
+        files.append(figures.posture_strip(views, band, out / "postures.png"))
+    rows = [r.row() for r in results.values()]
+    write_atomic(out / "metrics.csv", _csv_text(rows))
+    files.append(out / "metrics.csv")
+    report = out / "report.md"
+    write_atomic(report, _report_text(problem, results, rows, files, highlight, method, reason, command))
+    return Comparison(out=out, results=results, report=report, render_method=method, files=files)
+
+
+def _report_text(problem, results, rows, files, highlight, method, reason, command) -> str:
+    p = problem
+    lines = [
+        f"# Manifold comparison: {p.name}",
+        "",
+        f"Generated by stsopt {__version__} on {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M UTC}"
+        + (f" with `{command}`." if command else "."),
+        "",
+        f"Robot `{p.robot.name}`; f_max = {p.force.f_max:g} N; band [{p.zmp.band[0]:+g}, {p.zmp.band[1]:+g}] m; "
+        f"hand radius {p.hands.radius:g} m; basis {p.basis.kind} n = {p.basis.n}; "
+        f"{p.sampling.manifold_samples} manifold samples, {p.sampling.constraint_samples} constraint samples, "
+        f"{p.sampling.force_samples} force samples; ZMP model {p.zmp.model}; limits on {p.limits.mode}.",
+        "",
+        "## Metrics",
+        "",
+        markdown_table(rows),
+        "",
+        "Definitions: `docs/metrics.md` of stsopt. Largest jump: between neighbouring manifold "
+        "samples; tolerated force: length of the forces p in [0, f_max] for which the static ZMP at "
+        "that posture stays in the band, averaged over s; worst excursion: largest distance of the "
+        "static ZMP beyond the band over all (s, p). Raw values: [metrics.csv](metrics.csv).",
+        "",
+        "## Largest jump and total variation per joint [rad]",
+        "",
+        "| joint | " + " | ".join(f"{v} jump | {v} variation" for v in results) + " |",
+        "|---|" + "---|---|" * len(results),
+    ]
+    for name in next(iter(results.values())).manifold.joint_names:
+        cells = []
+        for r in results.values():
+            cells += [f"{r.metrics.per_joint_jump[name]:.4f}", f"{r.metrics.per_joint_variation[name]:.3f}"]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    captions = {
+        "joint_angles.png": f"Joint angle against the applied force for each variant, one panel per active "
+                            f"joint; `{highlight}` highlighted (the paper's Fig. 3a).",
+        "zmp_own_force.png": "Static ZMP at the own force f = s f_max, with the support band and the foot edges "
+                             "(the paper's Fig. 3b).",
+        "stability_maps.png": "Static ZMP over (manifold position s, applied force p); black contours are the "
+                              "band edges: the region between them is where a posture tolerates the force.",
+        "postures.png": f"The robot at s = 0, 0.25, 0.5, 0.75, 1 seen from the side, with CoM, ZMP and hand path. "
+                        f"Rendering: **{method}**" + (f" ({reason})" if reason else " (MuJoCo offscreen, robot meshes)")
+                        + ".",
+    }
+    lines += ["", "## Figures", ""]
+    for f in files:
+        if f.suffix == ".png":
+            lines += [f"![{f.stem}]({f.name})", "", captions.get(f.name, ""), ""]
+    if method == "none":
+        lines += [f"Posture strip: {reason}.", ""]
+    lines += ["## Artifacts", ""]
+    for r in results.values():
+        lines.append(f"- [{r.artifact.name}]({r.artifact.name}): {r.variant}"
+                     + (" (reused from --from)" if r.reused else "")
+                     + f", dense check {'passed' if r.report.passed else 'FAILED'} "
+                       f"(ZMP excess {r.report.zmp_excess * 1e3:.3f} mm, hand excess {r.report.hand_excess * 1e3:.3f} mm)")
+    return "\n".join(lines) + "\n"
+
+
+# Sweeps ----------------------------------------------------------------------
+def parse_sweep(sets: list[str]) -> tuple[dict[str, Any], tuple[str, list[Any]] | None]:
+    """Split ``--set`` items into fixed overrides and at most one sweep ``key=v1,v2,...``."""
+    from stsopt.problem.settings import parse_override
+
+    fixed: dict[str, Any] = {}
+    sweep: tuple[str, list[Any]] | None = None
+    for item in sets:
+        key, raw = (item.split("=", 1) + [""])[:2] if "=" in item else (item, None)
+        if raw is None:
+            parse_override(item)  # raises the standard message
+        raw = raw.strip()
+        is_list = "," in raw and not raw.startswith(("[", "{", '"', "'"))
+        if raw == "" or (is_list and not [t for t in raw.split(",") if t.strip()]):
+            raise StsoptError(f"--set {item!r}: empty sweep list; expected key=value or key=v1,v2,...")
+        if is_list:
+            if sweep is not None:
+                raise StsoptError(f"--set {item!r}: only one setting can be swept (already sweeping {sweep[0]})")
+            values = [parse_override(f"{key}={t.strip()}")[1] for t in raw.split(",") if t.strip()]
+            sweep = (key.strip(), values)
+        else:
+            k, v = parse_override(item)
+            fixed[k] = v
+    return fixed, sweep
+
+
+def _slug(value) -> str:
+    text = str(value)
+    return "".join(c if c.isalnum() or c in ".-" else "_" for c in text)
+
+
+def run_sweep(problem: Problem, key: str, values: list[Any], out: Path, variants: list[str] | None = None,
+              render: bool = False, command: str = "", progress: Callable[[str], None] = print) -> Path:
+    """Compare the variants for each value of ``key``; write the sweep table, plot and report."""
+    from stsopt.solver.solve import raise_for_status
+    from stsopt.report.sweep import sweep
+
+    out = prepare_output_dir(Path(out))
+    problems = [problem.with_overrides({key: v}) for v in values]  # validate every value first
+    # the functional and robust variants go through the sweep engine: one NLP
+    # structure and one compiled solver per variant when only values change,
+    # each solve warm-started from its neighbour's (the pointwise table is
+    # solved entry by entry by compare itself)
+    solved: dict[int, dict[str, Manifold]] = {i: {} for i in range(len(values))}
+    for variant in [v for v in parse_variants(variants) if v != "pointwise"]:
+        progress(f"[{variant}] solving {len(values)} values of {key} ...")
+        result = sweep(problem.with_variant(variant), {key: values}, verify_samples=201)
+        for i, point in enumerate(result.points):
+            raise_for_status(problems[i].with_variant(variant), point.solution)
+            solved[i][variant] = point.manifold
+    rows = []
+    sub_reports = []
+    for i, (value, p) in enumerate(zip(values, problems)):
+        progress(f"== {key} = {value}")
+        sub = out / f"{_slug(key)}={_slug(value)}"
+        result = compare(p, sub, variants=variants, render=render, command=command, progress=progress,
+                         solved=solved[i])
+        sub_reports.append((value, result.report.relative_to(out)))
+        for r in result.results.values():
+            rows.append({"key": key, "value": str(value), **r.row()})
+    write_atomic(out / "sweep.csv", _csv_text(rows))
+    figures.sweep_plot(key, values, rows, out / "sweep.png")
+    columns = [("value", key, "{}")] + METRIC_TABLE
+    text = [f"# Sweep of `{key}`: {problem.name}", "",
+            f"Generated by stsopt {__version__}" + (f" with `{command}`." if command else "."), "",
+            f"Values: {', '.join(str(v) for v in values)}. Each value has its own full comparison report:", ""]
+    text += [f"- `{key} = {v}`: [{path}]({path.as_posix()})" for v, path in sub_reports]
+    text += ["", "## Metrics against the setting", "", markdown_table(rows, columns), "",
+             "![sweep](sweep.png)", "", "Raw values: [sweep.csv](sweep.csv).", ""]
+    report = out / "report.md"
+    write_atomic(report, "\n".join(text))
+    return report
+
+
+def comparable_metrics(path: Path) -> list[dict]:
+    """metrics.csv without the timing columns (for reproducibility checks)."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
+

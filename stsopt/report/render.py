@@ -1,0 +1,128 @@
+"""Side views of the robot along a manifold: MuJoCo offscreen rendering of the
+robot's meshes, with a stick-figure fallback where rendering is unavailable.
+
+Markers: CoM (red sphere), static ZMP at the own force (green disc on the
+floor), the support band (green strip) and the path of the hands over s
+(blue line).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stsopt.manifold.manifold import Manifold
+from stsopt.analysis.verify import evaluate_dense
+from stsopt.model.zmp import zmp as zmp_model
+
+
+@dataclass
+class PostureViews:
+    """Images of the robot at several values of s.
+
+    Attributes:
+        s: the values of s.
+        images: one RGB array (H x W x 3, uint8) per s, or None for the stick figure.
+        method: ``"mujoco"`` (meshes rendered offscreen) or ``"stick"``.
+        reason: why the fallback was used ('' for mujoco).
+        com, zmp, hand_path: world CoM (N x 3), own-force ZMP x (N), hand path (M x 3) [m].
+    """
+
+    s: np.ndarray
+    images: list
+    method: str
+    reason: str
+    com: np.ndarray
+    zmp: np.ndarray
+    hand_path: np.ndarray
+    joints_xz: list
+
+
+def _geometry(manifold: Manifold, s: np.ndarray):
+    problem = manifold.payload["problem"]
+    robot = manifold.load_robot()
+    mass = float(sum(i.mass for i in robot.model.inertias))
+    dense = evaluate_dense(manifold, s)
+    hands = dense["hands"]
+    zmp = zmp_model(problem["zmp"]["model"], dense["com"][:, 0], hands[:, :, 0].mean(axis=1),
+                    hands[:, :, 2].mean(axis=1), s * manifold.f_max, problem["force"]["vertical_ratio"], mass)
+    path_s = np.linspace(0.0, 1.0, 41)
+    path = evaluate_dense(manifold, path_s)["hands"][:, 0, :]  # first hand
+    return dense, zmp, path
+
+
+def _stick_joints(manifold: Manifold, q_all: np.ndarray) -> list[np.ndarray]:
+    import pinocchio as pin
+
+    robot = manifold.load_robot()
+    data = robot.model.createData()
+    out = []
+    for q in q_all:
+        pin.forwardKinematics(robot.model, data, q)
+        out.append(np.array([[data.oMi[j].translation for j in range(1, robot.model.njoints)]])[0])
+    return out
+
+
+def render_postures(manifold: Manifold, s_values=(0.0, 0.25, 0.5, 0.75, 1.0), width: int = 420,
+                    height: int = 560, force_stick: bool = False) -> PostureViews:
+    """Render the robot from the side at ``s_values`` (MuJoCo if possible)."""
+    s = np.asarray(s_values, dtype=float)
+    dense, zmp, path = _geometry(manifold, s)
+    joints = _stick_joints(manifold, dense["q"])
+    if force_stick:
+        return PostureViews(s, [None] * len(s), "stick", "stick figure requested", dense["com"], zmp, path, joints)
+    try:
+        images = _mujoco_images(manifold, dense, zmp, path, width, height)
+    except Exception as exc:  # any failure of the GL stack: fall back, and say why
+        reason = f"MuJoCo offscreen rendering unavailable ({type(exc).__name__}: {str(exc)[:120]})"
+        return PostureViews(s, [None] * len(s), "stick", reason, dense["com"], zmp, path, joints)
+    return PostureViews(s, images, "mujoco", "", dense["com"], zmp, path, joints)
+
+
+def _mujoco_images(manifold, dense, zmp, path, width, height):
+    from stsopt.model.mujoco import build_mujoco, import_mujoco
+
+    mujoco = import_mujoco()
+    robot = manifold.load_robot()
+    mj = build_mujoco(robot)
+    model = mj.model
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, height, width)
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = [0.0, 0.0, 0.62]
+    camera.distance = 2.7
+    camera.azimuth = 90.0  # looking along +y: x to the right (forward), z up
+    camera.elevation = -5.0
+    lo, hi = manifold.band
+    images = []
+    for k, q in enumerate(dense["q"]):
+        data.qpos[:] = mj.qpos(q)
+        mujoco.mj_forward(model, data)
+        renderer.update_scene(data, camera=camera)
+        scene = renderer.scene
+
+        def add(geom_type, size, pos, rgba, mat=np.eye(3)):
+            if scene.ngeom >= scene.maxgeom:
+                return None
+            g = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(g, geom_type, np.asarray(size, float), np.asarray(pos, float),
+                                np.asarray(mat, float).ravel(), np.asarray(rgba, np.float32))
+            scene.ngeom += 1
+            return g
+
+        side = -0.35  # markers drawn on the camera side of the robot
+        add(mujoco.mjtGeom.mjGEOM_BOX, [0.5 * (hi - lo), 0.25, 0.003], [0.5 * (lo + hi), 0.0, 0.004],
+            [0.1, 0.75, 0.2, 0.6])
+        com = dense["com"][k]
+        add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.035, 0, 0], [com[0], side, com[2]], [0.9, 0.1, 0.1, 1])
+        add(mujoco.mjtGeom.mjGEOM_CYLINDER, [0.035, 0.004, 0], [zmp[k], side, 0.004], [0.05, 0.6, 0.1, 1])
+        for a, b in zip(path[:-1], path[1:]):
+            g = add(mujoco.mjtGeom.mjGEOM_CAPSULE, [0.012, 0, 0], [0, 0, 0], [0.1, 0.35, 1.0, 1])
+            if g is not None:
+                mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.012,
+                                     np.array([a[0], side, a[2]]), np.array([b[0], side, b[2]]))
+        images.append(renderer.render().copy())
+    renderer.close()
+    return images

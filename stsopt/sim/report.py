@@ -1,0 +1,314 @@
+"""Results of ``stsopt simulate``: results.csv, the grid figure, a cell's time series,
+an optional rendered frame strip, and summary.md.
+
+Figures are drawn headless (matplotlib Agg) and every file is written
+atomically (temporary file, then rename). ``results.csv`` holds only
+deterministic columns (no wall times), so reruns give identical files.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from stsopt.files import save_figure, write_atomic
+from stsopt.manifold.manifold import Manifold
+from stsopt.sim.sim import GridResult, RolloutResult, SimSettings
+
+SUCCESS_COLOR = "#43a047"
+FAILURE_COLOR = "#9e9e9e"
+
+CSV_COLUMNS = [
+    ("manifold", "label"), ("variant", None), ("artifact", None), ("M_N", "peak"), ("h_s", "rise_time"),
+    ("success", "success"), ("fell", "fell"), ("failure_time_s", "failure_time"),
+    ("fall_time_s", "fall_time"), ("failure_reason", "failure_reason"),
+    ("worst_cop_margin_m", "worst_cop_margin"), ("left_band", "left_band"), ("band_excess_m", "band_excess"),
+    ("cop_min_m", "cop_min"), ("cop_max_m", "cop_max"), ("max_slip_m", "max_slip"),
+    ("max_base_error_m", "max_base_error"), ("max_pitch_error_rad", "max_pitch_error"),
+    ("n_invalid_input", "n_invalid_input"), ("n_saturated", "n_saturated"),
+    ("n_invalid_posture", "n_invalid_posture"), ("n_clipped", "n_clipped"), ("sim_time_s", "sim_time"),
+]
+
+
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        if math.isnan(value):
+            return ""
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return f"{value:.6g}"
+    text = str(value)
+    return '"' + text.replace('"', '""') + '"' if ("," in text or '"' in text) else text
+
+
+def results_csv(grid: GridResult, variants: dict[str, str], artifacts: dict[str, str]) -> str:
+    """CSV text of every rollout of the grid (one row per manifold x cell)."""
+    lines = [",".join(name for name, _ in CSV_COLUMNS)]
+    for label in grid.labels:
+        for result in grid.results[label]:
+            row = result.row()
+            row["variant"] = variants.get(label, "")
+            row["artifact"] = artifacts.get(label, "")
+            lines.append(",".join(_fmt(row[key] if key else row[name]) for name, key in CSV_COLUMNS))
+    return "\n".join(lines) + "\n"
+
+
+def write_results_csv(grid: GridResult, path: str | Path, variants: dict[str, str] | None = None,
+                      artifacts: dict[str, str] | None = None) -> Path:
+    path = Path(path)
+    write_atomic(path, results_csv(grid, variants or {}, artifacts or {}))
+    return path
+
+
+def _save_figure(fig, path: Path) -> Path:
+    """Save a matplotlib figure atomically as PNG."""
+    return save_figure(fig, path, dpi=130)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _edges(values: np.ndarray) -> np.ndarray:
+    """Cell edges around grid values (for pcolormesh)."""
+    v = np.asarray(values, dtype=float)
+    if len(v) == 1:
+        step = max(abs(v[0]) * 0.1, 0.5)
+        return np.array([v[0] - step, v[0] + step])
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+
+
+def grid_figure(grid: GridResult, path: str | Path) -> Path:
+    """The paper's Fig. 4: M (columns) x h (rows), green success, gray failure, one panel per manifold.
+
+    A cross marks the failed cells where the robot fell (base, trunk or soles
+    out of bounds); gray cells without a cross only touched the support edge.
+    """
+    from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    plt = _pyplot()
+    n = len(grid.labels)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n + 0.6, 4.3), squeeze=False, sharey=True)
+    cmap = ListedColormap([FAILURE_COLOR, SUCCESS_COLOR])
+    xe, ye = _edges(grid.peaks), _edges(grid.rise_times)
+    counts, upright = grid.counts(), grid.upright_counts()
+    total = len(grid.peaks) * len(grid.rise_times)
+    for ax, label in zip(axes[0], grid.labels):
+        ok = grid.success_matrix(label)
+        ax.pcolormesh(xe, ye, ok.astype(float), cmap=cmap, vmin=0, vmax=1, edgecolors="white", linewidth=1.5)
+        fell = [(r.peak, r.rise_time) for r in grid.results[label] if r.fell]
+        if fell:
+            ax.plot(*zip(*fell), "x", color="#424242", markersize=6, mew=1.3)
+        ax.set_title(f"{label}: {counts[label]}/{total} succeeded\n({upright[label]}/{total} did not fall)",
+                     fontsize=10)
+        ax.set_xlabel("peak force M [N]")
+        ax.set_xticks(grid.peaks)
+        ax.set_xticklabels([f"{v:g}" for v in grid.peaks], rotation=90 if len(grid.peaks) > 6 else 0,
+                           fontsize=8)
+        ax.set_yticks(grid.rise_times)
+        ax.set_yticklabels([f"{v:g}" for v in grid.rise_times], fontsize=8)
+        ax.set_xlim(xe[0], xe[-1])
+        ax.set_ylim(ye[0], ye[-1])
+    axes[0][0].set_ylabel("rise time h [s] (force lasts 2h)")
+    handles = [Patch(color=SUCCESS_COLOR, label="success"), Patch(color=FAILURE_COLOR, label="failure"),
+               Line2D([], [], marker="x", color="#424242", linestyle="", label="robot fell")]
+    fig.legend(handles=handles, loc="lower center", ncol=3, frameon=False, fontsize=9)
+    fig.suptitle("Human pull f(t) = M sin(\u03c0t / 2h), 0 \u2264 t \u2264 2h, then settling", fontsize=11)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.95))
+    out = _save_figure(fig, Path(path))
+    plt.close(fig)
+    return out
+
+
+def _key_joints(manifold: Manifold, result: RolloutResult, count: int = 4) -> list[int]:
+    """Indices of one joint per coordinate, those that move the most in this rollout first."""
+    C = np.asarray(manifold.coordination)
+    firsts = []
+    for c in range(C.shape[1]):
+        rows = np.flatnonzero(np.abs(C[:, c]) > 0)
+        if len(rows):
+            firsts.append(int(rows[0]))
+    q = result.series["q_cmd"]
+    span = np.nanmax(q, axis=0) - np.nanmin(q, axis=0) if len(q) else np.zeros(C.shape[0])
+    firsts.sort(key=lambda i: -span[i])
+    return firsts[:count]
+
+
+def timeseries_figure(items: list[tuple[Manifold, RolloutResult]], path: str | Path,
+                      foot_edges: tuple[float, float] | None = None) -> Path:
+    """Time series of one cell, one column per manifold.
+
+    Rows: force (applied, measured) [N]; s; key joints commanded (dashed) vs
+    actual (solid) [rad]; CoP x (contact forces) and the static ZMP of the
+    simulated state against the band and the foot edges [m]; trunk (base) pitch
+    actual vs reference [rad].
+    """
+    plt = _pyplot()
+    n = len(items)
+    fig, axes = plt.subplots(5, n, figsize=(4.6 * n + 0.4, 12.0), squeeze=False, sharex="col")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for col, (manifold, result) in enumerate(items):
+        S = result.series
+        t = S["t"]
+        ax = axes[0][col]
+        status = "success" if result.success else (
+            f"failed at {result.failure_time:.2f} s" + (f", fell at {result.fall_time:.2f} s" if result.fell else ""))
+        ax.set_title(f"{result.label}: M = {result.peak:g} N, h = {result.rise_time:g} s\n{status}", fontsize=10)
+        ax.plot(t, S["force"], label="applied f (total)")
+        ax.plot(t, S["force_measured"], ":", label="measured")
+        ax.axhline(manifold.f_max, color="k", lw=0.8, ls="--", label="f_max")
+        ax.set_ylabel("horizontal force [N]")
+        ax.legend(fontsize=7, loc="upper right")
+
+        ax = axes[1][col]
+        ax.plot(t, S["s"], color=colors[2])
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_ylabel("manifold position s [-]")
+
+        ax = axes[2][col]
+        for k, j in enumerate(_key_joints(manifold, result)):
+            c = colors[k % len(colors)]
+            name = manifold.joint_names[j].replace("_joint", "")
+            ax.plot(t, S["q_cmd"][:, j], "--", color=c, lw=1.0)
+            ax.plot(t, S["q_act"][:, j], "-", color=c, lw=1.2, label=name)
+        ax.set_ylabel("joint [rad] (-- command, \u2014 actual)")
+        ax.legend(fontsize=7, loc="best")
+
+        ax = axes[3][col]
+        lo, hi = manifold.band
+        ax.axhspan(lo, hi, color=SUCCESS_COLOR, alpha=0.15, label=f"band [{lo:+g}, {hi:+g}] m")
+        if foot_edges is not None:
+            for e in foot_edges:
+                ax.axhline(e, color="k", lw=1.0, ls="--")
+            ax.plot([], [], "k--", lw=1.0, label="foot edges")
+        ax.plot(t, S["cop"][:, 0], lw=1.0, label="CoP (contact forces)")
+        ax.plot(t, S["zmp_static"], lw=1.0, alpha=0.8, label="static ZMP (stsopt, simulated state)")
+        span = max(abs(v) for v in (foot_edges or (lo, hi)))
+        ax.set_ylim(-1.6 * span, 1.6 * span)  # the support region; a fall leaves it
+        ax.set_ylabel("x from the soles' midpoint [m]")
+        ax.legend(fontsize=7, loc="best")
+
+        ax = axes[4][col]
+        ax.plot(t, S["pitch"], label="actual")
+        ax.plot(t, S["pitch_ref"], "--", label="reference (commanded posture)")
+        ax.set_ylabel("trunk (base) pitch [rad]")
+        ax.set_xlabel("time since the force started [s]")
+        ax.legend(fontsize=7, loc="best")
+        for row in axes[:, col]:
+            if not result.success:
+                row.axvline(result.failure_time, color="#c62828", lw=0.9, ls=":")
+            if result.fell:
+                row.axvline(result.fall_time, color="#c62828", lw=1.2)
+            row.grid(alpha=0.3)
+    fig.tight_layout()
+    out = _save_figure(fig, Path(path))
+    plt.close(fig)
+    return out
+
+
+def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, settings: SimSettings,
+                 frames: int = 6, width: int = 360, height: int = 480) -> tuple[Path | None, str]:
+    """Side-view frames of a recorded rollout (MuJoCo offscreen renderer, ``MUJOCO_GL=egl``).
+
+    Returns (path, '') or (None, why rendering was unavailable).
+    """
+    from stsopt.model.mujoco import import_mujoco
+    from stsopt.sim.sim import build_sim_model
+
+    S = result.series
+    if S is None or len(S["t"]) == 0:
+        return None, "the rollout has no recorded series"
+    try:
+        mujoco = import_mujoco()
+        sim = build_sim_model(manifold.load_robot(), manifold.hand_frames, settings, visual=True)
+        model = sim.model
+        data = mujoco.MjData(model)
+        renderer = mujoco.Renderer(model, height, width)
+    except Exception as exc:  # noqa: BLE001 - the GL stack is optional (EGL, OSMesa): say why and go on
+        return None, f"MuJoCo offscreen rendering unavailable ({type(exc).__name__}: {str(exc)[:120]})"
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = [0.0, 0.0, 0.6]
+    camera.distance = 2.9
+    camera.azimuth = 90.0
+    camera.elevation = -5.0
+    picks = np.unique(np.linspace(0, len(S["t"]) - 1, frames).round().astype(int))
+    images = []
+    try:
+        for k in picks:
+            data.qpos[:] = S["qpos"][k]
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera=camera)
+            scene = renderer.scene
+            fx = float(S["force"][k]) / max(len(sim.hand_points), 1)
+            for body, local in sim.hand_points:
+                if fx <= 0 or scene.ngeom >= scene.maxgeom:
+                    continue
+                p = data.xpos[body] + data.xmat[body].reshape(3, 3) @ local
+                g = scene.geoms[scene.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
+                                    np.array([0.85, 0.1, 0.1, 1.0], np.float32))
+                mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.02, p, p + np.array([fx / 150.0, 0, 0]))
+                scene.ngeom += 1
+            images.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(images), figsize=(2.2 * len(images), 3.2), squeeze=False)
+    for ax, k, img in zip(axes[0], picks, images):
+        ax.imshow(img)
+        ax.set_axis_off()
+        ax.set_title(f"t = {S['t'][k]:.1f} s\nf = {S['force'][k]:.0f} N, s = {S['s'][k]:.2f}", fontsize=8)
+    fig.suptitle(f"{result.label}: M = {result.peak:g} N, h = {result.rise_time:g} s "
+                 f"({'success' if result.success else 'failure'}; red arrows: hand forces)", fontsize=9)
+    fig.tight_layout()
+    out = _save_figure(fig, Path(path))
+    plt.close(fig)
+    return out, ""
+
+
+def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[str, str], files: list[str],
+                     command: str = "") -> str:
+    """summary.md: counts per manifold, settings, files, wall time."""
+    total = len(grid.peaks) * len(grid.rise_times)
+    counts, upright = grid.counts(), grid.upright_counts()
+    lines = ["# stsopt simulate", ""]
+    if command:
+        lines += [f"Command: `{command}`", ""]
+    lines += [(f"Grid: M in {[float(f'{v:g}') for v in grid.peaks]} N x h in "
+               f"{[float(f'{v:g}') for v in grid.rise_times]} s ({total} cells per manifold); "
+               f"{grid.jobs} worker process(es), wall time {grid.wall_time:.1f} s."), "",
+              "| manifold | artifact | success | did not fall | median worst CoP margin [mm] | left the band |",
+              "|---|---|---|---|---|---|"]
+    for label in grid.labels:
+        rs = grid.results[label]
+        margins = [r.worst_cop_margin for r in rs if math.isfinite(r.worst_cop_margin)]
+        worst = f"{round(float(np.median(margins)) * 1e3, 1) + 0.0:.1f}" if margins else "-"
+        lines.append(f"| {label} | {artifacts.get(label, '-') or '-'} | {counts[label]}/{total} | "
+                     f"{upright[label]}/{total} | {worst} | {sum(r.left_band for r in rs)}/{total} |")
+    c = settings.criterion
+    criterion = (f"Success criterion (docs/simulation.md): |base height - reference| <= "
+                 f"{c.base_height_tol:g} m, |trunk pitch - reference| <= {c.pitch_tol:g} rad, sole tilt <= "
+                 f"{c.sole_tilt_max:g} rad and lift <= {c.sole_lift_max:g} m, CoP at least "
+                 f"{c.cop_margin_min * 1e3:g} mm inside the support polygon.")
+    model = (f"Model: timestep {settings.timestep:g} s, control {settings.control_rate:g} Hz "
+             f"(setpoints: {settings.setpoint}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
+             f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "
+             f"{' x '.join(f'{v:g}' for v in settings.sole_size)} m.")
+    lines += ["", criterion, "", model, "", "Files:", ""]
+    lines += [f"- [{f}]({f})" for f in files]
+    return "\n".join(lines) + "\n"

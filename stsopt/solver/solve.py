@@ -1,0 +1,310 @@
+"""Solve a :class:`~stsopt.nlp.builder.ManifoldNLP` with CasADi's ``nlpsol``.
+
+Solver options pass through to ``casadi.nlpsol`` untouched; stsopt only adds
+defaults the user did not set (:data:`DEFAULT_OPTIONS`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from stsopt.nlp.builder import ManifoldNLP, build
+from stsopt.solver.compiled import check_compiled, make_nlpsol
+from stsopt.errors import InfeasibleError, ProblemError, SolverError
+from stsopt.problem.settings import Problem
+
+#: Defaults added under the user's options, per solver plugin.
+DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
+    "ipopt": {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        # measured on the robust Talos problem with cost.regularization = 1e-4:
+        # 20 iterations (adaptive) vs 39 (monotone, mu_init 1e-3); see docs/bench.md
+        "ipopt.mu_strategy": "adaptive",
+        "ipopt.tol": 1e-8,
+        "ipopt.max_iter": 3000,
+    },
+}
+
+
+#: IPOPT options added for a warm start from a neighbouring solution (primal
+#: point and multipliers): measured on the robust Talos problem, 6 iterations
+#: and about 21 ms instead of 20 iterations and about 65 ms cold (docs/bench.md).
+WARM_START_OPTIONS: dict[str, Any] = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.mu_init": 1e-6,
+    "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_mult_bound_push": 1e-6,
+}
+
+
+def single_thread_solver_blas() -> None:
+    """One thread for the OpenBLAS that CasADi's IPOPT/MUMPS use, unless the user chose.
+
+    With two threads on a two-core machine that has other work, each solve
+    waits for BLAS threads (measured: 376 ms against 193 ms with one thread
+    when one core is busy); on an idle machine both are equally fast. The
+    user's ``$OPENBLAS_NUM_THREADS`` wins; NumPy's own BLAS is not touched.
+    """
+    global _BLAS_SET
+    if _BLAS_SET or os.environ.get("OPENBLAS_NUM_THREADS"):
+        return
+    _BLAS_SET = True
+    import ctypes
+
+    import casadi
+
+    for name in ("libcasadi-tp-openblas.so.0", "libcasadi-tp-openblas.so"):
+        path = os.path.join(os.path.dirname(casadi.__file__), name)
+        if os.path.exists(path):
+            try:
+                ctypes.CDLL(path).openblas_set_num_threads(1)
+            except (OSError, AttributeError):
+                pass
+            return
+
+
+_BLAS_SET = False
+
+
+#: Solver statuses that mean the input (options, numbers), not the problem, is at fault.
+INVALID_INPUT_STATUSES = ("Invalid_Option", "Invalid_Number_Detected", "Invalid_Problem_Definition",
+                          "Unrecoverable_Exception", "NonIpopt_Exception_Thrown")
+
+
+@dataclass
+class Solution:
+    """What a solve returns.
+
+    Attributes:
+        x: decision vector (control points, stacked) at the solver's return.
+        weights: control points W (r x n).
+        status: the solver's own return status string.
+        solver_success: the solver's own success flag.
+        feasible: independently computed max violation <= problem tolerance.
+        iterations: solver iterations.
+        objective: the problem's cost at ``x`` (paper's standard or robust cost,
+            without the regularization) [m^2].
+        nlp_objective: the NLP objective the solver minimised (with regularization).
+        max_violation: largest constraint/bound violation at ``x``, computed
+            from the NLP functions, not from the solver's report [m, m^2 or rad].
+        build_time, solve_time: wall times [s] (build includes ``nlpsol`` set-up).
+        stats: the solver's stats dict (JSON-friendly subset) and how it was
+            compiled (``compiled``, ``compile_policy``, ``library``, ...).
+        multipliers: ``lam_x`` and ``lam_g`` at the solver's return (for warm starts).
+    """
+
+    x: np.ndarray
+    weights: np.ndarray
+    status: str
+    solver_success: bool
+    feasible: bool
+    iterations: int
+    objective: float
+    max_violation: float
+    build_time: float
+    solve_time: float
+    solver: str
+    options: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+    worst: list[tuple[str, float]] = field(default_factory=list)
+    nlp_objective: float = float("nan")
+    multipliers: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.solver_success and self.feasible
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "status": self.status, "success": self.success, "iterations": self.iterations,
+            "objective": self.objective, "max_violation": self.max_violation,
+            "build_time": self.build_time, "solve_time": self.solve_time, "solver": self.solver,
+        }
+
+
+def solver_options(name: str, user: dict[str, Any]) -> dict[str, Any]:
+    """The user's options on top of stsopt's defaults for solver ``name``."""
+    options = dict(DEFAULT_OPTIONS.get(name, {}))
+    options.update(user)
+    return options
+
+
+def _iterations(stats: dict) -> int:
+    """Iteration count, or -1 when the solver never set it (e.g. on invalid options)."""
+    count = stats.get("iter_count", -1)
+    try:
+        count = int(count)
+    except (TypeError, ValueError):
+        return -1
+    return count if 0 <= count < 10**9 else -1
+
+
+def _json_stats(stats: dict) -> dict:
+    keep = {}
+    for key, value in stats.items():
+        if isinstance(value, (bool, int, float, str)):
+            keep[key] = value
+        elif key.startswith("t_") or key.startswith("n_call"):
+            keep[key] = value
+    return keep
+
+
+def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, progress=None,
+          warm_start: "Solution | None" = None) -> Solution:
+    """Solve ``nlp`` with the problem's solver and options.
+
+    Compiled functions are used according to ``solver.compile`` (see
+    :mod:`stsopt.solver.compiled`); a compiled result is always checked against the
+    uncompiled NLP before it is returned.
+
+    Args:
+        nlp: the built problem.
+        x0: initial guess (default: the default posture at every control point).
+        options: extra solver options, on top of the problem's ``solver.options``.
+        progress: callable taking one line of text (compilation notices).
+        warm_start: a solution of a neighbouring problem of the same
+            structure: its x and multipliers start the solver (with
+            :data:`WARM_START_OPTIONS` for IPOPT, under the user's options).
+
+    Raises:
+        CompiledMismatchError: the compiled library disagrees with the NLP.
+    """
+    settings = nlp.problem.solver
+    user = dict(settings.options)
+    user.update(options or {})
+    warm = warm_start is not None and len(warm_start.x) == nlp.x.numel() and bool(warm_start.multipliers)
+    if warm and settings.name == "ipopt":
+        user = {**WARM_START_OPTIONS, **user}
+    opts = solver_options(settings.name, user)
+    single_thread_solver_blas()
+    t0 = time.perf_counter()
+    try:
+        solver, compile_info, library = make_nlpsol(nlp, settings.name, opts, settings.compile, progress=progress)
+    except RuntimeError as exc:
+        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+        raise ProblemError(f"solver.name = {settings.name!r} / solver.options: casadi refused them ({msg})") from None
+    setup = time.perf_counter() - t0
+    args = {"x0": nlp.x0 if x0 is None else x0, "p": nlp.p_value,
+            "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
+    if warm:
+        args["x0"] = warm_start.x if x0 is None else x0
+        args["lam_x0"] = warm_start.multipliers["lam_x"]
+        args["lam_g0"] = warm_start.multipliers["lam_g"]
+    t1 = time.perf_counter()
+    out = solver(**args)
+    solve_time = time.perf_counter() - t1
+    stats = solver.stats()
+    x_solver = np.array(out["x"]).ravel()
+    if library is not None:
+        check_compiled(nlp, library, x_solver)
+    # Interior-point solvers may relax bounds by ~1e-8: project the control
+    # points onto the box so the convex-hull argument gives joint limits that
+    # hold exactly, and recompute the lifted part from them.
+    x = np.clip(x_solver, nlp.lbx, nlp.ubx)
+    x = nlp.complete(nlp.weights(x))
+    nlp_objective, _ = nlp.evaluate(x)
+    objective = nlp.cost(x)
+    violation = nlp.max_violation(x)
+    multipliers = {"lam_x": np.array(out["lam_x"]).ravel(), "lam_g": np.array(out["lam_g"]).ravel()}
+    return Solution(nlp_objective=nlp_objective,
+        x=x, weights=nlp.weights(x), status=str(stats.get("return_status", "unknown")),
+        solver_success=bool(stats.get("success", False)),
+        feasible=violation <= settings.tolerance,
+        iterations=_iterations(stats), objective=objective,
+        max_violation=violation, build_time=nlp.build_time + setup, solve_time=solve_time,
+        solver=settings.name, options={k: v for k, v in opts.items()},
+        stats={**_json_stats(stats), **compile_info}, worst=nlp.worst_constraints(x), multipliers=multipliers)
+
+
+def table_entry(single: ManifoldNLP, s: float) -> ManifoldNLP:
+    """A one-posture pointwise NLP moved to the table entry at ``s``.
+
+    Only the parameter ``samples.s`` (the entry's own force s f_max) and the
+    labels change, so every entry shares one NLP structure (and one compiled
+    library).
+    """
+    if single.basis.kind != "table" or single.basis.n != 1:
+        raise ValueError("table_entry needs a one-posture pointwise NLP (build(problem, samples=[s]))")
+    old = float(single.sample_s[0])
+    values = single.layout.unpack(single.p_value)
+    values["samples.s"] = np.array([s])
+    label_old, label_new = f"s={old:.4f}", f"s={s:.4f}"
+    return dataclasses.replace(
+        single, p_value=single.layout.vector(values), sample_s=np.array([s]), cost_samples=np.array([s]),
+        constraint_samples=np.array([s]), labels=[lbl.replace(label_old, label_new) for lbl in single.labels])
+
+
+def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
+                  progress=None) -> tuple[ManifoldNLP, Solution]:
+    """Build and solve ``problem``; the pointwise table as the paper does it when asked.
+
+    With ``variant = "pointwise"`` and ``solver.pointwise = "independent"``
+    (default) every table entry is its own NLP (one posture, the force of its
+    sample), solved from the default posture, as a lookup table is built; the
+    entries differ only in a parameter, so they share one NLP structure. The
+    returned NLP is the joint table problem, used to evaluate the result.
+    """
+    nlp = build(problem)
+    if problem.variant != "pointwise" or problem.solver.pointwise == "joint":
+        return nlp, solve(nlp, options=options, progress=progress)
+    columns, iterations, build_time, solve_time = [], 0, nlp.build_time, 0.0
+    statuses = []
+    single = build(problem, samples=nlp.cost_samples[:1])
+    build_time += single.build_time
+    compiled = []
+    for s in nlp.cost_samples:
+        sol = solve(table_entry(single, float(s)), options=options, progress=progress)
+        columns.append(sol.weights[:, 0])
+        iterations += max(sol.iterations, 0)
+        build_time += sol.build_time - single.build_time
+        solve_time += sol.solve_time
+        statuses.append((s, sol.status, sol.success))
+        compiled.append(bool(sol.stats.get("compiled")))
+    weights = np.column_stack(columns)
+    x = nlp.complete(weights)
+    objective = nlp.cost(x)
+    nlp_objective, _ = nlp.evaluate(x)
+    violation = nlp.max_violation(x)
+    failed = [(s, st) for s, st, ok in statuses if not ok]
+    status = "Solve_Succeeded" if not failed else f"{failed[0][1]} (at s = {failed[0][0]:.4f})"
+    settings = problem.solver
+    return nlp, Solution(
+        nlp_objective=nlp_objective, x=x, weights=weights, status=status, solver_success=not failed,
+        feasible=violation <= settings.tolerance, iterations=iterations, objective=objective,
+        max_violation=violation, build_time=build_time, solve_time=solve_time,
+        solver=f"{settings.name} x {len(columns)} (independent)",
+        options=solver_options(settings.name, {**settings.options, **(options or {})}),
+        stats={"samples": len(columns), "compiled_entries": sum(compiled)}, worst=nlp.worst_constraints(x))
+
+
+def raise_for_status(problem: Problem, solution: Solution) -> None:
+    """Raise the error that matches a failed solve; return quietly on success.
+
+    Raises:
+        ProblemError: the solver rejected the options or met invalid numbers (user input).
+        InfeasibleError: the returned point violates the constraints beyond ``solver.tolerance``.
+        SolverError: feasible but the solver did not report convergence.
+    """
+    label = f"{problem.name} [{problem.variant}]"
+    if solution.status in INVALID_INPUT_STATUSES:
+        raise ProblemError(f"solver.options / problem values: {problem.solver.name} returned {solution.status} "
+                           f"for {label}; check the option names and values (--option, solver.options)")
+    if solution.success:
+        return
+    worst = "; ".join(f"{lbl} by {v:.3g}" for lbl, v in solution.worst) or "none"
+    if not solution.feasible:
+        raise InfeasibleError(
+            f"{label} is infeasible: solver status {solution.status}, max violation "
+            f"{solution.max_violation:.3g} > tolerance {problem.solver.tolerance:g}; worst constraints: {worst}",
+            solution=solution, worst=solution.worst)
+    raise SolverError(f"{label}: the solver did not converge (status {solution.status} after "
+                      f"{solution.iterations} iterations; the last point is feasible but not optimal); "
+                      f"raise ipopt.max_iter or check the solver options", solution=solution)
