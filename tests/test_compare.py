@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import stsopt
-from stsopt import metrics
+from stsopt.analysis import metrics
 from stsopt.cli import main
 from stsopt.report.compare import comparable_metrics, compare
 from stsopt.report.figures import DPI

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import stsopt
-from stsopt import compiled
+from stsopt.solver import compiled
 from stsopt.solver.compiled import CompiledMismatchError
 
 #: a small robust problem (compiles in a few seconds)

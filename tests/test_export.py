@@ -9,7 +9,6 @@ build lines are compiled with gcc and run.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
@@ -22,7 +21,7 @@ import numpy as np
 import pytest
 
 import stsopt
-from stsopt import cli_export
+from stsopt.cli import main as cli_main
 from stsopt.manifold.basis import Basis
 from stsopt.errors import ArtifactError, StsoptError
 from stsopt.export import (FUNCTIONS, STATUS_NONFINITE_INPUT, STATUS_NONFINITE_RESULT, EvaluationError,
@@ -45,11 +44,8 @@ pytestmark = needs_gcc
 
 
 def run_cli(argv: list[str], capsys) -> tuple[int, str, str]:
-    """``stsopt export ...`` through stsopt.cli once it is wired, else the stand-alone entry point."""
-    from stsopt import cli
-
-    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    code = cli.main(argv) if "export" in sub.choices else cli_export.main(argv[1:])
+    """``stsopt export ...`` through the stsopt command."""
+    code = cli_main(argv)
     out, err = capsys.readouterr()
     return code, out, err
 
@@ -77,7 +73,7 @@ def exported(manifolds, tmp_path_factory):
         folder = root / name
         if name == "robust":
             artifact = manifold.save(root / "robust.json")
-            code = cli_export.main([str(artifact), "--out", str(folder), "--prefix", "talos"])
+            code = cli_main(["export", str(artifact), "--out", str(folder), "--prefix", "talos"])
             assert code == 0
         else:
             export_manifold(manifold, folder)
