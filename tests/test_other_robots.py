@@ -82,3 +82,22 @@ def test_romeo_problem_file_solves_and_verifies():
     solution = stsopt.solve(nlp)
     assert solution.success, solution.status
     assert stsopt.verify(stsopt.Manifold.from_solution(nlp, solution)).passed
+
+
+def test_icub_artifact_reloads_with_its_sole_tolerance(tmp_path):
+    """The artifact keeps robot.sole_tolerance: an iCub manifold (soles 0.025 rad apart) reloads."""
+    from types import SimpleNamespace
+
+    settings, joints = ROBOTS["icub_reduced"]
+    problem = stsopt.load_problem("talos_sts").with_overrides({
+        "robot.name": "icub_reduced", "robot.hands": settings.hands, "robot.soles": settings.soles,
+        "robot.anchor_sole": settings.soles[0], "robot.sole_tolerance": 0.03, "robot.posture": {},
+        "joints.pairs": joints.pairs, "joints.single": joints.single, "joints.highlight": "l_knee",
+        "basis.n": 3, "variant": "functional"})
+    nlp = stsopt.build(problem)
+    fake = SimpleNamespace(weights=nlp.weights(nlp.x0), summary=lambda: {}, stats={})
+    path = stsopt.Manifold.from_solution(nlp, fake).save(tmp_path / "icub.json")
+    loaded = stsopt.load_manifold(path)
+    q = loaded.configuration(0.5)  # needs the robot: fails with the default 1e-3 tolerance
+    assert q.shape == (loaded.load_robot().model.nq,)
+    assert loaded.load_robot().settings.sole_tolerance == 0.03

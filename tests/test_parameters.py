@@ -9,7 +9,7 @@ import pytest
 
 import stsopt
 from stsopt.report.sweep import sweep
-from stsopt.analysis.verify import evaluate_dense, evaluate_dense_casadi
+from stsopt.analysis.evaluate import evaluate_dense, evaluate_dense_casadi
 
 SMALL = {"variant": "robust", "basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
          "sampling.force_samples": 5, "solver.compile": False}

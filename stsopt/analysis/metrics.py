@@ -12,9 +12,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
-from stsopt.analysis.verify import default_positions, evaluate_dense
+from stsopt.analysis.evaluate import default_positions, evaluate_dense, static_zmp
 from stsopt.model.zmp import GRAVITY
-from stsopt.model.zmp import zmp as zmp_model
 
 
 def joint_jumps(q_samples: np.ndarray) -> np.ndarray:
@@ -131,15 +130,14 @@ def evaluate(manifold: Manifold, dense: int = 401, force_samples: int = 201) -> 
     """Evaluate a manifold on a dense s grid and a force grid (numeric Pinocchio)."""
     problem = manifold.payload["problem"]
     robot = manifold.load_robot()
-    mass = float(sum(i.mass for i in robot.model.inertias))
+    mass = robot.mass
     s_dense = np.linspace(0.0, 1.0, dense)
     ev = evaluate_dense(manifold, s_dense)
     hands = ev["hands"]
-    cx, hx, hz = ev["com"][:, 0], hands[:, :, 0].mean(axis=1), hands[:, :, 2].mean(axis=1)
+    cx, hz = ev["com"][:, 0], hands[:, :, 2].mean(axis=1)
     forces = np.linspace(0.0, manifold.f_max, force_samples)
-    model, ratio = problem["zmp"]["model"], problem["force"]["vertical_ratio"]
-    grid = zmp_model(model, cx[:, None], hx[:, None], hz[:, None], forces[None, :], ratio, mass)
-    own = zmp_model(model, cx, hx, hz, s_dense * manifold.f_max, ratio, mass)
+    grid = static_zmp(manifold, ev, forces[None, :])
+    own = static_zmp(manifold, ev, s_dense * manifold.f_max)
     defaults = default_positions(manifold)["hands"]
     disp = np.linalg.norm(hands - defaults[None], axis=2).max(axis=1)
     s_samples = np.linspace(0.0, 1.0, problem["sampling"]["manifold_samples"])

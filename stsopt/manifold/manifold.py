@@ -142,7 +142,8 @@ class Manifold:
             r = self.payload["robot"]
             self._robot = load_robot(RobotSettings(
                 name=r["name"], hands=list(r["hands"]), soles=list(r["soles"]),
-                anchor_sole=r["anchor_sole"], posture=dict(r.get("posture", {}))))
+                anchor_sole=r["anchor_sole"], posture=dict(r.get("posture", {})),
+                sole_tolerance=float(r.get("sole_tolerance", RobotSettings.sole_tolerance))))
             if self._robot.model.nq != int(self.payload["nq"]):
                 raise ArtifactError(f"robot {self.robot} has nq = {self._robot.model.nq}, "
                                     f"the artifact was made for nq = {self.payload['nq']}")
@@ -163,7 +164,7 @@ class Manifold:
         payload = {
             "robot": {"name": problem.robot.name, "hands": list(problem.robot.hands),
                       "soles": list(problem.robot.soles), "anchor_sole": problem.robot.anchor_sole,
-                      "posture": dict(problem.robot.posture)},
+                      "posture": dict(problem.robot.posture), "sole_tolerance": problem.robot.sole_tolerance},
             "joint_names": nlp.coordination.joint_names,
             "coordinates": list(nlp.coordination.coordinates),
             "coordination": nlp.coordination.matrix.tolist(),

@@ -93,17 +93,27 @@ class Robot:
         self.ground_anchor = self._ground_anchor_placement()
 
     def fingerprint(self) -> str:
-        """Hash of the model's masses, joint placements and limits (detects a changed URDF)."""
+        """Hash of the model's inertias (masses, link CoMs, rotational inertias), joint
+        placements (translations and rotations), frame placements and parents, limits
+        and default posture: detects a changed URDF."""
         import hashlib
 
-        parts = [np.round([i.mass for i in self.model.inertias], 9),
-                 np.round([p.translation for p in self.model.jointPlacements], 9),
+        model = self.model
+        parts = [np.round([i.mass for i in model.inertias], 9),
+                 np.round([i.lever for i in model.inertias], 9),
+                 np.round([i.inertia for i in model.inertias], 9),
+                 np.round([p.translation for p in model.jointPlacements], 9),
+                 np.round([p.rotation for p in model.jointPlacements], 9),
+                 np.round([f.placement.translation for f in model.frames], 9),
+                 np.round([f.placement.rotation for f in model.frames], 9),
+                 np.array([f.parentJoint for f in model.frames], dtype=float),
                  np.round(self.model.lowerPositionLimit[7:], 9), np.round(self.model.upperPositionLimit[7:], 9),
                  np.round(self.q_default, 12)]
         digest = hashlib.sha256()
         for part in parts:
             digest.update(np.ascontiguousarray(part, dtype=float).tobytes())
         digest.update(" ".join(self.model.names).encode())
+        digest.update(" ".join(f.name for f in self.model.frames).encode())
         return digest.hexdigest()[:16]
 
     # Lookup ---------------------------------------------------------------

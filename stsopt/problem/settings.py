@@ -551,7 +551,7 @@ def _bundled_folder():
     try:
         return resources.files(BUNDLED_PACKAGE)
     except ModuleNotFoundError:
-        return Path(__file__).resolve().parent.parent / "problems"
+        return Path(__file__).resolve().parents[2] / "problems"  # stsopt/problem/settings.py -> repository
 
 
 def bundled_problems() -> list[str]:

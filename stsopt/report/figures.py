@@ -8,15 +8,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import TwoSlopeNorm
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import TwoSlopeNorm  # noqa: E402
-
-from stsopt.analysis.metrics import ManifoldEvaluation  # noqa: E402
-from stsopt.files import save_figure  # noqa: E402
+from stsopt.analysis.metrics import ManifoldEvaluation
+from stsopt.files import save_figure
 
 DPI = 150
 STYLE = {

@@ -138,14 +138,18 @@ def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] =
     """
     compiler = find_compiler()
     timeout = compile_timeout() if timeout is None else timeout
-    oracle = ca.nlpsol("stsopt_codegen", "ipopt", function, {"print_time": False, "ipopt.print_level": 0,
-                                                            "ipopt.sb": "yes"})
     library.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=library.parent, prefix=".build-") as tmp:
-        gen = ca.CodeGenerator("stsopt_nlp.c", {"with_header": False})
-        for name in FUNCTIONS:
-            gen.add(oracle.get_function(name))
-        gen.generate(tmp + os.sep)
+        try:
+            oracle = ca.nlpsol("stsopt_codegen", "ipopt", function,
+                               {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"})
+            gen = ca.CodeGenerator("stsopt_nlp.c", {"with_header": False})
+            for name in FUNCTIONS:
+                gen.add(oracle.get_function(name))
+            gen.generate(tmp + os.sep)
+        except RuntimeError as exc:  # CasADi's code generation, not the user's solver options
+            last = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+            raise StsoptError(f"generating C for the NLP functions failed ({last})") from None
         source = Path(tmp) / "stsopt_nlp.c"
         out = Path(tmp) / library.name
         cmd = [compiler, *flags, "-fPIC", "-shared", str(source), "-o", str(out), "-lm"]
