@@ -33,7 +33,7 @@ def test_default_problem_has_the_papers_settings(problem):
     ("hands.radius", -0.1, r"hands.radius = -0.1: expected a distance >= 0"),
     ("basis.n", "eleven", r"basis.n = 'eleven': expected an integer"),
     ("zmp.delta", "wide", r"zmp.delta = 'wide': expected a number"),
-    ("variant", "fancy", r"variant = 'fancy': expected one of \['pointwise', 'functional', 'robust'\]"),
+    ("variant", "fancy", r"variant = 'fancy': expected one of \['pointwise', 'functional', 'robust', 'conditional'\]"),
     ("zmp.dleta", 0.04, r"zmp.dleta: unknown setting \(close matches: delta\)"),
     ("zmpp.delta", 0.04, r"zmpp.delta: unknown setting \(close matches: zmp\)"),
     ("cost.force_weights", [1.0, 2.0], r"cost.force_weights = '2 weights': expected one weight per force sample \(21\)"),

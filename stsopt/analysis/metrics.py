@@ -140,7 +140,10 @@ def evaluate(manifold: Manifold, dense: int = 401, force_samples: int = 201) -> 
     own = static_zmp(manifold, ev, s_dense * manifold.f_max)
     defaults = default_positions(manifold)["hands"]
     disp = np.linalg.norm(hands - defaults[None], axis=2).max(axis=1)
-    s_samples = np.linspace(0.0, 1.0, problem["sampling"]["manifold_samples"])
+    conditional = manifold.variant == "conditional" or problem.get("cost", {}).get("kind") == "conditional"
+    n_samples = (problem["conditional"]["manifold_samples"] if conditional and "conditional" in problem
+                 else problem["sampling"]["manifold_samples"])
+    s_samples = np.linspace(0.0, 1.0, n_samples)
     return ManifoldEvaluation(
         s_samples=s_samples, q_samples=manifold.active(s_samples), s_dense=s_dense,
         q_dense=ev["active"], forces=forces, zmp_grid=grid, zmp_own=own, zmp_a=cx,

@@ -46,6 +46,9 @@ class ManifoldNLP:
         lbx, ubx, lbg, ubg, x0: numeric bounds and initial guess.
         labels: one label per row of g (e.g. ``zmp_band[s=0.5000]``).
         rows: row range of each named constraint block in g (``zmp_band``, ...).
+        lift_extra: for the conditional cost (lifted): the values of its extra
+            variables (q' and x_com at the cost samples) from the control points.
+        expressions: named MX expressions for inspection (:meth:`value_of`).
         cost_samples, constraint_samples, force_samples: s and force grids
             (forces [N]); sample_s: every manifold sample of the NLP.
         hand_defaults: default hand positions (3 x n_hands) [m].
@@ -80,6 +83,8 @@ class ManifoldNLP:
     x_default: np.ndarray
     structure: dict
     lift_basis: np.ndarray | None = None
+    lift_extra: ca.Function | None = None
+    expressions: dict = field(default_factory=dict)
     f_base: ca.MX | None = None
     w_sym: ca.MX | None = None
     build_time: float = 0.0
@@ -103,6 +108,8 @@ class ManifoldNLP:
         x = weights.T.ravel()
         if self.lift_basis is not None:
             x = np.concatenate([x, (weights @ self.lift_basis.T).T.ravel()])
+        if self.lift_extra is not None:  # the conditional cost's lifted derivatives
+            x = np.concatenate([x, np.array(self.lift_extra(weights.T.ravel())).ravel()])
         return x
 
     def nlp_dict(self) -> dict:
@@ -199,7 +206,7 @@ class ManifoldNLP:
             if name in self.rows and name in bounds:
                 lbg[self.rows[name]], ubg[self.rows[name]] = bounds[name]
         lbx, ubx = bounds["x"]
-        x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r)
+        x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra)
         n_lift = self.x.numel() - r * n
         lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
         ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
@@ -209,6 +216,16 @@ class ManifoldNLP:
             x0=x0, force_samples=np.linspace(0.0, problem.force.f_max, len(self.force_samples)),
             force_weights=values["cost.force_weights"], rows=dict(self.rows), labels=list(self.labels),
             extra_terms=list(self.extra_terms), build_time=0.0, _functions=self._functions)
+
+    def value_of(self, name: str, x) -> np.ndarray:
+        """Value at ``x`` of a named expression of the NLP (see :attr:`expressions`), e.g. the
+        conditional cost's ``com_x_velocity`` and ``com_x_acceleration`` at the cost samples."""
+        if name not in self.expressions:
+            raise KeyError(f"no expression {name!r} in this NLP (expressions: {', '.join(self.expressions) or 'none'})")
+        key = f"expr:{name}"
+        if key not in self._functions:
+            self._functions[key] = ca.Function(name, [self.x, self.p], [self.expressions[name]])
+        return np.array(self._functions[key](np.asarray(x, dtype=float), self.p_value)).ravel()
 
     # Symbolic helpers for user terms --------------------------------------
     def active_at(self, s: float) -> ca.MX:
@@ -284,7 +301,7 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     _check_values(problem, kin.mass)
 
     m = problem.sampling
-    cost_s = uniform_samples(m.manifold_samples) if samples is None else np.asarray(samples, dtype=float)
+    cost_s = uniform_samples(problem.manifold_samples) if samples is None else np.asarray(samples, dtype=float)
     if problem.variant == "pointwise":
         constraint_s = cost_s  # the lookup table: constraints at its own entries only
     else:
@@ -323,7 +340,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     hand_cols = [frames[:, i * nh:(i + 1) * nh] for i in range(len(all_s))]
 
     # Parameters: the problem's numbers, passed at solve time ----------------
-    layout = params.layout(m.force_samples, n_s)
+    n_force = problem.force_samples
+    layout = params.layout(n_force, n_s)
     p_sym = ca.MX.sym("p", layout.size)
     center = layout.symbol(p_sym, "zmp.center")
     delta = layout.symbol(p_sym, "zmp.delta")
@@ -333,7 +351,7 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     band = (center - delta, center + delta)
     smoothing = layout.symbol(p_sym, "cost.smoothing") if problem.cost.smoothing > 0 else 0.0
     mass = kin.mass
-    force_frac = np.linspace(0.0, 1.0, m.force_samples)  # force samples p_j = f_max * j / (P - 1)
+    force_frac = np.linspace(0.0, 1.0, n_force)  # force samples p_j = f_max * j / (P - 1)
 
     def zmp_at(idx, forces):
         """ZMP for samples ``idx`` (rows) and forces (columns or one per row)."""
@@ -344,17 +362,26 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         return s_par[idx] * f_max  # [N], the force of sample s: s f_max
 
     # Cost ---------------------------------------------------------------
+    motion = None
     if problem.cost_kind == "robust" and problem.cost.integration == "exact":
         slope = hand_z[cost_idx] / (mass * GRAVITY)
-        f = costs.robust_cost_exact(com_x[cost_idx], slope, band, f_max, f_max / (m.force_samples - 1))
-    elif problem.cost_kind == "robust":
+        f = costs.robust_cost_exact(com_x[cost_idx], slope, band, f_max, f_max / (n_force - 1))
+    elif problem.cost_kind in ("robust", "conditional"):
         if problem.zmp.model == "simplified":  # affine in the force: one outer product
-            ones = ca.DM.ones(1, m.force_samples)
+            ones = ca.DM.ones(1, n_force)
             grid = (ca.mtimes(com_x[cost_idx], ones)
                     + ca.mtimes(hand_z[cost_idx], f_max * ca.DM(force_frac).T) / (mass * GRAVITY))
         else:
             grid = ca.horzcat(*[zmp_at(cost_idx, f_max * float(fj)) for fj in force_frac])
-        f = costs.robust_cost(grid, band, layout.symbol(p_sym, "cost.force_weights"), smoothing)
+        if problem.cost_kind == "robust":
+            f = costs.robust_cost(grid, band, layout.symbol(p_sym, "cost.force_weights"), smoothing)
+        else:
+            sigma = layout.symbol(p_sym, "conditional.force_sigma")
+            weights = costs.conditional_weights(cost_s, force_frac, f_max, sigma)
+            f = costs.conditional_cost(grid, band, weights, smoothing)
+            motion = _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx,
+                                   layout, p_sym, lifted)
+            f = f + motion["cost"]
     else:
         f = costs.standard_cost(zmp_at(cost_idx, own_force(cost_idx)), center)
 
@@ -377,6 +404,9 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         named.append(("lift", cons.ConstraintBlock(
             lift, np.zeros(r * n_s), np.zeros(r * n_s),
             [f"lift[{name}, s={s:.4f}]" for s in all_s for name in coordination.coordinates])))
+    if motion is not None and motion["x"] is not None:
+        x = ca.vertcat(x, motion["x"])
+        named.extend(motion["blocks"])
     lbx, ubx = bounds["x"]
     if problem.limits.mode == "control_points":
         if "joint_limit" in bounds:
@@ -395,25 +425,92 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     lbg = np.concatenate([b.lower for _, b in named])
     ubg = np.concatenate([b.upper for _, b in named])
     labels = [label for _, b in named for label in b.labels]
-    n_lift = r * n_s if lifted else 0
-    x0 = _initial_guess(x_default, lbx, ubx, phi if lifted else None, n, r)
-    if lifted:
-        lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
-        ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
+    n_lift = x.numel() - r * n
+    lift_extra = motion["fill"] if motion is not None else None
+    x0 = _initial_guess(x_default, lbx, ubx, phi if lifted else None, n, r, lift_extra)
+    lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
+    ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
     return ManifoldNLP(
         problem=problem, robot=robot, coordination=coordination, basis=basis, kinematics=kin,
         x=x, f=f, g=g, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, x0=x0, labels=labels,
         cost_samples=cost_s, constraint_samples=constraint_s, force_samples=force_frac * problem.force.f_max,
         force_weights=params.parameter_values(problem, all_s)["cost.force_weights"],
-        hand_defaults=hand_defaults, lift_basis=phi if lifted else None,
+        hand_defaults=hand_defaults, lift_basis=phi if lifted else None, lift_extra=lift_extra,
+        expressions={k: motion[k] for k in ("com_x_velocity", "com_x_acceleration")} if motion else {},
         w_sym=weights_sym, f_base=f_base, p=p_sym, layout=layout, sample_s=all_s,
         p_value=layout.vector(params.parameter_values(problem, all_s)), rows=rows, x_default=x_default,
         structure=params.structure_key(problem), build_time=time.perf_counter() - start)
 
 
-def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int) -> np.ndarray:
+def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx, layout, p_sym,
+                  lifted: bool) -> dict:
+    """The conditional cost's motion terms along s (see :class:`~stsopt.problem.ConditionalSettings`).
+
+    q'(s) = C W phi'(s)^T is exact and linear in the control points. x_com'
+    and x_com'' come from finite differences of x_com on the (uniform) cost
+    samples, or, with ``conditional.com_derivative = "exact"``, x_com' =
+    J_com(q) q' by automatic differentiation and x_com'' by differences of it.
+
+    Lifted (``solver.lifted``): the coordinate derivatives u_i = W phi'(s_i)^T
+    and the differenced quantity y_i (x_com, or x_com' when exact) are
+    variables of their own, tied by equalities. The terms are then quadratic
+    in (u, y) with a banded Hessian; written directly in the control points
+    the q' term alone makes the Hessian dense in W, and IPOPT's Lagrangian
+    Hessian took 175 ms per call instead of ~5 ms (measured, 41 x 41 samples).
+
+    Returns:
+        {"cost": MX, "x": extra variables or None, "blocks": [(name, ConstraintBlock)],
+        "fill": Function of the control points giving the extra variables' values or None}.
+    """
+    weights = [layout.symbol(p_sym, f"conditional.{k}") for k in ("com_velocity", "com_acceleration",
+                                                                  "joint_velocity")]
+    n_s = len(cost_s)
+    r = w.shape[0]
+    cm = ca.DM(c)
+    d1, d2 = (ca.DM(m) for m in costs.difference_matrices(n_s))
+    u_direct = ca.mtimes(w, ca.DM(basis.derivative(cost_s).T))  # r x N, exact
+    exact = problem.conditional.com_derivative == "exact"
+    if exact:
+        jac = ca.Function("com_x_gradient", [kin.q], [ca.jacobian(kin.com[0], kin.q).T])
+
+    def com_velocity(qs, u):
+        """x_com' = grad x_com(q) . q' at each sample (exact)."""
+        return ca.sum1(jac.map(n_s)(qs) * ca.mtimes(cm, u)).T
+
+    q_cost = q_samples[:, cost_idx]
+    out = {"x": None, "blocks": [], "fill": None}
+    if lifted:
+        u_sym, y_sym = ca.MX.sym("u", r * n_s), ca.MX.sym("y", n_s)
+        u, y = ca.reshape(u_sym, r, n_s), y_sym
+        y_expr = com_velocity(q_cost, u) if exact else com_x[cost_idx]
+        coords = [f"c{k}" for k in range(r)]
+        out["x"] = ca.vertcat(u_sym, y_sym)
+        out["blocks"] = [
+            ("lift_velocity", cons.ConstraintBlock(ca.vec(u - u_direct), np.zeros(r * n_s), np.zeros(r * n_s),
+                                                   [f"lift_velocity[{k}, s={s:.4f}]" for s in cost_s
+                                                    for k in coords])),
+            ("lift_com", cons.ConstraintBlock(y - y_expr, np.zeros(n_s), np.zeros(n_s),
+                                              [f"lift_com[s={s:.4f}]" for s in cost_s])),
+        ]
+        q_direct = ca.mtimes(cm, ca.mtimes(w, ca.DM(basis(cost_s).T)))
+        y_direct = (com_velocity(q_direct, u_direct) if exact
+                    else kin.function.map(n_s)(q_direct)[0][0, :].T)
+        out["fill"] = ca.Function("lift_motion", [weights_sym], [ca.vertcat(ca.vec(u_direct), y_direct)])
+    else:
+        u = u_direct
+        y = com_velocity(q_cost, u) if exact else com_x[cost_idx]
+    xd, xdd = (y, ca.mtimes(d1, y)) if exact else (ca.mtimes(d1, y), ca.mtimes(d2, y))
+    out["cost"] = costs.motion_cost(cost_s, xd, xdd, ca.mtimes(cm, u), weights)
+    out["com_x_velocity"], out["com_x_acceleration"] = xd, xdd
+    return out
+
+
+def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int, lift_extra=None) -> np.ndarray:
     """The default posture at every control point (clipped to the bounds), lifted part consistent."""
     w0 = np.clip(x_default, lbx, ubx)
-    if phi is None:
-        return w0
-    return np.concatenate([w0, (w0.reshape(n, r).T @ phi.T).T.ravel()])
+    parts = [w0]
+    if phi is not None:
+        parts.append((w0.reshape(n, r).T @ phi.T).T.ravel())
+    if lift_extra is not None:
+        parts.append(np.array(lift_extra(w0)).ravel())
+    return np.concatenate(parts)

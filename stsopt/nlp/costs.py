@@ -1,4 +1,5 @@
-"""Cost terms: the standard ZMP cost (paper eq. 5) and the robust cost (eq. 6).
+"""Cost terms: the standard ZMP cost (paper eq. 5), the robust cost (eq. 6) and
+the conditional robust cost with its motion terms along s (``conditional`` variant).
 
 Both work on NumPy arrays and CasADi expressions (pass ``xp=casadi`` or
 ``xp=numpy``-like namespace through :func:`hinge`).
@@ -79,3 +80,90 @@ def robust_cost_exact(a, b, band: tuple[float, float], f_max: float, spacing: fl
     total = upper + lower
     s = total.sum() if isinstance(total, np.ndarray) else ca.sum1(total)
     return s / spacing
+
+
+def conditional_weights(s, force_fraction, f_max, sigma):
+    """Force weights conditioned on s, normalised per s (rows sum to one).
+
+    w_ij proportional to exp(-(p_j - s_i f_max)^2 / (2 sigma^2)) with the force
+    samples p_j = force_fraction_j * f_max: the human who has brought the
+    robot to s pulls about s f_max. ``s`` and ``force_fraction`` are numeric
+    (the grids are structure); ``f_max`` and ``sigma`` are numbers or CasADi
+    symbols (NLP parameters). Each row is shifted by its smallest squared
+    distance before the exponential, so no row underflows for a small sigma.
+
+    Returns:
+        (len(s), len(force_fraction)) weights, NumPy or CasADi.
+    """
+    s = np.asarray(s, dtype=float).reshape(-1, 1)
+    u = np.asarray(force_fraction, dtype=float).reshape(1, -1)
+    d2 = (u - s) ** 2
+    d2 = d2 - d2.min(axis=1, keepdims=True)
+    numeric = all(isinstance(v, (int, float, np.floating)) for v in (f_max, sigma))
+    if numeric:
+        e = np.exp(-(f_max**2) / (2.0 * sigma**2) * d2)
+        return e / e.sum(axis=1, keepdims=True)
+    e = ca.exp(-(f_max**2) / (2.0 * sigma**2) * ca.DM(d2))
+    return e / ca.repmat(ca.sum2(e), 1, d2.shape[1])
+
+
+def conditional_cost(zmp_grid, band: tuple[float, float], weights, smoothing: float = 0.0):
+    """Conditional robust cost [m^2]: sum_ij w_ij hinge^2 (band violation of ZMP_ij).
+
+    Args:
+        zmp_grid: static ZMP, rows = manifold samples s_i, columns = force samples p_j.
+        weights: same shape, e.g. :func:`conditional_weights`.
+    """
+    v = band_violation(zmp_grid, band, smoothing)
+    if isinstance(v, np.ndarray) and isinstance(weights, np.ndarray):
+        return float(np.sum(weights * v))
+    return ca.sum1(ca.sum2(v * weights))
+
+
+def difference_matrices(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """First and second derivative by finite differences on ``count`` uniform samples of [0, 1].
+
+    Central differences inside, second-order one-sided ones at both ends:
+    D1 x approximates x'(s_i) and D2 x approximates x''(s_i), both with an
+    error O(h^2), h = 1 / (count - 1).
+    """
+    if count < 4:
+        raise ValueError("difference_matrices needs at least 4 samples")
+    h = 1.0 / (count - 1)
+    d1 = np.zeros((count, count))
+    d2 = np.zeros((count, count))
+    for i in range(1, count - 1):
+        d1[i, i - 1:i + 2] = [-0.5, 0.0, 0.5]
+        d2[i, i - 1:i + 2] = [1.0, -2.0, 1.0]
+    d1[0, :3] = [-1.5, 2.0, -0.5]
+    d1[-1, -3:] = [0.5, -2.0, 1.5]
+    d2[0, :4] = [2.0, -5.0, 4.0, -1.0]
+    d2[-1, -4:] = [-1.0, 4.0, -5.0, 2.0]
+    return d1 / h, d2 / h**2
+
+
+def motion_cost(s, com_x_velocity, com_x_acceleration, joint_velocity, weights):
+    """Motion terms along s of the conditional cost.
+
+    weights[0] * mean((1 - s^2) x_com'^2) + weights[1] * mean(x_com''^2)
+    + weights[2] * mean((1 - s^2) ||q'||^2).
+
+    Args:
+        s: the samples (numeric).
+        com_x_velocity, com_x_acceleration: x_com' and x_com'' per sample (columns).
+        joint_velocity: q'(s_i) as columns (d x N).
+        weights: three numbers or CasADi scalars.
+    """
+    s = np.asarray(s, dtype=float).ravel()
+    taper = 1.0 - s**2
+    n = len(s)
+    if isinstance(com_x_velocity, np.ndarray):
+        qd2 = np.sum(np.asarray(joint_velocity) ** 2, axis=0)
+        return float(weights[0] * np.mean(taper * np.ravel(com_x_velocity) ** 2)
+                     + weights[1] * np.mean(np.ravel(com_x_acceleration) ** 2)
+                     + weights[2] * np.mean(taper * qd2))
+    t = ca.DM(taper)
+    qd2 = ca.sum1(joint_velocity**2).T
+    return (weights[0] * ca.dot(t, com_x_velocity**2) / n
+            + weights[1] * ca.sumsqr(com_x_acceleration) / n
+            + weights[2] * ca.dot(t, qd2) / n)

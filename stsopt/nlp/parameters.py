@@ -14,6 +14,9 @@ Parameters (in this order in ``p``):
 - ``cost.force_weights``: weight of each robust force sample (ones when empty);
 - ``cost.regularization`` [1/rad^2] (0 for the pointwise table);
 - ``cost.smoothing``: softplus width [m] (structural whether it is 0 or not);
+- ``conditional.force_sigma`` [N] and the motion weights
+  ``conditional.com_velocity``, ``conditional.com_acceleration``,
+  ``conditional.joint_velocity`` (conditional cost; unused by the others);
 - ``samples.s``: the value of s at each manifold sample, which sets the own
   force s f_max there (a one-entry pointwise table has one sample whose s
   differs between entries).
@@ -36,6 +39,8 @@ from stsopt.problem.settings import Problem
 VALUE_FIELDS = (
     "name", "zmp.center", "zmp.delta", "zmp.foot_edges", "force.f_max", "force.vertical_ratio",
     "cost.force_weights", "cost.regularization", "cost.smoothing", "hands.radius", "limits.margin",
+    "conditional.force_sigma", "conditional.com_velocity", "conditional.com_acceleration",
+    "conditional.joint_velocity",
     "solver.name", "solver.options", "solver.tolerance", "solver.compile",
 )
 
@@ -55,6 +60,8 @@ def structure_key(problem: Problem) -> dict:
             data.pop(section, None)
     data["cost"]["smoothed"] = problem.cost.smoothing > 0  # softplus or exact hinge
     data["cost"]["resolved_kind"] = problem.cost_kind
+    if problem.cost_kind != "conditional":
+        data.pop("conditional", None)  # its sample counts only shape the conditional NLP
     return data
 
 
@@ -99,8 +106,9 @@ class ParameterLayout:
 def layout(force_samples: int, manifold_samples: int) -> ParameterLayout:
     """The parameter layout for ``force_samples`` force and ``manifold_samples`` s samples."""
     names = ("zmp.center", "zmp.delta", "force.f_max", "force.vertical_ratio", "cost.force_weights",
-             "cost.regularization", "cost.smoothing", "samples.s")
-    sizes = (1, 1, 1, 1, force_samples, 1, 1, manifold_samples)
+             "cost.regularization", "cost.smoothing", "conditional.force_sigma", "conditional.com_velocity",
+             "conditional.com_acceleration", "conditional.joint_velocity", "samples.s")
+    sizes = (1, 1, 1, 1, force_samples, 1, 1, 1, 1, 1, 1, manifold_samples)
     return ParameterLayout(names, sizes)
 
 
@@ -110,12 +118,15 @@ def parameter_values(problem: Problem, s_values: np.ndarray) -> dict[str, np.nda
     Args:
         s_values: s at each manifold sample of the NLP (its ``samples.s``).
     """
-    n_f = problem.sampling.force_samples
+    n_f = problem.force_samples
     weights = np.array(problem.cost.force_weights or np.ones(n_f), dtype=float)
     regularization = problem.cost.regularization if problem.variant != "pointwise" else 0.0
     return {
         "zmp.center": problem.zmp.center, "zmp.delta": problem.zmp.delta,
         "force.f_max": problem.force.f_max, "force.vertical_ratio": problem.force.vertical_ratio,
         "cost.force_weights": weights, "cost.regularization": regularization,
-        "cost.smoothing": problem.cost.smoothing, "samples.s": np.asarray(s_values, dtype=float),
+        "cost.smoothing": problem.cost.smoothing, "conditional.force_sigma": problem.conditional.force_sigma,
+        "conditional.com_velocity": problem.conditional.com_velocity,
+        "conditional.com_acceleration": problem.conditional.com_acceleration,
+        "conditional.joint_velocity": problem.conditional.joint_velocity, "samples.s": np.asarray(s_values, dtype=float),
     }

@@ -25,11 +25,12 @@ import numpy as np
 
 from stsopt.errors import ProblemError, close_matches
 
-VARIANTS = ("pointwise", "functional", "robust")
+VARIANTS = ("pointwise", "functional", "robust", "conditional")
 BASIS_KINDS = ("bernstein", "rbf", "table")
 ZMP_MODELS = ("simplified", "full")
 LIMIT_MODES = ("control_points", "samples")
-COST_KINDS = ("standard", "robust")
+COST_KINDS = ("standard", "robust", "conditional")
+COM_DERIVATIVES = ("differences", "exact")
 
 
 def _fail(key: str, value: Any, expected: str) -> None:
@@ -223,8 +224,11 @@ class CostSettings:
     """Cost options.
 
     Attributes:
-        kind: ``standard`` (eq. 5) or ``robust`` (eq. 6); empty = the
-            variant's default (functional: standard; pointwise, robust: robust).
+        kind: ``standard`` (eq. 5), ``robust`` (eq. 6) or ``conditional``
+            (force weights conditioned on s plus motion terms, see the
+            ``conditional`` section); empty = the variant's default
+            (functional: standard; pointwise, robust: robust; conditional:
+            conditional).
         smoothing: softplus width of the smoothed ReLU [m]; 0 = exact hinge.
         force_weights: weight of each robust force sample (length
             ``force_samples``); empty = all ones (the paper's plain sum).
@@ -261,6 +265,56 @@ class CostSettings:
         if self.integration == "exact" and (self.smoothing > 0 or self.force_weights):
             _fail(f"{p}.integration", self.integration,
                   "'samples' when cost.smoothing or cost.force_weights are set")
+
+
+@dataclass
+class ConditionalSettings:
+    """The conditional robust cost and its motion terms (used when the cost is ``conditional``).
+
+    Cost: sum over manifold samples s_i and force samples p_j of
+    w_ij * (hinge^2 of the band violation of the static ZMP of q(s_i) under
+    p_j), with w_ij proportional to exp(-(p_j - s_i f_max)^2 / (2 sigma^2)),
+    normalised so that sum_j w_ij = 1 for every s_i; plus the motion terms
+    com_velocity * mean_i((1 - s_i^2) x_com'(s_i)^2)
+    + com_acceleration * mean_i(x_com''(s_i)^2)
+    + joint_velocity * mean_i((1 - s_i^2) ||q'(s_i)||^2), with ' = d/ds.
+    Sigma and the three weights are NLP parameters (values: no rebuild).
+
+    Attributes:
+        force_sigma: width sigma of the force weights around the own force s f_max [N].
+        manifold_samples: s samples of the cost (replaces ``sampling.manifold_samples``).
+        force_samples: force samples p in [0, f_max] (replaces ``sampling.force_samples``).
+        com_velocity: weight of mean((1 - s^2) x_com'(s)^2) [1/m^2].
+        com_acceleration: weight of mean(x_com''(s)^2) [1/m^2].
+        joint_velocity: weight of mean((1 - s^2) ||q'(s)||^2) [1/rad^2].
+        com_derivative: how x_com' and x_com'' are formed: ``differences``
+            (finite differences of x_com on the uniform s grid of the cost;
+            second order, one-sided at the ends) or ``exact`` (x_com' = J_com(q) q'
+            by automatic differentiation, x_com'' by differences of it; IPOPT's
+            Hessian then needs third derivatives of the kinematics: slow).
+    """
+
+    force_sigma: float = 50.0
+    manifold_samples: int = 41
+    force_samples: int = 41
+    com_velocity: float = 1.0
+    com_acceleration: float = 0.01
+    joint_velocity: float = 1e-3
+    com_derivative: str = "differences"
+
+    def validate(self, p: str) -> None:
+        if not (self.force_sigma > 0 and math.isfinite(self.force_sigma)):
+            _fail(f"{p}.force_sigma", self.force_sigma, "a finite force width > 0 [N]")
+        for key in ("manifold_samples", "force_samples"):
+            v = getattr(self, key)
+            if not 4 <= v <= 10001:
+                _fail(f"{p}.{key}", v, "an integer in [4, 10001] (the differences along s need 4 samples)")
+        for key in ("com_velocity", "com_acceleration", "joint_velocity"):
+            v = getattr(self, key)
+            if not (v >= 0 and math.isfinite(v)):
+                _fail(f"{p}.{key}", v, "a finite weight >= 0")
+        if self.com_derivative not in COM_DERIVATIVES:
+            _fail(f"{p}.com_derivative", self.com_derivative, f"one of {list(COM_DERIVATIVES)}")
 
 
 @dataclass
@@ -334,6 +388,7 @@ SECTIONS: dict[str, type] = {
     "basis": BasisSettings,
     "sampling": SamplingSettings,
     "cost": CostSettings,
+    "conditional": ConditionalSettings,
     "limits": LimitSettings,
     "solver": SolverSettings,
 }
@@ -354,6 +409,7 @@ class Problem:
     basis: BasisSettings = field(default_factory=BasisSettings)
     sampling: SamplingSettings = field(default_factory=SamplingSettings)
     cost: CostSettings = field(default_factory=CostSettings)
+    conditional: ConditionalSettings = field(default_factory=ConditionalSettings)
     limits: LimitSettings = field(default_factory=LimitSettings)
     solver: SolverSettings = field(default_factory=SolverSettings)
 
@@ -365,11 +421,23 @@ class Problem:
         for section in SECTIONS:
             getattr(self, section).validate(section)
         fw = self.cost.force_weights
+        if self.variant == "conditional" and self.cost.kind not in ("", "conditional"):
+            _fail("cost.kind", self.cost.kind, "'conditional' or '' with variant = 'conditional' "
+                  "(the variant is its cost; use variant = 'robust' or 'functional' for the paper's costs)")
+        if self.cost_kind == "conditional":
+            if self.variant == "pointwise":
+                _fail("cost.kind", self.cost.kind, "'robust' or 'standard' with variant = 'pointwise' (the "
+                      "conditional cost has terms along s; a lookup table entry has no neighbours)")
+            if fw:
+                _fail("cost.force_weights", fw, "[] with the conditional cost (its weights come from "
+                      "conditional.force_sigma)")
+            if self.cost.integration != "samples":
+                _fail("cost.integration", self.cost.integration, "'samples' with the conditional cost")
         if self.cost.integration == "exact" and self.zmp.model != "simplified":
             _fail("cost.integration", "exact", "'samples' with zmp.model = 'full' (not affine in the force)")
-        if fw and len(fw) != self.sampling.force_samples:
+        if fw and len(fw) != self.force_samples:
             _fail("cost.force_weights", f"{len(fw)} weights",
-                  f"one weight per force sample ({self.sampling.force_samples})")
+                  f"one weight per force sample ({self.force_samples})")
         return self
 
     # Variant-resolved settings -------------------------------------------
@@ -380,7 +448,20 @@ class Problem:
             return self.cost.kind
         # the paper builds its lookup table from the robust cost (sec. III-C: "combining
         # (6) and (3) ... e.g. using a lookup table"); functional is the standard case
+        if self.variant == "conditional":
+            return "conditional"
         return "standard" if self.variant == "functional" else "robust"
+
+    @property
+    def manifold_samples(self) -> int:
+        """s samples of the cost: ``conditional.manifold_samples`` for the conditional cost."""
+        return (self.conditional.manifold_samples if self.cost_kind == "conditional"
+                else self.sampling.manifold_samples)
+
+    @property
+    def force_samples(self) -> int:
+        """Force samples of the cost: ``conditional.force_samples`` for the conditional cost."""
+        return self.conditional.force_samples if self.cost_kind == "conditional" else self.sampling.force_samples
 
     @property
     def basis_kind(self) -> str:

@@ -72,7 +72,7 @@ def parse_variants(text: str | list[str] | None) -> list[str]:
     items = text if isinstance(text, list) else [t.strip() for t in text.split(",")]
     items = [t for t in items if t]
     if not items:
-        raise StsoptError("--variants: empty list; expected some of pointwise, functional, robust")
+        raise StsoptError(f"--variants: empty list; expected some of {', '.join(VARIANTS)}")
     for item in items:
         if item not in VARIANTS:
             raise StsoptError(f"--variants {item!r}: unknown variant; expected one of {', '.join(VARIANTS)} "
@@ -240,8 +240,8 @@ def _report_text(problem, results, rows, files, highlight, method, reason, comma
         "",
         f"Robot `{p.robot.name}`; f_max = {p.force.f_max:g} N; band [{p.zmp.band[0]:+g}, {p.zmp.band[1]:+g}] m; "
         f"hand radius {p.hands.radius:g} m; basis {p.basis.kind} n = {p.basis.n}; "
-        f"{p.sampling.manifold_samples} manifold samples, {p.sampling.constraint_samples} constraint samples, "
-        f"{p.sampling.force_samples} force samples; ZMP model {p.zmp.model}; limits on {p.limits.mode}.",
+        f"{p.manifold_samples} manifold samples, {p.sampling.constraint_samples} constraint samples, "
+        f"{p.force_samples} force samples; ZMP model {p.zmp.model}; limits on {p.limits.mode}.",
         "",
         "## Metrics",
         "",

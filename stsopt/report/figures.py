@@ -20,6 +20,7 @@ STYLE = {
     "pointwise": {"color": "#7f7f7f", "marker": "o", "markersize": 2.5, "linewidth": 1.0, "label": "pointwise (table)"},
     "functional": {"color": "#1f77b4", "linewidth": 1.6, "label": "functional (standard cost)"},
     "robust": {"color": "#d62728", "linewidth": 1.6, "label": "robust"},
+    "conditional": {"color": "#2ca02c", "linewidth": 1.6, "label": "conditional (s-conditioned robust)"},
 }
 RC = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7,
       "xtick.labelsize": 7, "ytick.labelsize": 7}
