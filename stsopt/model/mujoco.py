@@ -1,9 +1,13 @@
 """MuJoCo model of a problem's robot, from the same URDF as the Pinocchio model.
 
-Used for offscreen rendering (and, later, physics). Joints are mapped to
-Pinocchio by name; the free-flyer root becomes a MuJoCo free joint on the
-root link, which restores the root link's mass (MuJoCo fuses a fixed-base
-root into the world) and gives the exact Pinocchio mass and CoM.
+The one place where stsopt builds MuJoCo models: rendering
+(`stsopt.report.render`) compiles `scene_spec` as it is, the simulation
+(`stsopt.sim.mjcf`) adds its sole boxes, options and servos to the same
+`scene_spec` before compiling it with `compile_scene`.
+
+Joints are mapped to Pinocchio by name; the free-flyer root becomes a MuJoCo
+free joint on the root link, which restores the root link's mass (MuJoCo fuses
+a fixed-base root into the world) and gives the exact Pinocchio mass and CoM.
 Quaternions: Pinocchio stores (x, y, z, w), MuJoCo (w, x, y, z).
 """
 
@@ -17,6 +21,11 @@ import numpy as np
 
 from stsopt.errors import RobotError
 from stsopt.model.robot import Robot
+
+#: name of the floor geom of every scene
+FLOOR_NAME = "stsopt_floor"
+#: sliding, torsional and rolling friction of the floor (MuJoCo's defaults)
+FLOOR_FRICTION = (1.0, 0.005, 0.0001)
 
 
 def import_mujoco():
@@ -32,8 +41,8 @@ class MujocoRobot:
     """A compiled MuJoCo model with the Pinocchio -> MuJoCo configuration map.
 
     Attributes:
-        model: ``mujoco.MjModel``.
-        qpos_of_pin: list of (pinocchio idx_q, mujoco qposadr) for 1-dof joints.
+        model: `mujoco.MjModel`.
+        qpos_of_pin: list of (Pinocchio `idx_q`, MuJoCo `qposadr`) for the one-dof joints.
         root_body: name of the body carrying the free joint.
     """
 
@@ -42,13 +51,16 @@ class MujocoRobot:
     root_body: str
 
     def qpos(self, q_pin: np.ndarray) -> np.ndarray:
-        """MuJoCo ``qpos`` for a Pinocchio configuration (root + joints by name)."""
+        """MuJoCo `qpos` for a Pinocchio configuration (root + joints by name)."""
         return qpos_from_pin(self.model.qpos0, self.qpos_of_pin, q_pin)
 
 
 def qpos_from_pin(qpos0: np.ndarray, qpos_of_pin: list[tuple[int, int]], q_pin: np.ndarray) -> np.ndarray:
-    """MuJoCo ``qpos`` of a Pinocchio configuration: root position, quaternion
-    (x, y, z, w) -> (w, x, y, z), one-dof joints through ``qpos_of_pin``."""
+    """MuJoCo `qpos` of a Pinocchio configuration.
+
+    Root position, quaternion (x, y, z, w) -> (w, x, y, z), one-dof joints
+    through `qpos_of_pin`; every other entry is taken from `qpos0`.
+    """
     qpos = np.array(qpos0, dtype=float)
     qpos[0:3] = q_pin[0:3]
     x, y, z, w = q_pin[3:7]
@@ -59,7 +71,7 @@ def qpos_from_pin(qpos0: np.ndarray, qpos_of_pin: list[tuple[int, int]], q_pin: 
 
 
 def pin_from_qpos(q_default: np.ndarray, qpos_of_pin: list[tuple[int, int]], qpos: np.ndarray) -> np.ndarray:
-    """Pinocchio configuration of a MuJoCo ``qpos`` (inverse of :func:`qpos_from_pin`)."""
+    """Pinocchio configuration of a MuJoCo `qpos` (inverse of `qpos_from_pin`)."""
     q = np.array(q_default, dtype=float)
     q[0:3] = qpos[0:3]
     w, x, y, z = qpos[3:7]
@@ -70,14 +82,27 @@ def pin_from_qpos(q_default: np.ndarray, qpos_of_pin: list[tuple[int, int]], qpo
 
 
 def urdf_text(robot: Robot) -> str:
+    """The robot's URDF with its `package://` mesh paths made absolute."""
     if not robot.urdf_path or not Path(robot.urdf_path).is_file():
         raise RobotError(f"robot.name = {robot.name!r}: the example-robot-data URDF was not found")
     text = Path(robot.urdf_path).read_text()
     return text.replace("package://example-robot-data/robots/", robot.package_root.rstrip("/") + "/")
 
 
+def root_link_name(robot: Robot) -> str:
+    """The link the free-flyer root joint carries (its first body frame)."""
+    for frame in robot.model.frames:
+        if frame.parentJoint == 1 and frame.type == robot.pin.FrameType.BODY:
+            return frame.name
+    raise RobotError(f"{robot.name}: no body frame on the root joint")
+
+
 def robot_spec(robot: Robot, visual: bool):
-    """``MjSpec`` of the robot's URDF with a free joint on its root link; returns (spec, root name)."""
+    """`MjSpec` of the robot's URDF with a free joint on its root link.
+
+    Returns:
+        (spec, name of the root body).
+    """
     mujoco = import_mujoco()
     try:
         spec = mujoco.MjSpec.from_string(urdf_text(robot))
@@ -108,21 +133,45 @@ def set_render_lighting(spec) -> None:
     spec.visual.global_.offheight = 1200
 
 
-def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> MujocoRobot:
-    """Compile the robot's URDF with MuJoCo, add a free joint (and a floor).
+def scene_spec(robot: Robot, visual: bool = True, friction=FLOOR_FRICTION):
+    """`MjSpec` of the robot standing on a floor, before compilation.
+
+    The robot's own geometry never collides: with `visual` it is kept, without
+    collisions, to be rendered (and a sky and the render lighting are added);
+    without `visual` it is deleted with its meshes. The floor is a plane
+    named `FLOOR_NAME`, 5 m x 5 m each side of the origin, lit by one light.
 
     Args:
-        visual: keep the URDF's visual meshes and add a sky (for rendering).
+        robot: Pinocchio robot (its URDF is read).
+        visual: keep the visual meshes and add a sky (for rendering).
+        friction: (sliding, torsional, rolling) friction of the floor.
+
+    Returns:
+        (spec, name of the root body).
     """
     mujoco = import_mujoco()
     spec, root = robot_spec(robot, visual)
-    if floor:
-        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05],
-                                rgba=[0.82, 0.84, 0.86, 1.0])
-        spec.worldbody.add_light(pos=[0.5, -1.5, 3.0], dir=[-0.2, 0.5, -1.0], diffuse=[0.7, 0.7, 0.7])
+    for geom in list(spec.geoms):
+        if visual:
+            geom.contype = 0
+            geom.conaffinity = 0
+        else:
+            spec.delete(geom)
+    if not visual:
+        for mesh in list(spec.meshes):
+            spec.delete(mesh)
+    spec.worldbody.add_geom(name=FLOOR_NAME, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5.0, 5.0, 0.05],
+                            friction=list(friction), contype=1, conaffinity=1, rgba=[0.82, 0.84, 0.86, 1.0])
+    spec.worldbody.add_light(pos=[0.5, -1.5, 3.0], dir=[-0.2, 0.5, -1.0], diffuse=[0.7, 0.7, 0.7])
     if visual:
         add_sky(spec)
-    set_render_lighting(spec)
+        set_render_lighting(spec)
+    return spec, root
+
+
+def compile_scene(robot: Robot, spec, root: str) -> MujocoRobot:
+    """Compile a `scene_spec` and map the robot's one-dof joints to their `qpos` entries."""
+    mujoco = import_mujoco()
     model = spec.compile()
     pairs = []
     for jid in range(2, robot.model.njoints):
@@ -136,9 +185,27 @@ def build_mujoco(robot: Robot, floor: bool = True, visual: bool = True) -> Mujoc
     return MujocoRobot(model=model, qpos_of_pin=pairs, root_body=root)
 
 
-def root_link_name(robot: Robot) -> str:
-    """The link the free-flyer root joint carries (its first body frame)."""
-    for frame in robot.model.frames:
-        if frame.parentJoint == 1 and frame.type == robot.pin.FrameType.BODY:
-            return frame.name
-    raise RobotError(f"{robot.name}: no body frame on the root joint")
+def build_mujoco(robot: Robot, visual: bool = True) -> MujocoRobot:
+    """The robot on the floor, compiled (`scene_spec` then `compile_scene`)."""
+    spec, root = scene_spec(robot, visual)
+    return compile_scene(robot, spec, root)
+
+
+def side_camera(lookat_z: float = 0.62, distance: float = 2.7):
+    """Free camera looking along +y at the robot from its side: x to the right (forward), z up.
+
+    Args:
+        lookat_z: height of the point looked at, above the origin [m].
+        distance: distance from that point [m].
+
+    Returns:
+        a `mujoco.MjvCamera`.
+    """
+    mujoco = import_mujoco()
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = [0.0, 0.0, lookat_z]
+    camera.distance = distance
+    camera.azimuth = 90.0
+    camera.elevation = -5.0
+    return camera

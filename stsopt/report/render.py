@@ -1,5 +1,7 @@
-"""Side views of the robot along a manifold: MuJoCo offscreen rendering of the
-robot's meshes, with a stick-figure fallback where rendering is unavailable.
+"""Side views of the robot along a manifold, rendered with MuJoCo (stick-figure fallback).
+
+The robot's meshes are rendered offscreen (`stsopt.model.mujoco.build_mujoco`,
+`side_camera`); where rendering is unavailable a stick figure is drawn instead.
 
 Markers: CoM (red sphere), static ZMP at the own force (green disc on the
 floor), the support band (green strip) and the path of the hands over s
@@ -24,9 +26,12 @@ class PostureViews:
     Attributes:
         s: the values of s.
         images: one RGB array (H x W x 3, uint8) per s, or None for the stick figure.
-        method: ``"mujoco"`` (meshes rendered offscreen) or ``"stick"``.
+        method: `"mujoco"` (meshes rendered offscreen) or `"stick"`.
         reason: why the fallback was used ('' for mujoco).
-        com, zmp, hand_path: world CoM (N x 3), own-force ZMP x (N), hand path (M x 3) [m].
+        com: world CoM at each s (N x 3) [m].
+        zmp: static ZMP x at each s under its own force, f = s f_max (N) [m].
+        hand_path: path of the first hand over s in [0, 1] (M x 3) [m].
+        joints_xz: per s, the world positions of the joints (stick figure) [m].
     """
 
     s: np.ndarray
@@ -42,11 +47,10 @@ class PostureViews:
 def _geometry(manifold: Manifold, s: np.ndarray):
     problem = manifold.payload["problem"]
     robot = manifold.load_robot()
-    mass = float(sum(i.mass for i in robot.model.inertias))
     dense = evaluate_dense(manifold, s)
     hands = dense["hands"]
     zmp = zmp_model(problem["zmp"]["model"], dense["com"][:, 0], hands[:, :, 0].mean(axis=1),
-                    hands[:, :, 2].mean(axis=1), s * manifold.f_max, problem["force"]["vertical_ratio"], mass)
+                    hands[:, :, 2].mean(axis=1), s * manifold.f_max, problem["force"]["vertical_ratio"], robot.mass)
     path_s = np.linspace(0.0, 1.0, 41)
     path = evaluate_dense(manifold, path_s)["hands"][:, 0, :]  # first hand
     return dense, zmp, path
@@ -66,7 +70,7 @@ def _stick_joints(manifold: Manifold, q_all: np.ndarray) -> list[np.ndarray]:
 
 def render_postures(manifold: Manifold, s_values=(0.0, 0.25, 0.5, 0.75, 1.0), width: int = 420,
                     height: int = 560, force_stick: bool = False) -> PostureViews:
-    """Render the robot from the side at ``s_values`` (MuJoCo if possible)."""
+    """Render the robot from the side at `s_values` (MuJoCo if possible)."""
     s = np.asarray(s_values, dtype=float)
     dense, zmp, path = _geometry(manifold, s)
     joints = _stick_joints(manifold, dense["q"])
@@ -81,7 +85,7 @@ def render_postures(manifold: Manifold, s_values=(0.0, 0.25, 0.5, 0.75, 1.0), wi
 
 
 def _mujoco_images(manifold, dense, zmp, path, width, height):
-    from stsopt.model.mujoco import build_mujoco, import_mujoco
+    from stsopt.model.mujoco import build_mujoco, import_mujoco, side_camera
 
     mujoco = import_mujoco()
     robot = manifold.load_robot()
@@ -89,12 +93,7 @@ def _mujoco_images(manifold, dense, zmp, path, width, height):
     model = mj.model
     data = mujoco.MjData(model)
     renderer = mujoco.Renderer(model, height, width)
-    camera = mujoco.MjvCamera()
-    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.lookat[:] = [0.0, 0.0, 0.62]
-    camera.distance = 2.7
-    camera.azimuth = 90.0  # looking along +y: x to the right (forward), z up
-    camera.elevation = -5.0
+    camera = side_camera(lookat_z=0.62, distance=2.7)
     lo, hi = manifold.band
     images = []
     for k, q in enumerate(dense["q"]):
