@@ -63,7 +63,8 @@ def test_mass_com_and_frames_equal_pinocchio(sim, robust):
     import pinocchio as pin
 
     robot = robust.load_robot()
-    assert sim.mass == pytest.approx(robot.mass, abs=1e-9)
+    assert float(np.sum(sim.model.body_mass)) == pytest.approx(robot.mass, abs=1e-9)  # MuJoCo's own mass
+    assert sim.mass == robot.mass
     assert robot.mass == pytest.approx(90.272, abs=1e-3)
     data = mujoco.MjData(sim.model)
     pdata = robot.model.createData()
@@ -143,6 +144,41 @@ def test_polygon_margin():
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     assert polygon_margin(np.array([0.5, 0.2]), square) == pytest.approx(0.2)
     assert polygon_margin(np.array([1.3, 0.5]), square) == pytest.approx(-0.3)
+
+
+def test_criterion_checks_in_order():
+    """Checks 1-3 and lost contact end the rollout (fall); check 4 (support edge) only fails it."""
+    from stsopt.sim.measure import Measurement
+    from stsopt.sim.reference import Posture
+    from stsopt.sim.settings import Criterion
+    from stsopt.sim.verdict import Verdict, edge_reason, fall_reason
+
+    crit = Criterion()
+    ref = Posture(q=np.zeros(3), base_z=1.0, pitch=0.0, com_x=0.0, hand_x=0.3, hand_z=1.0)
+
+    def state(**changes):
+        base = dict(cop=np.array([0.01, 0.0]), fz_total=900.0, fz_soles=np.array([450.0, 450.0]),
+                    cop_margin=0.05, soles_xy=np.array([[0.0, 0.1], [0.0, -0.1]]), mid=np.zeros(2),
+                    sole_tilt=0.0, sole_lift=0.0, base_z=1.0, pitch=0.0, hands=np.zeros((2, 3)), com_x=0.0)
+        return Measurement(**{**base, **changes})
+
+    assert fall_reason(state(), ref, crit) == "" and edge_reason(state(), crit) == ""
+    assert fall_reason(state(base_z=0.85, pitch=0.5), ref, crit).startswith("base height")  # first check wins
+    assert fall_reason(state(pitch=-0.31), ref, crit).startswith("trunk pitch")
+    assert fall_reason(state(sole_tilt=0.06), ref, crit).startswith("sole tilted")
+    assert fall_reason(state(sole_lift=0.02), ref, crit) == "sole lifted 20.0 mm"
+    assert fall_reason(state(fz_total=0.0), ref, crit) == "no sole contact"
+    assert edge_reason(state(cop_margin=0.0005), crit) == "CoP at the support edge (margin 0.5 mm)"
+
+    verdict = Verdict(crit, (-0.05, 0.05), np.array([[0.0, 0.1], [0.0, -0.1]]))
+    assert verdict.update(0.0, state(), ref) is False and verdict.success
+    assert verdict.update(0.1, state(cop=np.array([0.07, 0.0]), cop_margin=0.0), ref) is False
+    assert not verdict.success and not verdict.fallen and verdict.failure_time == 0.1
+    assert verdict.band_excess == pytest.approx(0.02) and verdict.cop_max == pytest.approx(0.07)
+    assert verdict.update(0.2, state(pitch=0.4, soles_xy=np.array([[0.003, 0.1], [0.0, -0.1]])), ref) is True
+    assert verdict.fallen and verdict.fall_time == 0.2
+    assert verdict.failure_reason.startswith("CoP at the support edge")  # the first violation is kept
+    assert verdict.max_slip == pytest.approx(0.003) and verdict.max_pitch == pytest.approx(0.4)
 
 
 # --- rollouts --------------------------------------------------------------

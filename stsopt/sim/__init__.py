@@ -1,9 +1,27 @@
-"""Physics: MuJoCo rollouts of a manifold under human force profiles, the online controller, the grid."""
+"""Physics: MuJoCo rollouts of a manifold under human force profiles, the online controller, the grid.
 
-from stsopt.sim.sim import (  # noqa: F401 - the package's public names
-    Criterion, DEFAULT_GAINS, FrozenManifold, GridResult, RolloutResult, SimModel, SimSettings,
-    build_sim_model, contact_cop, exported_posture, frozen_default, polygon_margin, rollout, run_grid,
-    sim_model_for, sole_corners,
-)
+Modules, in the order of the data flow:
 
-__all__ = ["Criterion", "DEFAULT_GAINS", "FrozenManifold", "GridResult", "RolloutResult", "SimModel", "SimSettings", "build_sim_model", "contact_cop", "exported_posture", "frozen_default", "polygon_margin", "rollout", "run_grid", "sim_model_for", "sole_corners"]
+- `human`: the human force f(t) and its measurement;
+- `settings`: `SimSettings`, `Criterion` (the success thresholds), `DEFAULT_GAINS`;
+- `mjcf`: the MuJoCo model of the robot (`build_sim_model`, `sim_model_for`, `SimModel`);
+- `measure`: soles, support polygon, CoP from the contact forces (`measure`, `contact_cop`, `polygon_margin`);
+- `reference`: the frozen reference (`frozen_default`), exported postures, the commanded posture placed on the feet;
+- `control`: the online controller (`ManifoldController`);
+- `verdict`: the success criterion applied to the measurements;
+- `rollout`: one rollout (`rollout`, `RolloutResult`);
+- `grid`: the grid over (M, h) and manifolds (`run_grid`, `GridResult`);
+- `report`: results.csv, figures and summary.md of `stsopt simulate`.
+"""
+
+from stsopt.sim.grid import GridResult, run_grid
+from stsopt.sim.human import HumanForce, SimulationError
+from stsopt.sim.measure import contact_cop, polygon_margin, sole_corners
+from stsopt.sim.mjcf import SimModel, build_sim_model, sim_model_for
+from stsopt.sim.reference import FrozenManifold, exported_posture, frozen_default
+from stsopt.sim.rollout import RolloutResult, rollout
+from stsopt.sim.settings import DEFAULT_GAINS, Criterion, SimSettings
+
+__all__ = ["Criterion", "DEFAULT_GAINS", "FrozenManifold", "GridResult", "HumanForce", "RolloutResult", "SimModel",
+           "SimSettings", "SimulationError", "build_sim_model", "contact_cop", "exported_posture", "frozen_default",
+           "polygon_margin", "rollout", "run_grid", "sim_model_for", "sole_corners"]

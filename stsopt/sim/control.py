@@ -8,18 +8,18 @@ joints q(s). Optional smoothing of s: a first-order low-pass filter (cut-off
 It is safe on bad input:
 
 - NaN or infinite force: the last valid command is held and
-  :attr:`Command.invalid_input` is raised;
+  `Command.invalid_input` is raised;
 - negative force (the person pushes): s = 0;
-- force above f_max: s saturates at 1 and :attr:`Command.saturated` is raised;
+- force above f_max: s saturates at 1 and `Command.saturated` is raised;
 - the posture function returns a wrong-length or non-finite vector, or raises
-  a ``ValueError``/``ArithmeticError``/``StsoptError`` (an exported C function
+  a `ValueError`/`ArithmeticError`/`StsoptError` (an exported C function
   reports a bad status that way): the last valid command is held and
-  :attr:`Command.invalid_posture` is raised.
+  `Command.invalid_posture` is raised.
 
 Every command is finite and within the joint limits (it is clipped to them;
-:attr:`Command.clipped` says so). The posture function is any callable
-``s -> active joint values`` (a CasADi ``Function`` from the export, a compiled
-C function, or :meth:`stsopt.Manifold.active`, the default).
+`Command.clipped` says so). The posture function is any callable
+`s -> active joint values` (a CasADi `Function` from the export, a compiled
+C function, or `stsopt.Manifold.active`, the default).
 """
 
 from __future__ import annotations
@@ -115,12 +115,12 @@ class ManifoldController:
 
     @classmethod
     def from_manifold(cls, manifold, posture: Callable | None = None, **options) -> ManifoldController:
-        """Controller of a :class:`~stsopt.Manifold` (limits from its robot model).
+        """Controller of a `Manifold` (limits from its robot model).
 
         Args:
             manifold: the manifold (f_max, joint names, robot).
-            posture: s -> active joint values; default ``manifold.active``.
-            **options: ``rate``, ``cutoff``, ``max_rate`` (see the class).
+            posture: s -> active joint values; default `manifold.active`.
+            **options: `rate`, `cutoff`, `max_rate` (see the class).
         """
         robot = manifold.load_robot()
         iq = [robot.model.joints[robot.joint_id(n)].idx_q for n in manifold.joint_names]
@@ -150,7 +150,7 @@ class ManifoldController:
 
     @property
     def flags(self) -> dict[str, int]:
-        """How many updates raised each flag since :meth:`reset`."""
+        """How many updates raised each flag since `reset`."""
         return {"invalid_input": self.n_invalid_input, "saturated": self.n_saturated,
                 "invalid_posture": self.n_invalid_posture, "clipped": self.n_clipped}
 

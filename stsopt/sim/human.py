@@ -1,20 +1,20 @@
 """Human force model of the simulation (paper, section IV-B-1).
 
 The person pulls on the robot's hands with a sinusoidal force that reaches its
-peak ``M`` [N] after ``h`` [s] and returns to zero at ``2 h``:
+peak `M` [N] after `h` [s] and returns to zero at `2 h`:
 
     f(t) = M sin(pi t / (2 h))   for 0 <= t <= 2 h,   0 afterwards (settling).
 
-``f`` is the horizontal force (forward, +x, the direction of the person in
+`f` is the horizontal force (forward, +x, the direction of the person in
 front of the robot), the total over the hands; each hand receives an equal
 share. Two options, both off by default:
 
-- ``vertical_ratio``: a vertical component ``fz = vertical_ratio * f``
-  (positive up, the sign convention of :mod:`stsopt.model.zmp`; the paper's users who
+- `vertical_ratio`: a vertical component `fz = vertical_ratio * f`
+  (positive up, the sign convention of `stsopt.model.zmp`; the paper's users who
   pushed down on the hands correspond to a negative ratio, e.g. -1).
-- ``noise_std``: zero-mean Gaussian noise [N] on the *measured* horizontal
+- `noise_std`: zero-mean Gaussian noise [N] on the *measured* horizontal
   force (what the controller reads), drawn from a generator seeded with
-  ``seed``; the applied force stays noise-free.
+  `seed`; the applied force stays noise-free.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def _check(name: str, value: float, condition: bool, expected: str) -> None:
 
 @dataclass(frozen=True)
 class HumanForce:
-    """Sinusoidal pull of peak ``peak`` [N] reached at ``rise_time`` [s].
+    """Sinusoidal pull of peak `peak` [N] reached at `rise_time` [s].
 
     Attributes:
         peak: M, the peak of the total horizontal force [N] (>= 0).
@@ -71,7 +71,7 @@ class HumanForce:
         return 2.0 * self.rise_time + self.settle
 
     def horizontal(self, t):
-        """Total horizontal force f(t) [N]; scalar or array ``t`` [s]."""
+        """Total horizontal force f(t) [N]; scalar or array `t` [s]."""
         if isinstance(t, (float, int)):  # fast path: called at every physics step
             if t < 0.0 or t > 2.0 * self.rise_time:
                 return 0.0
@@ -83,7 +83,7 @@ class HumanForce:
         return float(f) if f.ndim == 0 else f
 
     def total(self, t: float) -> np.ndarray:
-        """Total applied force (fx, fy, fz) over the hands [N] at time ``t`` [s]."""
+        """Total applied force (fx, fy, fz) over the hands [N] at time `t` [s]."""
         fx = self.horizontal(t)
         return np.array([fx, 0.0, self.vertical_ratio * fx])
 
@@ -92,14 +92,14 @@ class HumanForce:
         return self.total(t) / self.n_hands
 
     def sensor(self) -> ForceSensor:
-        """A fresh measured-force source (its noise restarts from ``seed``)."""
+        """A fresh measured-force source (its noise restarts from `seed`)."""
         return ForceSensor(self)
 
 
 class ForceSensor:
     """The horizontal hand force as the controller measures it (sum over the hands).
 
-    Each :meth:`read` draws the next noise sample, so a rollout that reads the
+    Each `read` draws the next noise sample, so a rollout that reads the
     sensor at the same instants gets the same numbers (deterministic).
     """
 
@@ -108,7 +108,7 @@ class ForceSensor:
         self._rng = np.random.default_rng(human.seed)
 
     def read(self, t: float) -> float:
-        """Measured total horizontal force [N] at time ``t`` [s]."""
+        """Measured total horizontal force [N] at time `t` [s]."""
         f = float(self.human.horizontal(t))
         if self.human.noise_std > 0.0:
             f += float(self._rng.normal(0.0, self.human.noise_std))

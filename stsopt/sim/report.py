@@ -1,8 +1,8 @@
-"""Results of ``stsopt simulate``: results.csv, the grid figure, a cell's time series,
+"""Results of `stsopt simulate`: results.csv, the grid figure, a cell's time series,
 an optional rendered frame strip, and summary.md.
 
 Figures are drawn headless (matplotlib Agg) and every file is written
-atomically (temporary file, then rename). ``results.csv`` holds only
+atomically (temporary file, then rename). `results.csv` holds only
 deterministic columns (no wall times), so reruns give identical files.
 """
 
@@ -15,7 +15,9 @@ import numpy as np
 
 from stsopt.files import save_figure, write_atomic
 from stsopt.manifold.manifold import Manifold
-from stsopt.sim.sim import GridResult, RolloutResult, SimSettings
+from stsopt.sim.grid import GridResult
+from stsopt.sim.rollout import RolloutResult
+from stsopt.sim.settings import SimSettings
 
 SUCCESS_COLOR = "#43a047"
 FAILURE_COLOR = "#9e9e9e"
@@ -222,12 +224,12 @@ def timeseries_figure(items: list[tuple[Manifold, RolloutResult]], path: str | P
 
 def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, settings: SimSettings,
                  frames: int = 6, width: int = 360, height: int = 480) -> tuple[Path | None, str]:
-    """Side-view frames of a recorded rollout (MuJoCo offscreen renderer, ``MUJOCO_GL=egl``).
+    """Side-view frames of a recorded rollout (MuJoCo offscreen renderer, `MUJOCO_GL=egl`).
 
     Returns (path, '') or (None, why rendering was unavailable).
     """
     from stsopt.model.mujoco import import_mujoco
-    from stsopt.sim.sim import build_sim_model
+    from stsopt.sim.mjcf import build_sim_model
 
     S = result.series
     if S is None or len(S["t"]) == 0:

@@ -1,0 +1,172 @@
+"""The robustness grid: every (M, h) cell for every manifold, over worker processes, with a progress line."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from stsopt.manifold.manifold import Manifold
+from stsopt.sim.human import SimulationError
+from stsopt.sim.reference import exported_posture, kind_of, reference_of
+from stsopt.sim.rollout import RolloutResult, rollout
+from stsopt.sim.settings import SimSettings
+
+
+@dataclass
+class GridResult:
+    """Results of a grid over (M, h) for several manifolds.
+
+    Attributes:
+        labels: manifold labels, in order.
+        peaks: grid values of M [N].
+        rise_times: grid values of h [s].
+        results: label -> list of `RolloutResult` (M-major: index i_M * len(h) + i_h).
+        wall_time: total wall time [s].
+        jobs: worker processes used.
+    """
+
+    labels: list[str]
+    peaks: np.ndarray
+    rise_times: np.ndarray
+    results: dict[str, list[RolloutResult]]
+    wall_time: float
+    jobs: int
+
+    def success_matrix(self, label: str) -> np.ndarray:
+        """Success (len(h) x len(M), rows = h) of one manifold."""
+        out = np.zeros((len(self.rise_times), len(self.peaks)), dtype=bool)
+        for r in self.results[label]:
+            i = int(np.argmin(np.abs(self.peaks - r.peak)))
+            j = int(np.argmin(np.abs(self.rise_times - r.rise_time)))
+            out[j, i] = r.success
+        return out
+
+    def counts(self) -> dict[str, int]:
+        """Number of successful cells per manifold."""
+        return {label: int(sum(r.success for r in self.results[label])) for label in self.labels}
+
+    def upright_counts(self) -> dict[str, int]:
+        """Number of cells per manifold where the robot did not fall (checks 1-3 held)."""
+        return {label: int(sum(not r.fell for r in self.results[label])) for label in self.labels}
+
+
+# the references of this process (set once per worker by _worker_init)
+_WORKER: dict = {}
+
+
+def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: SimSettings) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    refs = []
+    for label, kind, payload, export in references:
+        manifold = reference_of(kind, payload)
+        refs.append((label, manifold, exported_posture(export, manifold) if export else None))
+    _WORKER["refs"] = refs
+    _WORKER["settings"] = settings
+
+
+def _run_task(task: tuple[int, int, float, float]) -> tuple[int, RolloutResult]:
+    index, ref_index, peak, rise = task
+    label, manifold, posture = _WORKER["refs"][ref_index]
+    result = rollout(manifold, peak, rise, _WORKER["settings"], posture=posture, record=False, label=label)
+    return index, result
+
+
+class _Progress:
+    """A progress line on a stream: redrawn in place on a terminal, every few seconds elsewhere."""
+
+    def __init__(self, total: int, stream=None, every: float = 0.5):
+        self.total, self.done, self.failed = total, 0, 0
+        self.stream = stream if stream is not None else sys.stderr
+        self.t0 = time.perf_counter()
+        self.last = -math.inf
+        self.every = every
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def update(self, ok: bool) -> None:
+        self.done += 1
+        self.failed += not ok
+        now = time.perf_counter()
+        if self.done < self.total and now - self.last < (self.every if self.tty else 10 * self.every):
+            return
+        self.last = now
+        elapsed = now - self.t0
+        left = elapsed / self.done * (self.total - self.done)
+        width = 30
+        bar = "#" * int(width * self.done / self.total)
+        line = (f"[simulate] [{bar:<{width}}] {self.done}/{self.total} rollouts, {self.failed} failed, "
+                f"{elapsed:.1f} s elapsed, ~{left:.0f} s left")
+        end = "\r" if self.tty and self.done < self.total else "\n"
+        print(line, end=end, file=self.stream, flush=True)
+
+
+def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: Sequence[float],
+             settings: SimSettings | None = None, jobs: int = 1, labels: Sequence[str] | None = None,
+             progress: bool = True, stream=None, exports: Sequence[str | None] | None = None) -> GridResult:
+    """Run every (M, h) cell for every manifold, over `jobs` processes.
+
+    Results do not depend on `jobs` (every rollout starts from a fresh state).
+
+    Args:
+        manifolds: manifolds (and `frozen_default` references).
+        peaks: grid values of M [N].
+        rise_times: grid values of h [s].
+        settings: simulation settings.
+        jobs: worker processes (1: run in this process).
+        labels: names of the manifolds (default: their variants).
+        progress: print a progress line on `stream`.
+        stream: where the progress line goes (default stderr).
+        exports: per manifold, an export folder (`stsopt export`) whose compiled
+            `active_of_s` the controller calls instead of `Manifold.active`, or None.
+    """
+    import multiprocessing
+
+    settings = settings or SimSettings()
+    if not isinstance(jobs, int) or jobs < 1:
+        raise SimulationError(f"jobs = {jobs!r}: expected an integer >= 1")
+    labels = list(labels) if labels is not None else [m.variant for m in manifolds]
+    if len(set(labels)) != len(labels):
+        raise SimulationError(f"manifold labels {labels} are not unique")
+    peaks = np.asarray(peaks, dtype=float)
+    rise_times = np.asarray(rise_times, dtype=float)
+    tasks = []
+    for r, _ in enumerate(manifolds):
+        for peak in peaks:
+            for rise in rise_times:
+                tasks.append((len(tasks), r, float(peak), float(rise)))
+    exports = list(exports) if exports is not None else [None] * len(manifolds)
+    if len(exports) != len(manifolds):
+        raise SimulationError(f"exports: {len(exports)} entries for {len(manifolds)} manifolds")
+    references = [(label, kind_of(m), m.payload, None if e is None else str(e))
+                  for label, m, e in zip(labels, manifolds, exports)]
+    bar = _Progress(len(tasks), stream) if progress else None
+    out: list[RolloutResult | None] = [None] * len(tasks)
+    t0 = time.perf_counter()
+    # longest rollouts first: better load balance, same results
+    order = sorted(tasks, key=lambda task: -task[3])
+    if jobs == 1:
+        _worker_init(references, settings)
+        for task in order:
+            index, result = _run_task(task)
+            out[index] = result
+            if bar:
+                bar.update(result.success)
+    else:
+        # fork (Linux): workers inherit the loaded modules and need no __main__ guard
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        with ctx.Pool(processes=jobs, initializer=_worker_init, initargs=(references, settings)) as pool:
+            for index, result in pool.imap_unordered(_run_task, order, chunksize=1):
+                out[index] = result
+                if bar:
+                    bar.update(result.success)
+    results = {label: [] for label in labels}
+    for task, result in zip(tasks, out):
+        results[labels[task[1]]].append(result)
+    return GridResult(labels=labels, peaks=peaks, rise_times=rise_times, results=results,
+                      wall_time=time.perf_counter() - t0, jobs=jobs)

@@ -1,0 +1,227 @@
+"""The MuJoCo model of the simulation, built from the manifold's robot.
+
+Same URDF, same Pinocchio model, joints mapped by name (through
+`stsopt.model.mujoco.scene_spec`, the one MuJoCo model builder), so another
+robot's problem gives another simulation. Model settings (measured, see
+docs/simulation.md):
+
+- floating base (MuJoCo free joint on the root link): exact Pinocchio mass and CoM;
+- one box per sole, 0.20 x 0.13 x 0.01 m, its bottom face on the sole frame,
+  the only robot geometry that collides (self-collision and every other
+  robot-floor contact off); floor plane with friction 1.0;
+- elliptic friction cone, impratio 100, integrator implicitfast, 2 ms steps;
+- position servos on every one-dof joint: legs and torso kp 5000 / kv 100,
+  arms 500 / 10, everything else (head, grippers) 100 / 2. The classes come
+  from the kinematic tree, not from joint names: a joint on the path from the
+  root to a sole is a leg joint, one on the path to every hand is a torso
+  joint, one on the path to some hands an arm joint;
+- the human force acts at the hand *frames* (`mj_applyFT` at the frame
+  point), not at the links' centres of mass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from stsopt.errors import RobotError
+from stsopt.manifold.manifold import Manifold
+from stsopt.model.mujoco import FLOOR_FRICTION, FLOOR_NAME, compile_scene, import_mujoco, pin_from_qpos, \
+    qpos_from_pin, scene_spec
+from stsopt.model.robot import Robot
+from stsopt.sim.human import SimulationError
+from stsopt.sim.settings import SimSettings
+
+
+@dataclass
+class SimModel:
+    """Compiled MuJoCo model of a robot with its Pinocchio maps.
+
+    Attributes:
+        model: `mujoco.MjModel`.
+        robot: the Pinocchio `Robot`.
+        qpos_of_pin: (Pinocchio idx_q, MuJoCo qposadr) of every one-dof joint.
+        actuator_of_joint: joint name -> actuator index.
+        joint_class: joint name -> `leg`, `torso`, `arm` or `other`.
+        root_body: MuJoCo body id of the free-floating root link.
+        floor_geom: geom id of the floor.
+        sole_geoms: geom ids of the sole boxes (order of `robot.sole_frames`).
+        sole_half: half sizes of the sole boxes [m].
+        hand_points: (body id, point in the body frame) of each hand frame.
+        hand_frames: names of the hand frames.
+        settings: the settings the model was built with.
+    """
+
+    model: object
+    robot: Robot
+    qpos_of_pin: list[tuple[int, int]]
+    actuator_of_joint: dict[str, int]
+    joint_class: dict[str, str]
+    root_body: int
+    floor_geom: int
+    sole_geoms: list[int]
+    sole_half: np.ndarray
+    hand_points: list[tuple[int, np.ndarray]]
+    hand_frames: list[str]
+    settings: SimSettings
+
+    @property
+    def mass(self) -> float:
+        """Total mass of the robot [kg] (`Robot.mass`; the MuJoCo model has the same)."""
+        return self.robot.mass
+
+    def qpos(self, q_pin: np.ndarray) -> np.ndarray:
+        """MuJoCo `qpos` of a Pinocchio configuration (quaternion order converted)."""
+        return qpos_from_pin(self.model.qpos0, self.qpos_of_pin, q_pin)
+
+    def q_pin(self, qpos: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration of a MuJoCo `qpos`."""
+        return pin_from_qpos(self.robot.q_default, self.qpos_of_pin, qpos)
+
+
+def joint_classes(robot: Robot, hands: Sequence[str]) -> dict[str, str]:
+    """Class of each one-dof joint from the kinematic tree.
+
+    A joint on the path from the root to a sole is `leg`, one on the path to
+    every hand `torso`, one on the path to some hands `arm`, any other `other`.
+    """
+    model = robot.model
+
+    def chain(frame_id: int) -> set[int]:
+        out, j = set(), model.frames[frame_id].parentJoint
+        while j > 1:
+            out.add(j)
+            j = model.parents[j]
+        return out
+
+    legs = set().union(*(chain(f) for f in robot.sole_frames))
+    arm_chains = [chain(robot.frame_id(h)) for h in hands]
+    torso = set.intersection(*arm_chains) if arm_chains else set()
+    arms = set().union(*arm_chains) - torso if arm_chains else set()
+    classes = {}
+    for j in range(2, model.njoints):
+        if model.joints[j].nq != 1:
+            continue
+        name = model.names[j]
+        classes[name] = ("leg" if j in legs else "torso" if j in torso else "arm" if j in arms else "other")
+    return classes
+
+
+def _add_soles(spec, robot: Robot, attach, half: np.ndarray, friction: list[float]) -> list[str]:
+    """One collision box per sole frame, its bottom face on the frame; returns the geom names."""
+    mujoco = import_mujoco()
+    names = []
+    for k, fid in enumerate(robot.sole_frames):
+        body, placement = attach(fid)
+        centre = placement.translation + placement.rotation @ np.array([0.0, 0.0, half[2]])
+        quat = robot.pin.Quaternion(placement.rotation)
+        name = f"stsopt_sole_{k}"
+        spec.body(body).add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=half.tolist(),
+                                 pos=centre.tolist(), quat=[quat.w, quat.x, quat.y, quat.z],
+                                 friction=friction, contype=1, conaffinity=0, mass=0.0,
+                                 rgba=[0.15, 0.35, 0.85, 0.55])
+        names.append(name)
+    return names
+
+
+def _add_servos(spec, robot: Robot, classes: dict[str, str], joints_in_spec, settings: SimSettings) -> list[str]:
+    """A position servo on every one-dof joint, gains by class (and overrides); returns the joint names."""
+    mujoco = import_mujoco()
+    gains = {c: (kp, kv) for c, kp, kv in settings.gains}
+    overrides = {n: (kp, kv) for n, kp, kv in settings.gain_overrides}
+    unknown = sorted(set(overrides) - set(classes))
+    if unknown:
+        raise SimulationError(f"gain_overrides: {', '.join(unknown)} is not a one-dof joint of {robot.name}")
+    actuated = []
+    for jid in range(2, robot.model.njoints):
+        name = robot.model.names[jid]
+        if name not in classes:
+            continue
+        if name not in joints_in_spec:
+            raise RobotError(f"joint {name!r} of {robot.name} is missing from the MuJoCo model")
+        kp, kv = overrides.get(name, gains[classes[name]])
+        iq = robot.model.joints[jid].idx_q
+        lo, hi = robot.model.lowerPositionLimit[iq], robot.model.upperPositionLimit[iq]
+        act = spec.add_actuator(name=f"stsopt_servo_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=kp, kv=kv)
+        if np.isfinite(lo) and np.isfinite(hi) and lo < hi:
+            act.ctrllimited = True
+            act.ctrlrange = [float(lo), float(hi)]
+        if settings.effort_limits:
+            effort = float(robot.model.effortLimit[robot.model.joints[jid].idx_v])
+            if np.isfinite(effort) and effort > 0:
+                act.forcelimited = True
+                act.forcerange = [-effort, effort]
+        actuated.append(name)
+    return actuated
+
+
+def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | None = None,
+                    visual: bool = False) -> SimModel:
+    """Compile the physics model of `robot` (see the module docstring for its settings).
+
+    Args:
+        robot: Pinocchio robot (its URDF, sole frames and default posture are used).
+        hands: Pinocchio frames where the human force acts.
+        settings: simulation settings (default `SimSettings()`).
+        visual: keep the visual meshes and add a sky (for rendering only).
+    """
+    settings = settings or SimSettings()
+    mujoco = import_mujoco()
+    friction = [settings.friction, *FLOOR_FRICTION[1:]]
+    spec, root = scene_spec(robot, visual, friction=friction)
+
+    opt = spec.option
+    opt.timestep = settings.timestep
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = settings.impratio
+
+    body_of_joint = {joint.name: joint.parent.name for joint in spec.joints}
+
+    def attach(frame_id: int):
+        """(MuJoCo body name, placement of the frame in that body) of a Pinocchio frame."""
+        frame = robot.model.frames[frame_id]
+        jid = frame.parentJoint
+        body = root if jid == 1 else body_of_joint.get(robot.model.names[jid])
+        if body is None:
+            raise RobotError(f"frame {frame.name!r}: its joint {robot.model.names[jid]!r} is not in the MuJoCo model")
+        return body, frame.placement
+
+    half = 0.5 * np.asarray(settings.sole_size, dtype=float)
+    sole_names = _add_soles(spec, robot, attach, half, friction)
+    classes = joint_classes(robot, hands)
+    actuated = _add_servos(spec, robot, classes, body_of_joint, settings)
+
+    compiled = compile_scene(robot, spec, root)
+    model = compiled.model
+
+    def name2id(kind, name):
+        return mujoco.mj_name2id(model, kind, name)
+
+    hand_points = []
+    for hname in hands:
+        body, placement = attach(robot.frame_id(hname))
+        hand_points.append((name2id(mujoco.mjtObj.mjOBJ_BODY, body), np.array(placement.translation)))
+    return SimModel(
+        model=model, robot=robot, qpos_of_pin=compiled.qpos_of_pin,
+        actuator_of_joint={n: name2id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"stsopt_servo_{n}") for n in actuated},
+        joint_class=classes, root_body=name2id(mujoco.mjtObj.mjOBJ_BODY, root),
+        floor_geom=name2id(mujoco.mjtObj.mjOBJ_GEOM, FLOOR_NAME),
+        sole_geoms=[name2id(mujoco.mjtObj.mjOBJ_GEOM, n) for n in sole_names], sole_half=half,
+        hand_points=hand_points, hand_frames=list(hands), settings=settings)
+
+
+_MODEL_CACHE: dict = {}
+
+
+def sim_model_for(manifold: Manifold, settings: SimSettings | None = None, visual: bool = False) -> SimModel:
+    """The (cached) simulation model of a manifold's robot."""
+    settings = settings or SimSettings()
+    robot = manifold.load_robot()
+    key = (id(robot), tuple(manifold.hand_frames), settings.model_key(), visual)
+    if key not in _MODEL_CACHE:
+        _MODEL_CACHE[key] = build_sim_model(robot, manifold.hand_frames, settings, visual=visual)
+    return _MODEL_CACHE[key]

@@ -1,0 +1,310 @@
+"""One rollout: the manifold controller in MuJoCo under the human force of one (M, h) cell.
+
+`rollout` composes the parts, one physics step at a time:
+
+- `Setpoints.step`: the controller at its rate (measured force -> command)
+  and the servo targets between its commands;
+- `apply_hand_forces`: the human force at the hand frames;
+- `stsopt.sim.measure.measure`: the state at each monitor tick;
+- `stsopt.sim.verdict.Verdict`: the success criterion;
+- `Recorder`: the time series (optional).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from stsopt.manifold.manifold import Manifold
+from stsopt.model.mujoco import import_mujoco
+from stsopt.model.zmp import zmp_full
+from stsopt.sim.control import Command, ManifoldController
+from stsopt.sim.human import HumanForce
+from stsopt.sim.measure import Measurement, hand_point, measure, sole_positions
+from stsopt.sim.mjcf import SimModel, sim_model_for
+from stsopt.sim.reference import Posture, PostureReference
+from stsopt.sim.settings import SimSettings
+from stsopt.sim.verdict import Verdict
+
+
+@dataclass
+class RolloutResult:
+    """Outcome of one rollout.
+
+    Attributes:
+        label: manifold label.
+        peak: M, the peak of the human force [N].
+        rise_time: h, its rise time [s].
+        success: the success criterion held until the end.
+        failure_time: time of the first violation after the force started [s] (NaN on success).
+        failure_reason: which check failed first ('' on success).
+        fell: checks 1-3 failed (base, pitch, soles) or contact was lost: the robot fell or
+            is falling; the rollout stops then. A rollout that only touched the support edge
+            (check 4) continues and may recover; it still is a failure.
+        fall_time: time of the fall [s] (NaN if it did not fall).
+        worst_cop_margin: smallest CoP margin inside the support polygon until the end or the fall [m].
+        left_band: the CoP left the band [delta-, delta+] around the soles' midpoint.
+        band_excess: largest distance of the CoP beyond the band [m].
+        cop_range: (min, max) CoP x relative to the soles' midpoint [m].
+        max_slip: largest horizontal displacement of a sole [m].
+        max_base_error: largest |base height| deviation [m].
+        max_pitch_error: largest |pitch| deviation [rad].
+        flags: controller flag counts (invalid_input, saturated, invalid_posture, clipped).
+        sim_time: simulated time [s].
+        wall_time: its cost [s] (not deterministic).
+        series: time series at the monitor rate (see `rollout`), or None.
+    """
+
+    label: str
+    peak: float
+    rise_time: float
+    success: bool
+    failure_time: float
+    failure_reason: str
+    fell: bool
+    fall_time: float
+    worst_cop_margin: float
+    left_band: bool
+    band_excess: float
+    cop_range: tuple[float, float]
+    max_slip: float
+    max_base_error: float
+    max_pitch_error: float
+    flags: dict
+    sim_time: float
+    wall_time: float
+    series: dict | None = None
+
+    def row(self) -> dict:
+        """The deterministic summary (no wall time, no series) as a flat dict."""
+        d = asdict(self)
+        d.pop("series")
+        d.pop("wall_time")
+        flags = d.pop("flags")
+        lo, hi = d.pop("cop_range")
+        d.update(cop_min=lo, cop_max=hi, **{f"n_{k}": v for k, v in flags.items()})
+        return d
+
+
+_SETTLED: dict = {}
+
+
+def settled_state(sim: SimModel, ref: PostureReference, q_active: np.ndarray, settings: SimSettings) -> np.ndarray:
+    """MuJoCo integration state at the force onset: the robot standing still at q(0).
+
+    Like the robot before the person pulls: it is placed on the floor at its
+    default posture (the robot's own standing posture), stands for
+    (pre_roll - approach) / 2 seconds, moves its active joints to q(0) along a
+    smooth cosine step in `approach` seconds, and holds q(0) for the rest of
+    the pre-roll, at zero force. (Dropping the robot straight into q(0) instead
+    starts a servo-sag transient that alone can roll the feet onto an edge.)
+    The state is the same for every cell of a manifold, so it is computed once
+    per process and reused (deterministic).
+    """
+    mujoco = import_mujoco()
+    key = (id(sim), np.asarray(q_active, dtype=float).tobytes(), settings.pre_roll, settings.approach)
+    if key not in _SETTLED:
+        model = sim.model
+        data = mujoco.MjData(model)
+        q_default = ref.placed(ref.default[ref.iq])
+        data.qpos[:] = sim.qpos(q_default)
+        data.qvel[:] = 0.0
+        for name, a in sim.actuator_of_joint.items():  # every servo holds the default posture
+            data.ctrl[a] = q_default[ref.robot.model.joints[ref.robot.joint_id(name)].idx_q]
+        start = np.array(ref.default[ref.iq])
+        mujoco.mj_forward(model, data)
+        dt = model.opt.timestep
+        still = 0.5 * (settings.pre_roll - settings.approach)
+        for k in range(round(settings.pre_roll / dt)):
+            tau = (k * dt - still) / settings.approach if settings.approach > 0 else 1.0
+            w = 0.5 - 0.5 * math.cos(math.pi * min(max(tau, 0.0), 1.0))
+            data.ctrl[ref.act] = start + w * (q_active - start)
+            mujoco.mj_step(model, data)
+        size = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION)
+        state = np.empty(size)
+        mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        if len(_SETTLED) > 64:
+            _SETTLED.clear()
+        _SETTLED[key] = state
+    return _SETTLED[key]
+
+
+class Setpoints:
+    """The controller at its rate and the servo targets it sets between its commands.
+
+    Attributes:
+        command: the controller's latest `Command`.
+        posture: the Pinocchio `Posture` of that command.
+        measured: the force the controller last read [N].
+    """
+
+    def __init__(self, controller: ManifoldController, sensor, ref: PostureReference, settings: SimSettings,
+                 dt: float):
+        self.controller, self.sensor, self.ref, self.dt = controller, sensor, ref, dt
+        self.period = 1.0 / settings.control_rate
+        self.interpolate = settings.setpoint == "interpolate"
+        self.command: Command = controller.last
+        self.posture: Posture = ref.posture(self.command.q)
+        self.measured = 0.0
+        self.next_control = 0.0
+        self.tick = 0.0
+        self.target_from = np.array(self.command.q)
+
+    def step(self, t: float, data) -> None:
+        """Run the controller if its period has come, and set the servo targets of this physics step."""
+        act = self.ref.act
+        if t >= self.next_control - 1e-9:
+            self.measured = self.sensor.read(t)
+            self.target_from = np.array(data.ctrl[act])
+            self.command = self.controller.update(self.measured)
+            self.posture = self.ref.posture(self.command.q)
+            self.tick = self.next_control
+            self.next_control += self.period
+        q = self.command.q
+        if self.interpolate:
+            w = min(1.0, (t - self.tick + self.dt) / self.period)
+            data.ctrl[act] = self.target_from + w * (q - self.target_from)
+        else:
+            data.ctrl[act] = q
+
+
+def apply_hand_forces(sim: SimModel, data, human: HumanForce, t: float, mujoco) -> None:
+    """Set `data.qfrc_applied` to the human force at time `t`, shared equally by the hand frames."""
+    fx_hand = human.horizontal(t) / len(sim.hand_points)
+    data.qfrc_applied[:] = 0.0
+    if fx_hand == 0.0:
+        return
+    force = np.array([fx_hand, 0.0, human.vertical_ratio * fx_hand])
+    torque = np.zeros(3)
+    for body, local in sim.hand_points:
+        mujoco.mj_applyFT(sim.model, data, force, torque, hand_point(data, body, local), body, data.qfrc_applied)
+
+
+class Recorder:
+    """The time series of a rollout at the monitor rate (the keys are listed in `rollout`)."""
+
+    SCALARS = ("t", "force", "force_measured", "s", "cop_margin", "zmp_static", "zmp_reference", "pitch",
+               "pitch_ref", "base_z", "base_z_ref", "mid_x")
+
+    def __init__(self, size: int, n_active: int, n_soles: int, nq: int, mass: float):
+        self.mass = mass
+        self.rec = {k: np.full(size, np.nan) for k in self.SCALARS}
+        self.rec.update(q_cmd=np.full((size, n_active), np.nan), q_act=np.full((size, n_active), np.nan),
+                        cop=np.full((size, 2), np.nan), fz_soles=np.full((size, n_soles), np.nan),
+                        qpos=np.full((size, nq), np.nan))
+        self.k = 0
+
+    def add(self, t: float, f_total: np.ndarray, setpoints: Setpoints, m: Measurement, q_act: np.ndarray,
+            qpos: np.ndarray) -> None:
+        """Record one monitor tick."""
+        rec, k, ref = self.rec, self.k, setpoints.posture
+        mid_x = float(m.mid[0])
+        rec["t"][k] = t
+        rec["force"][k] = f_total[0]
+        rec["force_measured"][k] = setpoints.measured
+        rec["s"][k] = setpoints.command.s
+        rec["q_cmd"][k] = setpoints.command.q
+        rec["q_act"][k] = q_act
+        rec["cop"][k] = m.cop - m.mid
+        rec["cop_margin"][k] = m.cop_margin
+        rec["zmp_static"][k] = zmp_full(m.com_x, m.hands[:, 0].mean(), m.hands[:, 2].mean(),
+                                        f_total[0], f_total[2], self.mass) - mid_x
+        rec["zmp_reference"][k] = zmp_full(ref.com_x, ref.hand_x, ref.hand_z, f_total[0], f_total[2], self.mass)
+        rec["pitch"][k], rec["pitch_ref"][k] = m.pitch, ref.pitch
+        rec["base_z"][k], rec["base_z_ref"][k] = m.base_z, ref.base_z
+        rec["fz_soles"][k] = m.fz_soles
+        rec["qpos"][k] = qpos
+        rec["mid_x"][k] = mid_x
+        self.k += 1
+
+    def series(self) -> dict:
+        """The recorded arrays, cut to the ticks recorded."""
+        return {key: value[:self.k] for key, value in self.rec.items()}
+
+
+def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSettings | None = None,
+            posture: Callable | None = None, record: bool = True, label: str | None = None,
+            sim: SimModel | None = None, human: HumanForce | None = None) -> RolloutResult:
+    """Simulate the manifold controller under the human force of one (M, h) cell.
+
+    Before t = 0 the robot stands at zero force for `settings.pre_roll`
+    seconds and moves from its default posture to q(0) (noise-free; computed
+    once per manifold, see `settled_state`). Then, from t = 0, the controller runs at
+    `settings.control_rate`, the force f(t) = M sin(pi t / 2h) acts for 2h
+    seconds, then `settings.settle` seconds at zero force.
+
+    Args:
+        manifold: the manifold (or `frozen_default(manifold)`).
+        peak: M [N].
+        rise_time: h [s].
+        settings: simulation settings.
+        posture: s -> active joint values for the controller (default `manifold.active`).
+        record: keep the time series (`result.series`): `t` [s], `force` (applied
+            total fx) and `force_measured` [N], `s`, `q_cmd` and `q_act` (active
+            joints) [rad], `cop` (x, y relative to the soles' midpoint) [m], `cop_margin` [m],
+            `zmp_static` (stsopt's static ZMP of the simulated state) and `zmp_reference`
+            (of the commanded posture) [m], `pitch` and `pitch_ref` [rad], `base_z` and
+            `base_z_ref` [m], `fz_soles` [N], `qpos` (MuJoCo) and `mid_x` [m].
+        label: name in the result (default: the manifold's variant).
+        sim: a prebuilt model (default: `sim_model_for(manifold, settings)`).
+        human: a custom force model (default: `settings.human(peak, rise_time)`).
+    """
+    settings = settings or SimSettings()
+    mujoco = import_mujoco()
+    sim = sim or sim_model_for(manifold, settings)
+    human = human or settings.human(peak, rise_time, n_hands=len(manifold.hand_frames))
+    ref = PostureReference(manifold, sim)
+    controller = ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
+                                                  cutoff=settings.cutoff, max_rate=settings.max_rate)
+    model = sim.model
+    data = mujoco.MjData(model)
+    wall0 = time.perf_counter()
+    dt = model.opt.timestep
+    setpoints = Setpoints(controller, human.sensor(), ref, settings, dt)
+
+    mujoco.mj_setState(model, data, settled_state(sim, ref, setpoints.command.q, settings),
+                       mujoco.mjtState.mjSTATE_INTEGRATION)
+    data.time = 0.0
+    mujoco.mj_forward(model, data)
+    verdict = Verdict(settings.criterion, manifold.band, sole_positions(sim, data))
+
+    t_end = human.duration
+    n_steps = round(t_end / dt)
+    monitor_every = max(1, round(1.0 / (settings.monitor_rate * dt)))
+    recorder = None
+    if record:
+        recorder = Recorder(n_steps // monitor_every + 2, len(ref.iq), len(sim.sole_geoms), model.nq, sim.mass)
+    stop_at = math.inf
+    for k in range(n_steps + 1):
+        t = k * dt
+        if t >= stop_at:
+            break
+        setpoints.step(t, data)
+        apply_hand_forces(sim, data, human, t, mujoco)
+        mujoco.mj_step(model, data)
+        if k % monitor_every:
+            continue
+        # quantities of the state mj_step started from (contacts, positions are consistent)
+        m = measure(sim, data, mujoco)
+        if recorder is not None:
+            recorder.add(t, human.total(t), setpoints, m, data.qpos[ref.qpos_adr], data.qpos)
+        if t < 0.0 or verdict.fallen:
+            continue
+        # criterion, from the force onset until the robot has fallen
+        if verdict.update(t, m, setpoints.posture):
+            stop_at = t + settings.after_failure
+
+    return RolloutResult(
+        label=label or manifold.variant, peak=float(peak), rise_time=float(rise_time), success=verdict.success,
+        failure_time=verdict.failure_time, failure_reason=verdict.failure_reason, fell=verdict.fallen,
+        fall_time=verdict.fall_time, worst_cop_margin=float(verdict.worst_margin),
+        left_band=bool(verdict.band_excess > 0.0), band_excess=float(max(verdict.band_excess, 0.0)),
+        cop_range=(float(verdict.cop_min), float(verdict.cop_max)), max_slip=float(verdict.max_slip),
+        max_base_error=float(verdict.max_base), max_pitch_error=float(verdict.max_pitch),
+        flags=controller.flags, sim_time=float(min(k * dt, t_end)), wall_time=time.perf_counter() - wall0,
+        series=recorder.series() if recorder is not None else None)
+

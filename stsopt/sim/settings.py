@@ -1,0 +1,115 @@
+"""Settings of the simulation: the model, the controller's rate, the human force and the success thresholds."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from stsopt.sim.human import HumanForce, SimulationError
+
+#: servo gains (kp [N m / rad], kv [N m s / rad]) per joint class (facts.md, measured on Talos)
+DEFAULT_GAINS = (("leg", 5000.0, 100.0), ("torso", 5000.0, 100.0), ("arm", 500.0, 10.0), ("other", 100.0, 2.0))
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """Thresholds of the success criterion (the checks are in `stsopt.sim.verdict`).
+
+    Attributes:
+        base_height_tol: largest |base height - reference| [m].
+        pitch_tol: largest |base pitch - reference| [rad].
+        sole_tilt_max: largest sole tilt from horizontal [rad].
+        sole_lift_max: largest height of a sole plane above the floor [m].
+        cop_margin_min: smallest distance of the CoP inside the support polygon [m].
+    """
+
+    base_height_tol: float = 0.10
+    pitch_tol: float = 0.30
+    sole_tilt_max: float = 0.05
+    sole_lift_max: float = 0.01
+    cop_margin_min: float = 0.001
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Simulation settings (all immutable; defaults are the documented model).
+
+    Attributes:
+        timestep: physics step [s].
+        control_rate: controller rate [Hz] (paper: 20).
+        monitor_rate: rate of the criterion checks and of the recorded series [Hz].
+        pre_roll: time at zero force before the human force starts [s]: the robot
+            stands at its default posture, moves to q(0) in `approach` seconds
+            (in the middle of the pre-roll) and stands still at q(0).
+        approach: duration of the move from the default posture to q(0) [s].
+        settle: time after the force returns to zero [s].
+        sole_size: box of each sole (length x, width y, thickness z) [m].
+        friction: sliding friction of soles and floor.
+        impratio: MuJoCo frictional-to-normal impedance ratio.
+        gains: (class, kp, kv) per joint class `leg`, `torso`, `arm`, `other`.
+        gain_overrides: (joint name, kp, kv) for single joints.
+        effort_limits: clamp servo torques to the URDF effort limits.
+        cutoff: controller low-pass cut-off [Hz] (None: off).
+        max_rate: controller rate limit on s [1/s] (None: off).
+        setpoint: how the servos receive the 20 Hz commands: `"interpolate"` ramps the
+            servo targets linearly from the previous command to the new one over one
+            control period (what a robot's joint controller does with a setpoint stream;
+            one period of delay), `"hold"` steps them (zero-order hold).
+        vertical_ratio: vertical human force fz = vertical_ratio * fx (off by default).
+        noise_std: std of the noise on the measured force [N] (off by default).
+        seed: seed of that noise.
+        after_failure: keep simulating this long after a fall [s] (for figures).
+        criterion: success thresholds.
+    """
+
+    timestep: float = 0.002
+    control_rate: float = 20.0
+    monitor_rate: float = 100.0
+    pre_roll: float = 4.0
+    approach: float = 2.0
+    settle: float = 2.0
+    sole_size: tuple[float, float, float] = (0.20, 0.13, 0.01)
+    friction: float = 1.0
+    impratio: float = 100.0
+    gains: tuple = DEFAULT_GAINS
+    gain_overrides: tuple = ()
+    effort_limits: bool = False
+    cutoff: float | None = None
+    max_rate: float | None = None
+    setpoint: str = "interpolate"
+    vertical_ratio: float = 0.0
+    noise_std: float = 0.0
+    seed: int = 0
+    after_failure: float = 0.0
+    criterion: Criterion = field(default_factory=Criterion)
+
+    def __post_init__(self):
+        positive = {"timestep": self.timestep, "control_rate": self.control_rate,
+                    "monitor_rate": self.monitor_rate, "friction": self.friction, "impratio": self.impratio}
+        for key, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise SimulationError(f"simulation setting {key} = {value!r}: expected a finite number > 0")
+        if not (math.isfinite(self.approach) and 0 <= self.approach <= self.pre_roll):
+            raise SimulationError(f"simulation setting approach = {self.approach!r}: expected a time "
+                                  f"between 0 and pre_roll = {self.pre_roll!r} [s]")
+        for key in ("pre_roll", "settle", "after_failure"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise SimulationError(f"simulation setting {key} = {value!r}: expected a finite number >= 0")
+        if len(self.sole_size) != 3 or min(self.sole_size) <= 0:
+            raise SimulationError(f"sole_size = {self.sole_size!r}: expected three lengths > 0 [m]")
+        if self.setpoint not in ("interpolate", "hold"):
+            raise SimulationError(f"setpoint = {self.setpoint!r}: expected 'interpolate' or 'hold'")
+        classes = {g[0] for g in self.gains}
+        if classes != {"leg", "torso", "arm", "other"}:
+            raise SimulationError(f"gains: classes {sorted(classes)}; expected arm, leg, other, torso")
+
+    def human(self, peak: float, rise_time: float, n_hands: int = 2) -> HumanForce:
+        """The human force of one grid cell with these settings' options."""
+        return HumanForce(peak=peak, rise_time=rise_time, settle=self.settle, vertical_ratio=self.vertical_ratio,
+                          noise_std=self.noise_std, seed=self.seed, n_hands=n_hands)
+
+    def model_key(self) -> tuple:
+        """The settings the compiled model depends on (for caching)."""
+        return (self.timestep, self.sole_size, self.friction, self.impratio, self.gains, self.gain_overrides,
+                self.effort_limits)
