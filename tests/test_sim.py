@@ -322,12 +322,32 @@ def test_cli_end_to_end(tmp_path, artifacts, capsys):
     assert "frozen" in printed and "functional" in printed
 
 
+def _offscreen_gl() -> str:
+    """'' if MuJoCo can open an offscreen renderer here (a one-geom model), else why not."""
+    from stsopt.model.mujoco import import_mujoco
+
+    mujoco = import_mujoco()
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+    try:
+        mujoco.Renderer(model, 16, 16).close()
+    except Exception as exc:  # noqa: BLE001 - no GL stack (EGL, OSMesa) on this machine
+        return f"{type(exc).__name__}: {exc}"
+    return ""
+
+
 def test_render_strip(tmp_path, frozen):
+    """With a GL stack the strip must be drawn; the fallback is only for machines without one."""
     result = rollout(frozen, 50.0, 0.3, replace(SHORT, settle=0.2))
+    no_gl = _offscreen_gl()
     path, reason = render_strip(frozen, result, tmp_path / "frames.png", SHORT, frames=2, width=160, height=200)
-    if path is None:
-        pytest.skip(reason)
+    if no_gl:
+        assert path is None and reason.startswith("MuJoCo offscreen rendering unavailable"), reason
+        pytest.skip(f"no offscreen GL on this machine ({no_gl}); only the fallback was checked")
+    assert path is not None, f"offscreen GL works here, but render_strip fell back: {reason}"
+    assert reason == ""
     assert Path(path).stat().st_size > 1000
+    assert render_strip(frozen, replace(result, series=None), tmp_path / "none.png", SHORT) == (
+        None, "the rollout has no recorded series")
 
 
 def test_compiled_export_drives_the_controller(tmp_path, functional, sim):

@@ -226,28 +226,28 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
                  frames: int = 6, width: int = 360, height: int = 480) -> tuple[Path | None, str]:
     """Side-view frames of a recorded rollout (MuJoCo offscreen renderer, `MUJOCO_GL=egl`).
 
-    Returns (path, '') or (None, why rendering was unavailable).
+    Only a missing GL stack (the renderer cannot be created) gives the
+    fallback; an error in the model or in drawing propagates.
+
+    Returns:
+        (path, '') or (None, why rendering was unavailable).
     """
-    from stsopt.model.mujoco import import_mujoco
+    from stsopt.model.mujoco import import_mujoco, side_camera
+    from stsopt.sim.measure import hand_point
     from stsopt.sim.mjcf import build_sim_model
 
     S = result.series
     if S is None or len(S["t"]) == 0:
         return None, "the rollout has no recorded series"
+    mujoco = import_mujoco()
+    sim = build_sim_model(manifold.load_robot(), manifold.hand_frames, settings, visual=True)
+    model = sim.model
+    data = mujoco.MjData(model)
     try:
-        mujoco = import_mujoco()
-        sim = build_sim_model(manifold.load_robot(), manifold.hand_frames, settings, visual=True)
-        model = sim.model
-        data = mujoco.MjData(model)
         renderer = mujoco.Renderer(model, height, width)
     except Exception as exc:  # noqa: BLE001 - the GL stack is optional (EGL, OSMesa): say why and go on
         return None, f"MuJoCo offscreen rendering unavailable ({type(exc).__name__}: {str(exc)[:120]})"
-    camera = mujoco.MjvCamera()
-    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.lookat[:] = [0.0, 0.0, 0.6]
-    camera.distance = 2.9
-    camera.azimuth = 90.0
-    camera.elevation = -5.0
+    camera = side_camera(lookat_z=0.6, distance=2.9)
     picks = np.unique(np.linspace(0, len(S["t"]) - 1, frames).round().astype(int))
     images = []
     try:
@@ -260,7 +260,7 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
             for body, local in sim.hand_points:
                 if fx <= 0 or scene.ngeom >= scene.maxgeom:
                     continue
-                p = data.xpos[body] + data.xmat[body].reshape(3, 3) @ local
+                p = hand_point(data, body, local)
                 g = scene.geoms[scene.ngeom]
                 mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
                                     np.array([0.85, 0.1, 0.1, 1.0], np.float32))
