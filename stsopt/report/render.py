@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
-from stsopt.analysis.verify import evaluate_dense
-from stsopt.model.zmp import zmp as zmp_model
+from stsopt.analysis.evaluate import evaluate_dense, static_zmp
 
 
 @dataclass
@@ -45,12 +44,8 @@ class PostureViews:
 
 
 def _geometry(manifold: Manifold, s: np.ndarray):
-    problem = manifold.payload["problem"]
-    robot = manifold.load_robot()
     dense = evaluate_dense(manifold, s)
-    hands = dense["hands"]
-    zmp = zmp_model(problem["zmp"]["model"], dense["com"][:, 0], hands[:, :, 0].mean(axis=1),
-                    hands[:, :, 2].mean(axis=1), s * manifold.f_max, problem["force"]["vertical_ratio"], robot.mass)
+    zmp = static_zmp(manifold, dense, s * manifold.f_max)
     path_s = np.linspace(0.0, 1.0, 41)
     path = evaluate_dense(manifold, path_s)["hands"][:, 0, :]  # first hand
     return dense, zmp, path
