@@ -20,8 +20,8 @@ from stsopt.sim.measure import contact_cop, polygon_margin, sole_corners
 from stsopt.sim.mjcf import SimModel, build_sim_model, sim_model_for
 from stsopt.sim.reference import FrozenManifold, exported_posture, frozen_default
 from stsopt.sim.rollout import RolloutResult, rollout
-from stsopt.sim.settings import DEFAULT_GAINS, Criterion, SimSettings
+from stsopt.sim.settings import DEFAULT_GAINS, INTEGRATORS, Criterion, SimSettings, parse_gains
 
-__all__ = ["Criterion", "DEFAULT_GAINS", "FrozenManifold", "GridResult", "HumanForce", "RolloutResult", "SimModel",
+__all__ = ["Criterion", "DEFAULT_GAINS", "FrozenManifold", "GridResult", "HumanForce", "INTEGRATORS", "RolloutResult", "SimModel",
            "SimSettings", "SimulationError", "build_sim_model", "contact_cop", "exported_posture", "frozen_default",
-           "polygon_margin", "rollout", "run_grid", "sim_model_for", "sole_corners"]
+           "parse_gains", "polygon_margin", "rollout", "run_grid", "sim_model_for", "sole_corners"]

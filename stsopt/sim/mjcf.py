@@ -9,7 +9,8 @@ docs/simulation.md):
 - one box per sole, 0.20 x 0.13 x 0.01 m, its bottom face on the sole frame,
   the only robot geometry that collides (self-collision and every other
   robot-floor contact off); floor plane with friction 1.0;
-- elliptic friction cone, impratio 100, integrator implicitfast, 2 ms steps;
+- elliptic friction cone, impratio 100, integrator implicitfast, 2 ms steps (`SimSettings.integrator`,
+  `SimSettings.timestep`);
 - position servos on every one-dof joint: legs and torso kp 5000 / kv 100,
   arms 500 / 10, everything else (head, grippers) 100 / 2. The classes come
   from the kinematic tree, not from joint names: a joint on the path from the
@@ -32,7 +33,7 @@ from stsopt.model.mujoco import FLOOR_FRICTION, FLOOR_NAME, compile_scene, impor
     qpos_from_pin, scene_spec
 from stsopt.model.robot import Robot
 from stsopt.sim.human import SimulationError
-from stsopt.sim.settings import SimSettings
+from stsopt.sim.settings import INTEGRATORS, SimSettings
 
 
 @dataclass
@@ -175,7 +176,7 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
 
     opt = spec.option
     opt.timestep = settings.timestep
-    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.integrator = getattr(mujoco.mjtIntegrator, INTEGRATORS[settings.integrator])
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     opt.impratio = settings.impratio
 

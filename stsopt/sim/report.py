@@ -17,7 +17,7 @@ from stsopt.files import save_figure, write_atomic
 from stsopt.manifold.manifold import Manifold
 from stsopt.sim.grid import GridResult
 from stsopt.sim.rollout import RolloutResult
-from stsopt.sim.settings import SimSettings
+from stsopt.sim.settings import SimSettings, gains_text
 
 SUCCESS_COLOR = "#43a047"
 FAILURE_COLOR = "#9e9e9e"
@@ -307,7 +307,8 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
                  f"{c.base_height_tol:g} m, |trunk pitch - reference| <= {c.pitch_tol:g} rad, sole tilt <= "
                  f"{c.sole_tilt_max:g} rad and lift <= {c.sole_lift_max:g} m, CoP at least "
                  f"{c.cop_margin_min * 1e3:g} mm inside the support polygon.")
-    model = (f"Model: timestep {settings.timestep:g} s, control {settings.control_rate:g} Hz "
+    model = (f"Model: timestep {settings.timestep:g} s ({settings.integrator}), servos kp/kv "
+             f"{gains_text(settings.gains)}{', URDF effort limits' if settings.effort_limits else ''}, control {settings.control_rate:g} Hz "
              f"(setpoints: {settings.setpoint}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
              f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "
              f"{' x '.join(f'{v:g}' for v in settings.sole_size)} m.")

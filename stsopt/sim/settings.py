@@ -10,6 +10,46 @@ from stsopt.sim.human import HumanForce, SimulationError
 #: servo gains (kp [N m / rad], kv [N m s / rad]) per joint class (facts.md, measured on Talos)
 DEFAULT_GAINS = (("leg", 5000.0, 100.0), ("torso", 5000.0, 100.0), ("arm", 500.0, 10.0), ("other", 100.0, 2.0))
 
+#: MuJoCo integrators by name (`SimSettings.integrator`)
+INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT", "euler": "mjINT_EULER",
+               "rk4": "mjINT_RK4"}
+
+GAINS_HINT = ("expected CLASS=KP/KV[,CLASS=KP/KV...] with CLASS in leg, torso, arm, other "
+              "(legs = leg and torso), KP > 0, KV >= 0, e.g. leg=20000/400,torso=20000/400,arm=500/10")
+
+
+def parse_gains(text, base: tuple = DEFAULT_GAINS, what: str = "--gains") -> tuple:
+    """`"leg=20000/400,torso=20000/400"` (or a list of such items) -> `base` with those classes replaced.
+
+    `legs` sets both `leg` and `torso`. Returns (class, kp, kv) tuples in the order of `base`.
+
+    Raises:
+        SimulationError: naming the offending item and what was expected.
+    """
+    gains = {name: (float(kp), float(kv)) for name, kp, kv in base}
+    items = [text] if isinstance(text, str) else list(text)
+    parts = [p.strip() for item in items for p in str(item).split(",")]
+    for part in parts:
+        name, sep, spec = part.partition("=")
+        name = name.strip()
+        classes = ["leg", "torso"] if name == "legs" else [name]
+        if not sep or any(c not in gains for c in classes):
+            raise SimulationError(f"{what} {part!r}: {GAINS_HINT}")
+        try:
+            kp, kv = (float(v) for v in spec.split("/"))
+        except ValueError:
+            raise SimulationError(f"{what} {part!r}: {GAINS_HINT}") from None
+        if not (math.isfinite(kp) and math.isfinite(kv) and kp > 0 and kv >= 0):
+            raise SimulationError(f"{what} {part!r}: expected KP > 0 and KV >= 0 (finite)")
+        for c in classes:
+            gains[c] = (kp, kv)
+    return tuple((name, kp, kv) for name, (kp, kv) in gains.items())
+
+
+def gains_text(gains: tuple) -> str:
+    """`leg 5000/100, torso 5000/100, ...` (kp/kv per class)."""
+    return ", ".join(f"{n} {kp:g}/{kv:g}" for n, kp, kv in gains)
+
 
 @dataclass(frozen=True)
 class Criterion:
@@ -36,6 +76,7 @@ class SimSettings:
 
     Attributes:
         timestep: physics step [s].
+        integrator: MuJoCo integrator, `implicitfast` (default), `implicit`, `euler` or `rk4`.
         control_rate: controller rate [Hz] (paper: 20).
         monitor_rate: rate of the criterion checks and of the recorded series [Hz].
         pre_roll: time at zero force before the human force starts [s]: the robot
@@ -63,6 +104,7 @@ class SimSettings:
     """
 
     timestep: float = 0.002
+    integrator: str = "implicitfast"
     control_rate: float = 20.0
     monitor_rate: float = 100.0
     pre_roll: float = 4.0
@@ -98,6 +140,8 @@ class SimSettings:
                 raise SimulationError(f"simulation setting {key} = {value!r}: expected a finite number >= 0")
         if len(self.sole_size) != 3 or min(self.sole_size) <= 0:
             raise SimulationError(f"sole_size = {self.sole_size!r}: expected three lengths > 0 [m]")
+        if self.integrator not in INTEGRATORS:
+            raise SimulationError(f"integrator = {self.integrator!r}: expected one of {', '.join(INTEGRATORS)}")
         if self.setpoint not in ("interpolate", "hold"):
             raise SimulationError(f"setpoint = {self.setpoint!r}: expected 'interpolate' or 'hold'")
         classes = {g[0] for g in self.gains}
@@ -111,5 +155,5 @@ class SimSettings:
 
     def model_key(self) -> tuple:
         """The settings the compiled model depends on (for caching)."""
-        return (self.timestep, self.sole_size, self.friction, self.impratio, self.gains, self.gain_overrides,
+        return (self.timestep, self.integrator, self.sole_size, self.friction, self.impratio, self.gains, self.gain_overrides,
                 self.effort_limits)
