@@ -63,3 +63,39 @@ def test_out_of_range_s_is_refused():
         Basis("bernstein", 5)(1.5)
     with pytest.raises(ValueError):
         Basis("bernstein", 5)(np.nan)
+
+
+@pytest.mark.parametrize("kind,n", [("bernstein", 2), ("bernstein", 11), ("rbf", 6), ("table", 1),
+                                    ("table", 2), ("table", 21)])
+def test_symbolic_basis_equals_numeric_basis(kind, n):
+    """Basis.symbolic (CasADi, what the C export compiles) gives the NumPy values, derivatives included."""
+    import casadi as ca
+
+    basis = Basis(kind, n)
+    s_sym = ca.SX.sym("s")
+    phi, dphi = basis.symbolic(s_sym)
+    # dense grid, the nodes and midpoints of the table, random values
+    s = np.concatenate([np.linspace(0, 1, 1001), np.linspace(0, 1, 2 * n + 1),
+                        np.random.default_rng(0).uniform(0, 1, 200)])
+    fn = ca.Function("phi", [s_sym], [ca.vertcat(*phi), ca.vertcat(*dphi)]).map(len(s))
+    values, derivatives = (np.array(v).T for v in fn(s[None, :]))
+    np.testing.assert_allclose(values, basis(s), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(derivatives, basis.derivative(s), rtol=0, atol=1e-12 * max(1, n))
+
+
+@pytest.mark.parametrize("kind,n", KINDS + [("table", 1)])
+def test_one_sample_equals_the_vectorised_evaluation(kind, n, rng):
+    """A single s (the controller's call) takes the scalar path; it gives the array path's values."""
+    basis = Basis(kind, n)
+    s = np.concatenate([rng.uniform(0, 1, 50), np.linspace(0, 1, n)])
+    np.testing.assert_allclose(np.vstack([basis(x) for x in s]), basis(s), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.vstack([basis.derivative(x) for x in s]), basis.derivative(s),
+                               rtol=0, atol=1e-13)
+
+
+def test_bernstein_coefficients_are_exact_integers():
+    """Degree 30: binomial coefficients up to 155117520 (math.comb, no floating-point gamma)."""
+    phi = Basis("bernstein", 31)(0.5)[0]
+    from math import comb
+
+    np.testing.assert_array_equal(phi, [comb(30, k) * 0.5**30 for k in range(31)])

@@ -4,32 +4,105 @@ All three bases are non-negative and sum to one at every s (partition of
 unity), so a curve q(s) = sum_k phi_k(s) w_k lies in the convex hull of its
 control points w_k: bounds imposed on the control points hold for every s.
 
-- ``bernstein``: Bernstein polynomials of degree n - 1 (Bezier curve, the paper);
+- `bernstein`: Bernstein polynomials of degree n - 1 (Bezier curve, the paper);
   interpolates the first and last control points.
-- ``rbf``: Gaussian radial basis functions at n equally spaced centres,
+- `rbf`: Gaussian radial basis functions at n equally spaced centres,
   normalised to sum to one (the alternative the paper mentions).
-- ``table``: piecewise-linear hat functions at n equally spaced nodes: the
+- `table`: piecewise-linear hat functions at n equally spaced nodes: the
   pointwise lookup table, linearly interpolated between its entries.
+
+The formulas are written once (`_phi`, `_dphi`) over a small set of
+operations, and evaluated either on NumPy arrays (`Basis.__call__`,
+`Basis.derivative`) or on CasADi SX expressions (`Basis.symbolic`, used by
+the C export). Powers are repeated products and the binomial coefficients are
+exact integers (`math.comb`), so both give the same floating-point values.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
-from scipy.special import comb
 
 from stsopt.errors import ProblemError
 
 
+def clamp01(s):
+    """`s` clamped to [0, 1], as a CasADi expression.
+
+    Written as `[0 <= s <= 1] s + [s > 1] 1` with comparisons: fmin/fmax are
+    library calls in C (their NaN rules keep gcc from inlining them; NaN never
+    gets here), and a plain nested `if_else` makes CasADi push every later
+    product into the conditional (hundreds of redundant selects).
+    """
+    inside = ca.logic_and(s >= 0.0, s <= 1.0)
+    return ca.if_else(inside, s, 0.0) + ca.if_else(s > 1.0, 1.0, 0.0)
+
+
+class _NumPyOps:
+    """The operations of the basis formulas on NumPy arrays of samples."""
+
+    exp = staticmethod(np.exp)
+    fabs = staticmethod(np.abs)
+    floor = staticmethod(np.floor)
+    fmin = staticmethod(np.minimum)
+    where = staticmethod(np.where)
+
+    @staticmethod
+    def clamp01(x):
+        return np.minimum(np.maximum(x, 0.0), 1.0)
+
+    @staticmethod
+    def constant(value: float, s):
+        return np.full(np.shape(s), value)
+
+
+class _FloatOps:
+    """The same operations on one Python float (one sample: a controller step), without array overhead."""
+
+    exp = staticmethod(math.exp)
+    fabs = staticmethod(abs)
+    floor = staticmethod(math.floor)
+    fmin = staticmethod(min)
+
+    @staticmethod
+    def where(condition, a, b):
+        return a if condition else b
+
+    @staticmethod
+    def clamp01(x):
+        return min(max(x, 0.0), 1.0)
+
+    @staticmethod
+    def constant(value: float, s):
+        return value
+
+
+class _CasadiOps:
+    """The same operations on CasADi SX expressions (what code generation turns into C)."""
+
+    exp = staticmethod(ca.exp)
+    fabs = staticmethod(ca.fabs)
+    floor = staticmethod(ca.floor)
+    fmin = staticmethod(ca.fmin)
+    where = staticmethod(ca.if_else)
+    clamp01 = staticmethod(clamp01)
+
+    @staticmethod
+    def constant(value: float, s):
+        return ca.SX(value)
+
+
 @dataclass(frozen=True)
 class Basis:
-    """A basis of ``n`` functions on [0, 1].
+    """A basis of `n` functions on [0, 1].
 
     Attributes:
-        kind: ``bernstein``, ``rbf`` or ``table``.
+        kind: `bernstein`, `rbf` or `table`.
         n: number of functions (control points).
-        width: RBF standard deviation in s (``rbf`` only).
+        width: RBF standard deviation in s (`rbf` only).
     """
 
     kind: str
@@ -48,54 +121,111 @@ class Basis:
 
     def __call__(self, s) -> np.ndarray:
         """Basis matrix Phi, shape (len(s), n); row i is phi(s_i)."""
-        s = _as_samples(s)
-        if self.kind == "bernstein":
-            k = np.arange(self.n)
-            deg = self.n - 1
-            return comb(deg, k) * s[:, None] ** k * (1.0 - s[:, None]) ** (deg - k)
-        if self.kind == "rbf":
-            g = self._gaussians(s)
-            return g / g.sum(axis=1, keepdims=True)
-        if self.n == 1:
-            return np.ones((len(s), 1))
-        nodes = np.linspace(0.0, 1.0, self.n)
-        h = nodes[1] - nodes[0]
-        return np.clip(1.0 - np.abs(s[:, None] - nodes[None, :]) / h, 0.0, 1.0)
+        return _evaluate(_phi, self, s)
 
     def derivative(self, s) -> np.ndarray:
-        """d Phi / ds, shape (len(s), n) [1/unit s]."""
-        s = _as_samples(s)
-        if self.kind == "bernstein":
-            lower = Basis("bernstein", self.n - 1)(s) if self.n > 2 else np.ones((len(s), 1))
-            deg = self.n - 1
-            out = np.zeros((len(s), self.n))
-            out[:, 1:] += deg * lower
-            out[:, :-1] -= deg * lower
-            return out
-        if self.kind == "rbf":
-            g = self._gaussians(s)
-            centres = np.linspace(0.0, 1.0, self.n)
-            dg = -g * (s[:, None] - centres[None, :]) / self.rbf_sigma**2
-            total = g.sum(axis=1, keepdims=True)
-            return dg / total - g * dg.sum(axis=1, keepdims=True) / total**2
-        if self.n == 1:
-            return np.zeros((len(s), 1))
-        nodes = np.linspace(0.0, 1.0, self.n)
-        h = nodes[1] - nodes[0]
-        # one-sided (right) derivative at the nodes; the table has kinks there
-        idx = np.minimum(np.floor(s / h + 1e-12).astype(int), self.n - 2)
-        out = np.zeros((len(s), self.n))
-        rows = np.arange(len(s))
-        out[rows, idx] = -1.0 / h
-        out[rows, idx + 1] = 1.0 / h
-        return out
+        """d Phi / ds, shape (len(s), n) [1/unit s].
 
-    def _gaussians(self, s: np.ndarray) -> np.ndarray:
-        centres = np.linspace(0.0, 1.0, self.n)
-        return np.exp(-0.5 * ((s[:, None] - centres[None, :]) / self.rbf_sigma) ** 2)
+        The `table` basis has kinks at its nodes: there the one-sided (right)
+        derivative is returned.
+        """
+        return _evaluate(_dphi, self, s)
+
+    def symbolic(self, s) -> tuple[list, list]:
+        """phi(s) and d phi / ds as two lists of `n` CasADi expressions.
+
+        The same formulas as `__call__` and `derivative`. `s` (a CasADi SX
+        scalar) must already lie in [0, 1], e.g. through `clamp01`.
+        """
+        phi, dphi = _phi(self, s, _CasadiOps), _dphi(self, s, _CasadiOps)
+        both = ca.cse(ca.vertcat(*phi, *dphi))  # one copy of what both share (the RBF Gaussians)
+        return [both[k] for k in range(self.n)], [both[self.n + k] for k in range(self.n)]
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "n": self.n, "width": self.width}
+
+
+def _phi(basis: Basis, s, ops) -> list:
+    """The `n` basis functions at `s` (NumPy array or CasADi SX, through `ops`)."""
+    n = basis.n
+    if basis.kind == "bernstein":
+        return _bernstein(n, s, ops)
+    if basis.kind == "rbf":
+        g = _gaussians(basis, s, ops)
+        total = _sum(g)
+        return [gk / total for gk in g]
+    if n == 1:  # one-entry table: one posture
+        return [ops.constant(1.0, s)]
+    h = 1.0 / (n - 1)
+    return [ops.clamp01(1.0 - ops.fabs(s - node) / h) for node in _nodes(n)]
+
+
+def _dphi(basis: Basis, s, ops) -> list:
+    """d phi / ds at `s`, one entry per basis function."""
+    n = basis.n
+    if basis.kind == "bernstein":
+        deg = n - 1
+        lower = _bernstein(n - 1, s, ops) if n > 2 else [ops.constant(1.0, s)]
+        out = []
+        for k in range(n):
+            terms = ([deg * lower[k - 1]] if k >= 1 else []) + ([-deg * lower[k]] if k <= n - 2 else [])
+            out.append(_sum(terms))
+        return out
+    if basis.kind == "rbf":
+        sigma = basis.rbf_sigma
+        g = _gaussians(basis, s, ops)
+        dg = [-gk * (s - c) / sigma**2 for gk, c in zip(g, _nodes(n))]
+        total, dtotal = _sum(g), _sum(dg)
+        return [d / total - gk * dtotal / total**2 for gk, d in zip(g, dg)]
+    if n == 1:
+        return [ops.constant(0.0, s)]
+    h = 1.0 / (n - 1)
+    idx = ops.fmin(ops.floor(s / h + 1e-12), n - 2)  # the interval s lies in (the right one at a node)
+    out = []
+    for k in range(n):
+        terms = ([ops.where(idx == k, -1.0 / h, 0.0)] if k <= n - 2 else []) \
+            + ([ops.where(idx == k - 1, 1.0 / h, 0.0)] if k >= 1 else [])
+        out.append(_sum(terms))
+    return out
+
+
+def _bernstein(n: int, s, ops) -> list:
+    """Bernstein polynomials of degree n - 1; powers by repeated multiplication (no pow() in C)."""
+    deg = n - 1
+    u = 1.0 - s
+    sp, up = [ops.constant(1.0, s)], [ops.constant(1.0, s)]
+    for _ in range(deg):
+        sp.append(sp[-1] * s)
+        up.append(up[-1] * u)
+    return [float(math.comb(deg, k)) * sp[k] * up[deg - k] for k in range(n)]
+
+
+def _gaussians(basis: Basis, s, ops) -> list:
+    sigma = basis.rbf_sigma
+    return [ops.exp(-0.5 * ((s - c) / sigma) ** 2) for c in _nodes(basis.n)]
+
+
+def _nodes(n: int) -> list[float]:
+    """`n` equally spaced points of [0, 1] (table nodes, RBF centres)."""
+    return np.linspace(0.0, 1.0, n).tolist()
+
+
+def _sum(terms: list):
+    total = terms[0]
+    for t in terms[1:]:
+        total = total + t
+    return total
+
+
+def _evaluate(formula, basis: Basis, s) -> np.ndarray:
+    """`formula` (`_phi` or `_dphi`) on NumPy samples, as a (len(s), n) matrix."""
+    s = _as_samples(s)
+    if len(s) == 1:  # one sample (a controller step): plain floats are much faster than 1-element arrays
+        return np.array([formula(basis, float(s[0]), _FloatOps)], dtype=float)
+    out = np.empty((len(s), basis.n))
+    for k, v in enumerate(formula(basis, s, _NumPyOps)):
+        out[:, k] = v
+    return out
 
 
 def _as_samples(s) -> np.ndarray:
@@ -109,5 +239,5 @@ def _as_samples(s) -> np.ndarray:
 
 
 def uniform_samples(count: int) -> np.ndarray:
-    """``count`` equally spaced samples of [0, 1], both ends included."""
+    """`count` equally spaced samples of [0, 1], both ends included."""
     return np.linspace(0.0, 1.0, count)
