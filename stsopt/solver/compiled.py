@@ -153,7 +153,7 @@ def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] =
         source = Path(tmp) / "stsopt_nlp.c"
         out = Path(tmp) / library.name
         cmd = [compiler, *flags, "-fPIC", "-shared", str(source), "-o", str(out), "-lm"]
-        returncode, stderr = _run_bounded(cmd, timeout)
+        returncode, stderr = run_bounded(cmd, timeout)
         if returncode is None:
             raise StsoptError(f"compiling the NLP took longer than {timeout:g} s and was stopped "
                               f"(set $STSOPT_COMPILE_TIMEOUT to allow more)")
@@ -162,14 +162,25 @@ def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] =
         os.replace(out, library)
 
 
-def _run_bounded(cmd: list[str], timeout: float) -> tuple[int | None, str]:
-    """Run ``cmd`` in its own process group; kill the whole group after ``timeout`` seconds.
+def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -> tuple[int | None, str]:
+    """Run a compiler command in its own process group; kill the whole group after `timeout` seconds.
 
-    Returns (exit code or None when stopped, standard error).
+    Used for every compiler call (the NLP library here, the C export in `stsopt.export.codegen`).
+
+    Args:
+        cmd: the command and its arguments.
+        timeout: largest run time [s].
+        cwd: folder to run it in (default: the current one).
+
+    Returns:
+        (exit code, or None when it was stopped; its standard error).
+
+    Raises:
+        OSError: the command cannot be started.
     """
     with tempfile.TemporaryFile(mode="w+") as err:
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)
+                                cwd=cwd, start_new_session=True)
         try:
             code = proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
