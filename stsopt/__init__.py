@@ -15,7 +15,7 @@ from stsopt.version import __version__  # noqa: E402
 
 from stsopt.nlp.builder import ManifoldNLP, build  # noqa: E402
 from stsopt.errors import ArtifactError, InfeasibleError, ProblemError, RobotError, StsoptError  # noqa: E402
-from stsopt.export.export import load_exported  # noqa: E402
+from stsopt.export.library import load_exported  # noqa: E402
 from stsopt.manifold.manifold import Manifold, load_manifold  # noqa: E402
 from stsopt.problem.settings import Problem, load_problem  # noqa: E402
 from stsopt.solver.solve import Solution, solve, solve_problem  # noqa: E402

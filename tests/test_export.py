@@ -2,9 +2,11 @@
 
 Three small manifolds (robust Bernstein / simplified ZMP, functional RBF / full
 ZMP model with a vertical force, pointwise table) are solved and exported once
-per module. Every exported function is compared with the Python/CasADi
-evaluation at >= 1000 inputs to 1e-12; the generated example and the README's
-build lines are compiled with gcc and run.
+per module. q_of_s, active_of_s, dq_ds and s_of_f are compared with the
+Manifold's NumPy evaluation (numeric Pinocchio root placement) at >= 1000 inputs
+to 1e-12; com, hands and zmp_static with numeric Pinocchio and the paper's ZMP
+formulas at 1000 inputs to 1e-10; the generated example and the README's build
+lines are compiled with gcc and run.
 """
 
 from __future__ import annotations
@@ -22,13 +24,10 @@ import pytest
 
 import stsopt
 from stsopt.cli import main as cli_main
-from stsopt.manifold.basis import Basis
 from stsopt.errors import ArtifactError, StsoptError
 from stsopt.export import (FUNCTIONS, STATUS_NONFINITE_INPUT, STATUS_NONFINITE_RESULT, EvaluationError,
-                           ExportError, export_manifold, load_exported,
-                           quaternion_from_rotation, root_placement, symbolic_basis)
-from stsopt.model.kinematics import SymbolicKinematics
-from stsopt.model.zmp import GRAVITY, zmp_full, zmp_simplified
+                           ExportError, export_manifold, load_exported, quaternion_from_rotation, root_placement)
+from stsopt.model.zmp import GRAVITY
 
 TOL = 1e-12
 SMALL = {"basis.n": 5, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
@@ -120,40 +119,43 @@ def random_joint_inputs(manifold, rng, count=1000):
     return q, fx, fz
 
 
-def test_com_hands_and_zmp_equal_casadi_kinematics(case, rng):
-    manifold, _, lib = case
-    robot = manifold.load_robot()
-    joints = [robot.active_joint(n) for n in manifold.joint_names]
-    kin = SymbolicKinematics(robot, joints, manifold.hand_frames)
-    q, fx, fz = random_joint_inputs(manifold, rng)
-    com, hands = kin.function.map(len(q))(q.T)
-    com = np.array(com).T                                              # N x 3
-    hands = np.array(hands).reshape(3, len(q), -1).transpose(1, 0, 2)  # N x 3 x n_hands
-    np.testing.assert_allclose(lib.com(q), com, rtol=0, atol=TOL)
-    np.testing.assert_allclose(lib.hands(q), hands, rtol=0, atol=TOL)
-    mass = kin.mass
-    hx, hz = hands[:, 0].mean(axis=1), hands[:, 2].mean(axis=1)
-    model = manifold.payload["problem"]["zmp"]["model"]
-    expected = (zmp_full(com[:, 0], hx, hz, fx, fz, mass) if model == "full"
-                else zmp_simplified(com[:, 0], hz, fx, mass))
-    np.testing.assert_allclose(lib.zmp_static(q, fx, fz), expected, rtol=0, atol=TOL)
+def pinocchio_reference(manifold, q_active):
+    """CoM, hand positions and total mass from numeric Pinocchio, not from the toolkit's kinematics.
 
-
-def test_com_and_hands_equal_numeric_pinocchio(case, rng):
-    """Independent check: pin.centerOfMass and frame placements at the root-placed configuration."""
+    The root is placed with `Robot.full_configuration` (numeric Pinocchio).
+    """
     import pinocchio as pin
 
-    manifold, _, lib = case
     robot = manifold.load_robot()
+    model = robot.model
     joints = [robot.active_joint(n) for n in manifold.joint_names]
-    data = robot.model.createData()
-    q, _, _ = random_joint_inputs(manifold, rng, count=50)
-    for qa in q:
+    data = model.createData()
+    com, hands = [], []
+    for qa in q_active:
         full = robot.full_configuration(joints, qa)
-        np.testing.assert_allclose(lib.com(qa), pin.centerOfMass(robot.model, data, full), atol=1e-10)
-        pin.framesForwardKinematics(robot.model, data, full)
-        ref = np.column_stack([data.oMf[robot.frame_id(h)].translation for h in manifold.hand_frames])
-        np.testing.assert_allclose(lib.hands(qa), ref, atol=1e-10)
+        com.append(pin.centerOfMass(model, data, full).copy())
+        pin.framesForwardKinematics(model, data, full)
+        hands.append(np.column_stack([data.oMf[model.getFrameId(h)].translation for h in manifold.hand_frames]))
+    return np.array(com), np.array(hands), pin.computeTotalMass(model)
+
+
+def test_com_hands_and_zmp_equal_numeric_pinocchio(case, rng):
+    """CoM, hands and ZMP at 1000 joint values (on and off the manifold): numeric Pinocchio and the
+    paper's ZMP formulas (eq. 1 full, eq. 2 simplified) written out here."""
+    manifold, _, lib = case
+    q, fx, fz = random_joint_inputs(manifold, rng)
+    com, hands, mass = pinocchio_reference(manifold, q)
+    np.testing.assert_allclose(lib.com(q), com, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(lib.hands(q), hands, rtol=0, atol=1e-10)
+    assert lib.metadata["mass"] == pytest.approx(mass, rel=1e-14)
+    x_com, x_hand, z_hand = com[:, 0], hands[:, 0].mean(axis=1), hands[:, 2].mean(axis=1)
+    weight = mass * GRAVITY
+    if manifold.payload["problem"]["zmp"]["model"] == "full":
+        assert (fz < weight).all()  # the model's domain; outside: test_full_model_outside_its_domain_...
+        expected = (weight * x_com + fx * z_hand - fz * x_hand) / (weight - fz)
+    else:
+        expected = x_com + fx * z_hand / weight
+    np.testing.assert_allclose(lib.zmp_static(q, fx, fz), expected, rtol=0, atol=1e-10)
 
 
 def test_casadi_external_gives_the_same_values(exported, rng):
@@ -196,21 +198,6 @@ def test_quaternion_matches_pinocchio_in_every_branch(rng):
         np.testing.assert_allclose(np.array(fn(r)).ravel(), expected, rtol=0, atol=1e-15)
         branches.add("t>0" if np.trace(r) > 0 else int(np.argmax(np.diag(r))))
     assert branches == {"t>0", 0, 1, 2}
-
-
-@pytest.mark.parametrize("kind,n", [("bernstein", 2), ("bernstein", 11), ("rbf", 6), ("table", 1),
-                                    ("table", 2), ("table", 21)])
-def test_symbolic_basis_equals_numeric_basis(kind, n):
-    basis = Basis(kind, n)
-    s_sym = ca.SX.sym("s")
-    phi, dphi = symbolic_basis(basis, s_sym)
-    # dense grid, the nodes and midpoints of the table, random values
-    s = np.concatenate([np.linspace(0, 1, 1001), np.linspace(0, 1, 2 * n + 1),
-                        np.random.default_rng(0).uniform(0, 1, 200)])
-    fn = ca.Function("phi", [s_sym], [ca.vertcat(*phi), ca.vertcat(*dphi)]).map(len(s))
-    values, derivatives = (np.array(v).T for v in fn(s[None, :]))
-    np.testing.assert_allclose(values, basis(s), rtol=0, atol=TOL)
-    np.testing.assert_allclose(derivatives, basis.derivative(s), rtol=0, atol=TOL * max(1, n))
 
 
 # Defined behaviour out of range and for non-finite inputs -------------------
@@ -330,13 +317,13 @@ def test_header_and_symbols(exported):
     assert "int talos_q_of_s(const casadi_real** arg, casadi_real** res, casadi_int* iw" in header
     assert (folder / "talos_manifold_casadi.h").exists() and (folder / "talos_manifold_casadi.c").exists()
     nm = shutil.which("nm")
-    if nm:
-        symbols = subprocess.run([nm, "-D", "--defined-only", str(folder / "libtalos_manifold.so")],
-                                 capture_output=True, text=True, check=True).stdout
-        names = {line.split()[-1] for line in symbols.splitlines() if line.strip()}
-        for key in FUNCTIONS:
-            assert f"talos_{key}" in names and f"talos_{key}_work" in names
-        assert not [n for n in names if n.endswith("_unchecked")]  # only the checked layer is exported
+    assert nm, "nm (binutils, installed with gcc) is needed to list the library's exported symbols"
+    symbols = subprocess.run([nm, "-D", "--defined-only", str(folder / "libtalos_manifold.so")],
+                             capture_output=True, text=True, check=True).stdout
+    names = {line.split()[-1] for line in symbols.splitlines() if line.strip()}
+    for key in FUNCTIONS:
+        assert f"talos_{key}" in names and f"talos_{key}_work" in names
+    assert not [n for n in names if n.endswith("_unchecked")]  # only the checked layer is exported
     meta = json.loads((folder / "export.json").read_text())
     assert meta["prefix"] == "talos_" and meta["verify"]["passed"]
     assert max(meta["self_check"].values()) <= TOL
@@ -459,9 +446,9 @@ def test_compiler_failure_leaves_nothing(artifact, tmp_path, capsys):
 
 
 def test_disagreement_with_the_toolkit_stops_the_export(manifolds, tmp_path, monkeypatch):
-    import stsopt.export as export
-
-    monkeypatch.setattr(export, "check_against_toolkit", lambda *a, **k: {"q_of_s": 3e-9, "com": 0.0})
+    # export_manifold looks the self-check up in its own module
+    monkeypatch.setattr("stsopt.export.export.check_against_toolkit",
+                        lambda *a, **k: {"q_of_s": 3e-9, "com": 0.0})
     with pytest.raises(ExportError, match="compiled q_of_s differs from the toolkit by 3e-09"):
         export_manifold(manifolds["robust"], tmp_path / "c")
     assert listing(tmp_path) == []

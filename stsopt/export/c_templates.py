@@ -1,18 +1,18 @@
 """C text of an export: the checked wrapper layer, the public header, main.c and README.md.
 
 The wrapper layer is hand-written (the templates below), instantiated once
-per exported function. Each checked function ``<prefix>_<name>``:
+per exported function. Each checked function `<prefix>_<name>`:
 
-1. returns status 1 (``..._STATUS_NONFINITE_INPUT``) if any input value is
+1. returns status 1 (`..._STATUS_NONFINITE_INPUT`) if any input value is
    NaN or infinite, before anything is evaluated;
-2. calls the CasADi-generated ``<prefix>_<name>_unchecked`` with its outputs
+2. calls the CasADi-generated `<prefix>_<name>_unchecked` with its outputs
    redirected to scratch buffers on the stack;
-3. returns status 2 (``..._STATUS_NONFINITE_RESULT``) if any requested output
+3. returns status 2 (`..._STATUS_NONFINITE_RESULT`) if any requested output
    value is not finite, else copies the outputs and returns 0.
 
 So on a non-zero status the caller's output buffers are never written.
-Finiteness is tested on the IEEE-754 exponent bits (not with ``isfinite``),
-which optimisation flags such as ``-ffast-math`` cannot remove. A NULL input
+Finiteness is tested on the IEEE-754 exponent bits (not with `isfinite`),
+which optimisation flags such as `-ffast-math` cannot remove. A NULL input
 pointer means zeros and a NULL output pointer means "not wanted", as in CasADi.
 """
 
@@ -137,7 +137,7 @@ def public_header(info: dict, specs: list[dict]) -> str:
 _PREAMBLE = """\
 /* {base}.c: checked entry points around the CasADi-generated {base}_casadi.c.
  *
- * Hand-written wrapper layer (stsopt/export_c.py), one instance per function:
+ * Hand-written wrapper layer (stsopt/export/c_templates.py), one instance per function:
  *   1. any NaN or infinite input value -> return {macro}_STATUS_NONFINITE_INPUT,
  *      nothing evaluated;
  *   2. evaluate the generated <name>_unchecked into scratch buffers;
