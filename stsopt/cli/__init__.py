@@ -1,5 +1,8 @@
-"""The command line (stsopt ...): one module per command group."""
+"""The command line (`stsopt ...`): `main` plus one module per command that registers its sub-parser."""
 
-from stsopt.cli.main import main  # noqa: F401
+from stsopt.cli.common import default_problem_path
+from stsopt.cli.main import main
 
-__all__ = ["main"]
+_default_problem_path = default_problem_path  # the name tests/test_problem.py imports
+
+__all__ = ["default_problem_path", "main"]

@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -13,8 +15,27 @@ BEGIN = "<!-- generated: begin -->"
 END = "<!-- generated: end -->"
 
 
+def cli_reference() -> str:
+    """Markdown of every command's `--help` (docs/cli.md is checked against it)."""
+    from stsopt.cli.main import build_parser
+
+    saved = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "100"  # help text wraps at the terminal width
+    try:
+        parser = build_parser()
+        parts = ["```text", parser.format_help().rstrip(), "```"]
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        for name, p in sub.choices.items():
+            parts += ["", f"## stsopt {name}", "", "```text", p.format_help().rstrip(), "```"]
+    finally:
+        if saved is None:
+            del os.environ["COLUMNS"]
+        else:
+            os.environ["COLUMNS"] = saved
+    return "\n".join(parts)
+
+
 def _pages() -> dict[str, str]:
-    from stsopt.cli.main import cli_reference
     from stsopt.problem.settings import settings_reference
 
     return {"problem.md": settings_reference(), "cli.md": cli_reference()}
@@ -29,7 +50,7 @@ def render(text: str, generated: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    docs = Path(__file__).resolve().parent.parent / "docs"
+    docs = Path(__file__).resolve().parents[2] / "docs"
     stale = []
     for name, generated in _pages().items():
         path = docs / name

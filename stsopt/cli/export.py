@@ -1,11 +1,7 @@
-"""``stsopt export ARTIFACT --out DIR [--prefix NAME] [--cflags FLAGS]``.
+"""`stsopt export ARTIFACT --out DIR [--prefix NAME] [--cflags FLAGS]`.
 
-Wire it into :mod:`stsopt.cli.main` with::
-
-    from stsopt.cli.export import add_export_parser
-    add_export_parser(sub)          # in build_parser(), next to the other commands
-
-Exit codes as for the other commands: 0 exported, 2 bad input (corrupt or
+`add_export_parser` registers the command (listed in `stsopt.cli.main.COMMANDS`) with
+`func=cmd_export`. Exit codes as for the other commands: 0 exported, 2 bad input (corrupt or
 unverified artifact, unusable output folder, no compiler, compile failure).
 """
 
@@ -15,9 +11,8 @@ import argparse
 import sys
 
 
-
 def add_export_parser(subparsers) -> argparse.ArgumentParser:
-    """Add the ``export`` command to an ``argparse`` sub-parser collection."""
+    """Add the `export` command to the `stsopt` sub-commands."""
     p = subparsers.add_parser(
         "export", help="compile a verified manifold into a C library (header, shared library, example)",
         description="Generate C code for a verified manifold with CasADi's code generator (q_of_s, "
@@ -39,7 +34,7 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_export(args) -> int:
-    """Run ``stsopt export``; errors are :class:`~stsopt.errors.StsoptError` (exit code 2)."""
+    """Run `stsopt export`; errors are `StsoptError` (exit code 2)."""
     from stsopt.export.export import export_manifold
 
     result = export_manifold(args.artifact, args.out, prefix=args.prefix, cflags=args.cflags,

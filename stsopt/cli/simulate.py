@@ -1,11 +1,7 @@
-"""``stsopt simulate``: the robustness grid over human force profiles in MuJoCo.
+"""`stsopt simulate`: the robustness grid over human force profiles in MuJoCo.
 
-Wire it into :mod:`stsopt.cli.main` with::
-
-    from stsopt.cli.simulate import add_simulate_parser
-    add_simulate_parser(sub)          # in build_parser(), after the other commands
-
-(``add_simulate_parser`` sets ``func=cmd_simulate``.)
+`add_simulate_parser` registers the command (listed in `stsopt.cli.main.COMMANDS`) with
+`func=cmd_simulate`.
 """
 
 from __future__ import annotations
@@ -26,7 +22,7 @@ GRID_KEYS = {"M": "peak force [N]", "h": "rise time [s]"}
 
 
 def parse_grid(text: str) -> dict[str, np.ndarray]:
-    """``M=100:200:11,h=1:4:7`` -> {"M": linspace(100, 200, 11), "h": linspace(1, 4, 7)}.
+    """`M=100:200:11,h=1:4:7` -> `{"M": linspace(100, 200, 11), "h": linspace(1, 4, 7)}`.
 
     Each part is KEY=START:STOP:COUNT (COUNT values from START to STOP, both
     included) or KEY=VALUE (one value). Both M and h must be given.
@@ -82,7 +78,7 @@ def parse_grid(text: str) -> dict[str, np.ndarray]:
 
 
 def parse_cell(text: str) -> tuple[float, float]:
-    """``150,2.5`` -> (150.0, 2.5): M [N] and h [s] of the time-series cell."""
+    """`150,2.5` -> (150.0, 2.5): M [N] and h [s] of the time-series cell."""
     parts = str(text).split(",")
     try:
         if len(parts) != 2:
@@ -117,7 +113,7 @@ def _labels(manifolds, paths) -> list[str]:
 
 
 def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``simulate`` to the ``stsopt`` sub-commands."""
+    """Add the `simulate` command to the `stsopt` sub-commands."""
     p = subparsers.add_parser(
         "simulate", help="physics check in MuJoCo: success grid over human force profiles",
         description="Simulate each manifold (and, as the reference, the robot frozen at its default "
@@ -153,7 +149,7 @@ def _progress(msg: str) -> None:
 
 
 def cmd_simulate(args) -> int:
-    """Run the grid and write the results (see :func:`add_simulate_parser`)."""
+    """Run the grid and write the results (see `add_simulate_parser`)."""
     from dataclasses import replace
 
     from stsopt.files import write_atomic

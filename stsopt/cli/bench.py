@@ -1,0 +1,64 @@
+"""`stsopt bench`: NLP solvers and formulations on named problems, each result checked independently."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from stsopt.cli.common import DEFAULT_PROBLEM, load, log
+from stsopt.errors import StsoptError
+
+
+def add_bench_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the `bench` command to the `stsopt` sub-commands."""
+    p = subparsers.add_parser(
+        "bench", help="benchmark NLP solvers and formulations on named problems",
+        description="Run every solver on every problem and accuracy setting, check each result "
+                    "independently and write DIR/results.csv (resumable) and DIR/report.md. "
+                    "Prints the expected duration first; everything takes hours, --quick "
+                    "about a minute.")
+    p.add_argument("problem", nargs="?", metavar="PROBLEM",
+                   help=f"base problem the named problems modify: a TOML file or a bundled problem name "
+                        f"(default: {DEFAULT_PROBLEM}, shipped with stsopt)")
+    p.add_argument("--list", action="store_true", help="list the problems, solvers and settings, then exit")
+    p.add_argument("--quick", action="store_true",
+                   help="a small set that takes about a minute (listed by --list); --problems, --solvers, "
+                        "--settings, --repeats and --time-limit given with it override its choices")
+    p.add_argument("--problems", nargs="+", metavar="NAME",
+                   help="problem names (default: all but talos_robust_tiny)")
+    p.add_argument("--solvers", nargs="+", metavar="NAME", help="solver names (default: all)")
+    p.add_argument("--settings", nargs="+", metavar="NAME", help="accuracy settings (default: all)")
+    p.add_argument("--repeats", type=int, default=None, help="repeats of each run (default 1)")
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="seconds per solve; a run with a warm start solves twice (default 120)")
+    p.add_argument("--out", metavar="DIR", help="output folder")
+    p.set_defaults(func=cmd_bench)
+    return p
+
+
+def cmd_bench(args) -> int:
+    """Run `stsopt bench` (or print `--list`); bad names or values raise `StsoptError`."""
+    import stsopt.bench as bench
+    from stsopt.solver.adapters import SETTINGS, SOLVERS
+
+    if args.list:
+        print(bench.list_text())
+        return 0
+    if args.out is None:
+        raise StsoptError("--out DIR is required (or --list)")
+    # --quick fills in what was not given explicitly
+    quick = bench.QUICK if args.quick else {"problems": bench.DEFAULT_PROBLEMS, "solvers": None,
+                                            "settings": None, "repeats": 1, "time_limit": 120.0}
+    repeats = quick["repeats"] if args.repeats is None else args.repeats
+    time_limit = quick["time_limit"] if args.time_limit is None else args.time_limit
+    if repeats < 1:
+        raise StsoptError(f"--repeats {repeats}: expected an integer >= 1")
+    if not time_limit > 0:
+        raise StsoptError(f"--time-limit {time_limit}: expected seconds > 0")
+    problems = bench.select(args.problems or quick["problems"], bench.PROBLEMS, "problems")
+    solvers = bench.select(args.solvers or quick["solvers"], SOLVERS, "solvers")
+    settings = bench.select(args.settings or quick["settings"], SETTINGS, "settings")
+    report = bench.run_bench(load(args.problem), Path(args.out), problems, solvers, settings, repeats=repeats,
+                             time_limit=time_limit, progress=log)
+    print(f"report: {report}")
+    return 0

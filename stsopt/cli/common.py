@@ -1,0 +1,70 @@
+"""What the commands of `stsopt` share: the default problem, problem arguments, progress and tables."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from stsopt.errors import StsoptError
+
+#: The bundled problem used when PROBLEM is omitted: the paper's Talos settings (problems/talos_sts.toml).
+DEFAULT_PROBLEM = "talos_sts"
+#: Exit code of a manifold that fails verification (2 and 3 come from `StsoptError.exit_code`).
+EXIT_VERIFY_FAILED = 1
+
+
+def default_problem_path() -> str:
+    """The bundled `talos_sts` problem (shipped with the package; works from any folder)."""
+    return DEFAULT_PROBLEM
+
+
+def problem_help() -> str:
+    """Help text of the PROBLEM argument, naming the bundled problems."""
+    from stsopt.problem.settings import bundled_problems
+
+    return (f"problem TOML file, or the name of a problem shipped with stsopt ({', '.join(bundled_problems())}); "
+            f"default: {DEFAULT_PROBLEM}, the paper's settings (bundled, so it works from any folder)")
+
+
+def add_problem_args(p: argparse.ArgumentParser) -> None:
+    """Add PROBLEM and `--set KEY=VALUE` to a command's parser."""
+    p.add_argument("problem", nargs="?", metavar="PROBLEM", help=problem_help())
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a problem field, e.g. --set zmp.delta=0.04 (repeatable; "
+                        "values in TOML syntax)")
+
+
+def load(problem_arg: str | None, sets: list[str] = (), variant: str | None = None):
+    """The problem of PROBLEM (default: the bundled one) with the `--set` overrides and the variant."""
+    from stsopt.problem.settings import load_problem, parse_override
+
+    problem = load_problem(problem_arg or default_problem_path())
+    overrides = dict(parse_override(s) for s in sets)
+    if variant:
+        overrides["variant"] = variant
+    return problem.with_overrides(overrides) if overrides else problem
+
+
+def check_samples(samples: int) -> None:
+    """Refuse a `--samples` value below 2 (the dense check needs both ends of s)."""
+    if samples < 2:
+        raise StsoptError(f"--samples {samples}: expected an integer >= 2 (default 2001)")
+
+
+def log(msg: str) -> None:
+    """Progress goes to stderr, results to stdout."""
+    print(msg, file=sys.stderr, flush=True)
+
+
+def table(rows: list[dict], columns: list[tuple[str, str]]) -> str:
+    """A plain-text table of string-valued rows.
+
+    Args:
+        rows: one dict per row, every value a string.
+        columns: (key in the rows, column title), in print order.
+    """
+    widths = [max(len(title), *(len(r[key]) for r in rows)) for key, title in columns]
+    line = "  ".join(title.ljust(w) for (_, title), w in zip(columns, widths))
+    sep = "  ".join("-" * w for w in widths)
+    body = ["  ".join(r[key].ljust(w) for (key, _), w in zip(columns, widths)) for r in rows]
+    return "\n".join([line, sep, *body])

@@ -1,0 +1,85 @@
+"""`stsopt compare` (the variants side by side, or a sweep of one setting) and `stsopt run` (the main job)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from stsopt.cli.common import EXIT_VERIFY_FAILED, add_problem_args, load, log, table
+from stsopt.errors import StsoptError
+
+
+def add_compare_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the `compare` command to the `stsopt` sub-commands."""
+    p = subparsers.add_parser(
+        "compare", help="solve, verify and compare the pointwise, functional and robust variants",
+        description="Solve (or reuse with --from) the variants of a problem, verify each "
+                    "densely and write DIR/report.md with metrics.csv, figures and artifacts. "
+                    "A --set value given as a comma-separated list (e.g. basis.n=5,7,11) "
+                    "sweeps that setting: one comparison per value plus a sweep table and plot.")
+    add_problem_args(p)
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if needed)")
+    p.add_argument("--from", dest="reuse", nargs="+", default=[], metavar="ARTIFACT",
+                   help="reuse these manifold artifacts instead of solving their variants")
+    p.add_argument("--variants", metavar="LIST", help="comma-separated subset of pointwise,functional,robust "
+                                                      "(default: all three)")
+    p.add_argument("--no-render", action="store_true", help="skip the posture strip (MuJoCo rendering)")
+    p.set_defaults(func=cmd_compare)
+    return p
+
+
+def add_run_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the `run` command (the full comparison with its defaults) to the `stsopt` sub-commands."""
+    p = subparsers.add_parser("run", help="the main job: the full comparison on a problem (default: Talos)",
+                              description="Run the full comparison of the three variants on a problem and "
+                                          "print where the report is (what `make run` does).")
+    add_problem_args(p)
+    p.add_argument("--out", metavar="DIR", default="out", help="output folder (default: out)")
+    p.set_defaults(func=cmd_run)
+    return p
+
+
+def cmd_compare(args) -> int:
+    """Run `stsopt compare`: 0 when every variant but the pointwise table verifies, else 1."""
+    from stsopt.report.compare import compare, parse_sweep, parse_variants, run_sweep
+
+    fixed, sweep = parse_sweep(args.set)
+    variants = parse_variants(args.variants)
+    problem = load(args.problem)
+    if fixed:
+        problem = problem.with_overrides(fixed)
+    out = Path(args.out)
+    render = not args.no_render
+    if sweep is not None:
+        if args.reuse:
+            raise StsoptError("--from cannot be combined with a sweep (each value needs its own solve)")
+        key, values = sweep
+        report = run_sweep(problem, key, values, out, variants=variants, render=render,
+                           command=args.command_line, progress=log)
+        print(f"sweep of {key} over {len(values)} values: report in {report}")
+        return 0
+    result = compare(problem, out, variants=variants, reuse=[Path(p) for p in args.reuse],
+                     render=render, command=args.command_line, progress=log)
+    rows = [{
+        "variant": v, "jump": f"{r.metrics.max_jump:.4f} ({r.metrics.max_jump_joint})",
+        "tol": f"{r.metrics.mean_tolerated_force:.1f}", "exc": f"{r.metrics.worst_excursion:.4f}",
+        "zmp": f"[{r.metrics.zmp_own_min:+.4f}, {r.metrics.zmp_own_max:+.4f}]",
+        "solve": f"{float(r.solver.get('solve_time', float('nan'))):.2f}",
+        "verified": "yes" if r.report.passed else "NO"} for v, r in result.results.items()]
+    print(table(rows, [("variant", "variant"), ("jump", "largest jump [rad]"),
+                       ("tol", "mean tolerated force [N]"), ("exc", "worst excursion [m]"),
+                       ("zmp", "own-force ZMP [m]"), ("solve", "solve [s]"), ("verified", "verified")]))
+    print(f"\nreport: {result.report} (figures, metrics.csv and artifacts in {result.out}/; "
+          f"postures rendered with {result.render_method})")
+    # the pointwise table is only constrained at its entries; leaving the band between
+    # them is a finding of the comparison, not a failure of the command
+    ok = all(r.report.passed for v, r in result.results.items() if v != "pointwise")
+    return 0 if ok else EXIT_VERIFY_FAILED
+
+
+def cmd_run(args) -> int:
+    """Run `stsopt run`: `stsopt compare` of all three variants, rendered, nothing reused."""
+    args.variants = None
+    args.reuse = []
+    args.no_render = False
+    return cmd_compare(args)

@@ -1,0 +1,114 @@
+"""`stsopt solve`: build and solve one variant, verify it densely and write the manifold artifact."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from stsopt.cli.common import EXIT_VERIFY_FAILED, add_problem_args, check_samples, load, log, table
+from stsopt.files import check_output_file
+
+SUMMARY_COLUMNS = [
+    ("variant", "variant"), ("status", "status"), ("iter", "iter"), ("build", "build [s]"),
+    ("solve", "solve [s]"), ("objective", "objective [m^2]"), ("zmp0", "ZMP(s=0) [m]"),
+    ("zmp1", "ZMP(s=1) [m]"), ("zmp_exc", "ZMP excess [mm]"), ("hand_exc", "hand excess [mm]"),
+    ("lim", "limit viol. [rad]"), ("verified", "verified"), ("file", "artifact"),
+]
+
+
+def add_solve_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the `solve` command to the `stsopt` sub-commands."""
+    p = subparsers.add_parser("solve", help="solve one variant and write the manifold artifact",
+                              description="Build and solve one variant of a problem, verify it densely "
+                                          "and write the manifold artifact.")
+    add_problem_args(p)
+    p.add_argument("--variant", choices=["pointwise", "functional", "robust"],
+                   help="pointwise lookup table, functional (Bernstein + standard cost) or robust "
+                        "(Bernstein + robust cost); default: the problem's")
+    p.add_argument("--out", metavar="FILE", help="manifold artifact to write (JSON)")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="solver option passed to casadi.nlpsol untouched, e.g. "
+                        "--option ipopt.max_iter=200 (repeatable)")
+    p.add_argument("--compile", dest="compile", action="store_true", default=None,
+                   help="compile C for the NLP functions now and solve compiled (waits for the compiler "
+                        "the first time a structure is seen; cached by the NLP's structure). Default: the "
+                        "problem's solver.compile, \"auto\": use a cached library, else solve uncompiled "
+                        "and compile in the background for the next solve")
+    p.add_argument("--no-compile", dest="compile", action="store_false",
+                   help="evaluate the NLP functions in CasADi's virtual machine (no compiler needed)")
+    p.add_argument("--save-infeasible", action="store_true",
+                   help="write the artifact even when the problem is infeasible or the solver did not converge")
+    p.add_argument("--samples", type=int, default=2001, help="s values of the dense check (default 2001)")
+    p.set_defaults(func=cmd_solve)
+    return p
+
+
+def manifold_or_error(problem, nlp, solution, out: Path | None, save_failed: bool):
+    """The manifold of a successful solve (saved to `out`), or the matching error.
+
+    Args:
+        save_failed: also save the manifold of a failed solve (then raise).
+
+    Raises:
+        SolverError: the problem is infeasible or the solver did not converge.
+    """
+    from stsopt.errors import SolverError
+    from stsopt.manifold.manifold import Manifold
+    from stsopt.solver.solve import raise_for_status
+
+    manifold = Manifold.from_solution(nlp, solution)
+    try:
+        raise_for_status(problem, solution)
+    except SolverError:
+        if save_failed and out is not None:
+            manifold.save(out)
+            log(f"[{problem.variant}] manifold of the failed solve written to {out} (--save-infeasible)")
+        raise
+    if out is not None:
+        manifold.save(out)
+    return manifold, solution
+
+
+def _solve_variant(problem, out: Path | None, save_infeasible: bool, options: dict):
+    """Build, solve and (if feasible) save one variant. Returns (manifold, solution)."""
+    from stsopt.solver.solve import solve_problem
+
+    log(f"[{problem.variant}] building and solving {problem.name} with {problem.solver.name} ...")
+    nlp, solution = solve_problem(problem, options=options, progress=log)
+    log(f"[{problem.variant}] {solution.status}: {solution.iterations} iterations, "
+        f"solve {solution.solve_time:.2f} s, objective {solution.objective:.6g}")
+    return manifold_or_error(problem, nlp, solution, out, save_infeasible)
+
+
+def _summary_row(variant: str, solution, report, path) -> dict:
+    return {
+        "variant": variant, "status": solution.status,
+        "iter": str(solution.iterations), "build": f"{solution.build_time:.2f}",
+        "solve": f"{solution.solve_time:.2f}", "objective": f"{solution.objective:.5g}",
+        "zmp0": f"{report.zmp_start:+.4f}", "zmp1": f"{report.zmp_end:+.4f}",
+        "zmp_exc": f"{report.zmp_excess * 1e3:.4f}", "hand_exc": f"{report.hand_excess * 1e3:.4f}",
+        "lim": f"{report.limit_violation:.1e}", "verified": "yes" if report.passed else "NO",
+        "file": str(path) if path else "-",
+    }
+
+
+def cmd_solve(args) -> int:
+    """Run `stsopt solve`: 0 solved and verified, 1 not verified; errors raise `StsoptError`."""
+    from stsopt.analysis.verify import verify
+    from stsopt.problem.settings import parse_override
+
+    check_samples(args.samples)
+    problem = load(args.problem, args.set, args.variant)
+    if args.compile is not None:  # default: the problem's solver.compile ("auto")
+        problem = problem.with_overrides({"solver.compile": args.compile})
+    options = dict(parse_override(o) for o in args.option)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        check_output_file(out)
+    manifold, solution = _solve_variant(problem, out, args.save_infeasible, options)
+    report = verify(manifold, samples=args.samples)
+    print(table([_summary_row(problem.variant, solution, report, out)], SUMMARY_COLUMNS))
+    if not report.passed:
+        print("\n".join(report.lines()))
+        return EXIT_VERIFY_FAILED
+    return 0

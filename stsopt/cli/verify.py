@@ -1,0 +1,39 @@
+"""`stsopt verify`: check a manifold artifact densely in s with numeric Pinocchio."""
+
+from __future__ import annotations
+
+import argparse
+
+from stsopt.cli.common import EXIT_VERIFY_FAILED, check_samples
+
+
+def add_verify_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the `verify` command to the `stsopt` sub-commands."""
+    p = subparsers.add_parser("verify", help="check a manifold densely in s",
+                              description="Evaluate a manifold at many values of s with numeric Pinocchio "
+                                          "and report the worst constraint violations.")
+    p.add_argument("artifact", metavar="ARTIFACT", help="manifold artifact (JSON)")
+    p.add_argument("--samples", type=int, default=2001, help="number of s values (default 2001)")
+    p.add_argument("--zmp-tol", type=float, default=1.0, help="ZMP band excess tolerance [mm] (default 1)")
+    p.add_argument("--hand-tol", type=float, default=1.0, help="hand excess tolerance [mm] (default 1)")
+    p.add_argument("--limit-tol", type=float, default=1e-12,
+                   help="joint-limit violation tolerance [rad] (default 1e-12)")
+    p.set_defaults(func=cmd_verify)
+    return p
+
+
+def cmd_verify(args) -> int:
+    """Run `stsopt verify`: 0 verified, 1 a constraint is violated beyond its tolerance."""
+    from stsopt.analysis.verify import verify
+    from stsopt.manifold.manifold import load_manifold
+
+    check_samples(args.samples)
+    manifold = load_manifold(args.artifact)
+    tolerances = {"zmp": args.zmp_tol * 1e-3, "hand": args.hand_tol * 1e-3, "limits": args.limit_tol}
+    report = verify(manifold, samples=args.samples, tolerances=tolerances)
+    print(f"{args.artifact}: {manifold.robot} {manifold.variant} manifold, "
+          f"f_max {manifold.f_max:g} N, band [{manifold.band[0]:+g}, {manifold.band[1]:+g}] m, "
+          f"{report.samples} samples of s")
+    print("\n".join(report.lines()))
+    print("verified" if report.passed else "NOT verified: a constraint is violated beyond its tolerance")
+    return 0 if report.passed else EXIT_VERIFY_FAILED
