@@ -9,6 +9,7 @@ import pytest
 
 import stsopt
 from stsopt import bench
+from stsopt.bench import run as bench_run
 from stsopt.cli import main
 from stsopt.solver.adapters import SETTINGS, SOLVERS
 
@@ -25,26 +26,45 @@ def tiny_rows():
     return ctx, bench.finalize(rows)
 
 
+def _within_ipopt(row: dict, ipopt: dict) -> bool:
+    """Objective within the default setting's relative tolerance of IPOPT's, violation within its tolerance."""
+    st = SETTINGS["default"]
+    gap = max(st["objective_rel"] * abs(ipopt["objective"]), st["objective_abs"])
+    return abs(row["objective"] - ipopt["objective"]) <= gap and row["violation"] <= st["violation"]
+
+
 def test_every_solver_runs_or_says_why(tiny_rows):
+    """No solver crashes; one that cannot run says why; one that fails says so itself, and the
+    independent check agrees with every solver's own verdict on the tiny problem."""
     _, rows = tiny_rows
     by_solver = {r["solver"]: r for r in rows}
     assert set(by_solver) == set(SOLVERS)
     ipopt = by_solver["ipopt"]
-    assert ipopt["success"], ipopt
+    assert ipopt["success"] and ipopt["status"] == "Solve_Succeeded", ipopt
     for name, r in by_solver.items():
         if r["status"] == "not applicable":
-            assert r["reason"], name
-        elif r["success"]:
-            assert r["objective"] <= ipopt["objective"] * (1 + 5e-3) + 1e-12, name
+            assert r["reason"] and not r["success"] and r["status_agrees"] == "", name
+            continue
+        assert r["status"] != "error", (name, r["reason"])      # a crash is not a result
+        assert math.isfinite(r["solve_time"]) and r["iterations"] is not None, name
+        assert r["status_agrees"] is True, (name, r["status"], r["solver_success"], r["success"])
+        if r["success"]:
+            assert _within_ipopt(r, ipopt), (name, r["objective"], r["violation"])
         else:
-            assert r["status"], name  # reported as failing, with the solver's status
+            assert r["solver_success"] is False, name          # the solver reported its own failure
 
 
 def test_baseline_and_exact_slsqp_agree_with_ipopt(tiny_rows):
+    """SLSQP (the baseline with finite differences, and with exact derivatives) reaches IPOPT's optimum."""
     _, rows = tiny_rows
     by_solver = {r["solver"]: r for r in rows}
+    ipopt = by_solver["ipopt"]
     for name in ("slsqp_exact", "slsqp_fd"):
-        assert by_solver[name]["success"], by_solver[name]
+        r = by_solver[name]
+        assert r["solver_success"] is True and r["status_agrees"] is True, r
+        assert r["status"] == "Optimization terminated successfully", r
+        assert _within_ipopt(r, ipopt), (name, r["objective"], ipopt["objective"], r["violation"])
+        assert r["objective"] == pytest.approx(ipopt["objective"], rel=SETTINGS["default"]["objective_rel"])
 
 
 def test_success_check_flags_an_injected_wrong_solution(tiny_rows):
@@ -53,7 +73,7 @@ def test_success_check_flags_an_injected_wrong_solution(tiny_rows):
     nlp = ctx.reference(TINY)
     # a point the solver could have returned with "success": shift every control point by 0.2 rad
     weights = nlp.weights(ctx.nlp(TINY, True).complete(np.zeros((nlp.shape[0], nlp.shape[1])))) + 0.2
-    objective, violation = bench._evaluate(ctx, TINY, weights)
+    objective, violation = bench.evaluate(ctx, TINY, weights)
     wrong = {**good, "objective": objective, "violation": violation, "solver_success": True}
     checked = bench.finalize([dict(good), wrong])
     assert checked[0]["success"] and not checked[1]["success"]
@@ -97,11 +117,21 @@ def test_bench_command_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
     assert "bench: 1 problems x 2 solvers x 1 settings x 1 repeats = 2 runs; expected about " in first
     assert first.index("bench: 1 problems") < first.index("[####")  # the estimate comes before the first run
     calls = []
-    monkeypatch.setattr(bench, "run_one", lambda *a, **k: calls.append(a) or {})
+
+    def stub(ctx, problem, solver, settings, repeat):  # stands in for the solves run_bench would do
+        calls.append((solver, repeat))
+        return {"problem": problem, "solver": solver, "settings": settings, "repeat": repeat,
+                "status": "not applicable", "solver_success": False, "reason": "stub"}
+
+    monkeypatch.setattr(bench_run, "run_one", stub)
     assert main(argv) == 0
     assert calls == []  # everything was already done
     err = capsys.readouterr().err
     assert "resuming: 2 rows" in err and "= 2 runs (2 done, 0 to run); expected about 0 s" in err
+    assert main([*argv, "--repeats", "2"]) == 0
+    assert calls == [("ipopt", 1), ("slsqp_exact", 1)]  # only the runs not in results.csv
+    assert len(bench.read_rows(tmp_path / "results.csv")) == 4
+    assert "= 4 runs (2 done, 2 to run)" in capsys.readouterr().err
 
 
 def test_plan_line_states_size_and_expected_duration():
@@ -137,7 +167,7 @@ def planned(monkeypatch):
         seen.update(problems=problems, solvers=solvers, settings=settings, repeats=repeats, time_limit=time_limit)
         return out / "report.md"
 
-    monkeypatch.setattr(bench, "run_bench", fake)
+    monkeypatch.setattr(bench, "run_bench", fake)  # cmd_bench calls it through the package
     return seen
 
 

@@ -1,10 +1,23 @@
-"""The solver benchmark (stsopt bench)."""
+"""The solver benchmark (`stsopt bench`), in the manner of qpsolvers/qpbenchmark.
 
-from stsopt.bench.bench import (  # noqa: F401 - the package's public names
-    BenchContext, COLUMNS, COMPILE_TIME, DEFAULT_PROBLEMS, NEIGHBOURS, PROBLEMS, PROBLEM_BUILD, QUICK,
-    RUN_OVERHEAD, SHIFT, TYPICAL_SOLVE, UNCAPPED, check_run, expected_seconds, finalize, format_duration,
-    list_text, performance_profile, plan_line, read_rows, run_bench, run_one, select, shifted_geometric_mean,
-    summarize, write_report, write_rows,
+- `stsopt.bench.problems`: the named problems, their neighbours and the `--quick` set;
+- `stsopt.bench.run`: running (and resuming) the runs into `results.csv`, the duration estimate;
+- `stsopt.bench.aggregate`: the independent success check, shifted geometric means, profiles;
+- `stsopt.bench.report`: `report.md` and the performance-profile figures.
+"""
+
+from stsopt.bench.aggregate import (
+    SHIFT, check_run, finalize, performance_profile, shifted_geometric_mean, summarize,
+)
+from stsopt.bench.problems import DEFAULT_PROBLEMS, NEIGHBOURS, PROBLEMS, QUICK
+from stsopt.bench.report import performance_profiles, write_report
+from stsopt.bench.run import (
+    COLUMNS, COMPILE_TIME, PROBLEM_BUILD, RUN_OVERHEAD, TYPICAL_SOLVE, UNCAPPED, BenchContext, evaluate,
+    expected_seconds, format_duration, list_text, plan_line, read_rows, run_bench, run_one, select, write_rows,
 )
 
-__all__ = ["BenchContext", "COLUMNS", "COMPILE_TIME", "DEFAULT_PROBLEMS", "NEIGHBOURS", "PROBLEMS", "PROBLEM_BUILD", "QUICK", "RUN_OVERHEAD", "SHIFT", "TYPICAL_SOLVE", "UNCAPPED", "check_run", "expected_seconds", "finalize", "format_duration", "list_text", "performance_profile", "plan_line", "read_rows", "run_bench", "run_one", "select", "shifted_geometric_mean", "summarize", "write_report", "write_rows"]
+__all__ = ["BenchContext", "COLUMNS", "COMPILE_TIME", "DEFAULT_PROBLEMS", "NEIGHBOURS", "PROBLEMS", "PROBLEM_BUILD",
+           "QUICK", "RUN_OVERHEAD", "SHIFT", "TYPICAL_SOLVE", "UNCAPPED", "check_run", "evaluate",
+           "expected_seconds", "finalize", "format_duration", "list_text", "performance_profile",
+           "performance_profiles", "plan_line", "read_rows", "run_bench", "run_one", "select",
+           "shifted_geometric_mean", "summarize", "write_report", "write_rows"]
