@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -35,12 +36,18 @@ def test_solve_then_verify(tmp_path, capsys):
 
 def test_verify_fails_with_exit_1_beyond_tolerance(tmp_path, capsys):
     path = tmp_path / "m.json"
-    # the pointwise table is only constrained at its entries: between them its ZMP
-    # leaves the band by more than a 0 mm tolerance on the dense grid
+    # a robust manifold constrained at 3 values of s only (0, 0.5, 1): between them the hands
+    # leave their radius by a fraction of a millimetre, within the default 1 mm, beyond 0 mm
     assert run(["solve", "--variant", "robust", "--out", str(path), *SMALL[:3],
                 "--set", "sampling.constraint_samples=3", "--set", "sampling.manifold_samples=3"], capsys)[0] == 0
+    code, out, _ = run(["verify", str(path)], capsys)
+    assert code == 0 and out.strip().endswith("verified"), out
     code, out, _ = run(["verify", str(path), "--zmp-tol", "0", "--hand-tol", "0"], capsys)
     assert code == 1 and "NOT verified" in out
+    hand = re.search(r"FAIL hand displacement excess +([\d.]+) mm +\(at s = ([\d.]+);", out)
+    assert hand, out
+    excess, s = float(hand[1]), float(hand[2])
+    assert 0.01 < excess < 1.0 and min(abs(s - c) for c in (0.0, 0.5, 1.0)) > 0.05, out
 
 
 @pytest.mark.parametrize("argv,message", [
@@ -93,7 +100,7 @@ def test_console_script_help_lists_commands():
     (["solve", "--samples", "0"], "--samples 0: expected an integer >= 2"),
     (["solve", "--no-compile", "--option", "ipopt.linear_solver=ma57", "--set", "basis.n=4"],
      "returned Invalid_Option"),
-    (["solve", "--option", "ipopt.no_such_option=1"], "casadi refused them"),
+    (["solve", "--option", "ipopt.no_such_option=1", *SMALL], "casadi refused them"),
 ])
 def test_more_bad_input_exits_2(argv, message, capsys):
     code, out, err = run(argv, capsys)
@@ -118,13 +125,16 @@ def test_out_is_a_folder_or_unwritable(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")
     code, _, err = run(["solve", "--out", str(blocker / "m.json")], capsys)
-    assert code == 2 and "does not exist" in err
+    assert code == 2 and f"folder {blocker} is a file, not a folder" in err, err
 
 
 def test_not_converged_exits_3_without_artifact(tmp_path, capsys):
+    """Two IPOPT iterations from the default posture: still feasible, not optimal."""
     path = tmp_path / "m.json"
     code, _, err = run(["solve", "--option", "ipopt.max_iter=2", "--out", str(path), *SMALL], capsys)
-    assert code == 3 and ("not converged" in err or "infeasible" in err), err
+    assert code == 3, err
+    assert "stsopt: not converged: " in err and "status Maximum_Iterations_Exceeded after 2 iterations" in err, err
+    assert "infeasible" not in err
     assert not path.exists()
 
 
