@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 import re
 import struct
 from pathlib import Path
@@ -63,6 +64,7 @@ def talos_comparison(tmp_path_factory):
     return compare(problem, out, progress=lambda msg: None)
 
 
+@pytest.mark.slow
 def test_metrics_of_a_hand_built_manifold(talos_comparison):
     """A 5-entry table: coordinate 0 jumps by 0.3 rad between entries 2 and 3, others still."""
     base = talos_comparison.results["functional"].manifold
@@ -84,6 +86,7 @@ def test_metrics_of_a_hand_built_manifold(talos_comparison):
     assert got.total_variation == pytest.approx(2 * 0.3 + 2 * 0.2, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_paper_claims_on_talos(talos_comparison):
     res = {v: r.metrics for v, r in talos_comparison.results.items()}
     # the lookup table jumps, the functional representation does not
@@ -93,10 +96,12 @@ def test_paper_claims_on_talos(talos_comparison):
     assert res["robust"].worst_excursion < res["functional"].worst_excursion
     assert talos_comparison.results["functional"].report.passed
     assert talos_comparison.results["robust"].report.passed
-    # the lookup table is constrained at its entries only: interpolating between its
-    # jumps leaves the band (a finding the report shows, not a failure)
+    # the lookup table is constrained at its entries only: it jumps between them (0.68 rad
+    # here), and interpolating across a jump moves the ZMP out of the band a little (0.1 mm,
+    # within the 1 mm tolerance) where the functional manifold stays inside
     table = talos_comparison.results["pointwise"]
-    assert table.report.zmp_excess > 1e-3 or table.metrics.max_jump > 0.2
+    assert table.metrics.max_jump > 0.2
+    assert table.report.zmp_excess > talos_comparison.results["functional"].report.zmp_excess
 
 
 def _png_size(path: Path) -> tuple[int, int]:
@@ -105,6 +110,7 @@ def _png_size(path: Path) -> tuple[int, int]:
     return struct.unpack(">II", head[16:24])
 
 
+@pytest.mark.slow
 def test_report_and_figures_are_written(talos_comparison):
     out = talos_comparison.out
     expected = {"joint_angles.png": (7.0, None), "zmp_own_force.png": (3.5, 2.6),
@@ -121,23 +127,46 @@ def test_report_and_figures_are_written(talos_comparison):
     assert len(links) >= 8
     for link in links:
         assert (out / link).exists(), link
-    assert "Rendering: **mujoco**" in text or "Rendering: **stick**" in text
-    assert len((out / "metrics.csv").read_text().splitlines()) == 4
+    assert len((out / "metrics.csv").read_text().splitlines()) == 1 + len(talos_comparison.results)
     assert not list(out.glob(".*"))  # no temporary files left
 
 
+def _offscreen_rendering_unavailable() -> str:
+    """Why MuJoCo cannot render offscreen here (empty when it can)."""
+    from stsopt.model.mujoco import import_mujoco
+
+    mujoco = import_mujoco()
+    try:
+        renderer = mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 16, 16)
+    except Exception as exc:  # noqa: BLE001 - any failure of the GL stack
+        return f"MuJoCo offscreen rendering unavailable (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {exc}"
+    renderer.close()
+    return ""
+
+
+@pytest.mark.slow
+def test_postures_are_rendered_with_mujoco(talos_comparison):
+    reason = _offscreen_rendering_unavailable()
+    if reason:
+        pytest.skip(reason)
+    assert talos_comparison.render_method == "mujoco"
+    assert "Rendering: **mujoco** (MuJoCo offscreen, robot meshes)" in talos_comparison.report.read_text()
+
+
+@pytest.mark.slow
 def test_running_twice_gives_the_same_metrics(talos_comparison, tmp_path):
     problem = stsopt.load_problem(DEFAULT_PROBLEM)
     again = compare(problem, tmp_path, render=False, progress=lambda msg: None)
     assert comparable_metrics(again.out / "metrics.csv") == comparable_metrics(talos_comparison.out / "metrics.csv")
 
 
+@pytest.mark.slow
 def test_reuse_artifacts_with_from(talos_comparison, tmp_path, capsys):
     artifacts = [str(r.artifact) for r in talos_comparison.results.values()]
     code = main(["compare", "--from", *artifacts, "--no-render", "--out", str(tmp_path)])
     assert code == 0
     text = (tmp_path / "report.md").read_text()
-    assert text.count("reused from --from") == 3
+    assert text.count("reused from --from") == len(artifacts)
 
 
 SMALL = ["--set", "sampling.manifold_samples=6", "--set", "sampling.constraint_samples=11",
