@@ -28,17 +28,41 @@ def test_scripting_examples_run(capsys):
             exec(compile(code, f"docs/scripting.md[block {i}]", "exec"), {"__name__": "__docs__"})
     finally:
         os.chdir(cwd)
-    out = capsys.readouterr().out
-    assert "True" in out  # the verification report passed
-    assert "Solve_Succeeded" in out or "Solved_To_Acceptable_Level" in out
+    lines = capsys.readouterr().out.splitlines()
+    # block 0: solved, then the dense verification passed with the ZMP inside the 1 mm tolerance
+    assert re.fullmatch(r"Solve_Succeeded \d+ \d+\.\d\d s", lines[0]), lines[0]
+    verified = re.fullmatch(r"(True|False) (\d+\.\d{3}) mm", lines[1])
+    assert verified and verified[1] == "True" and float(verified[2]) <= 1.0, lines[1]
+    # block 1: the swept band half-widths, the foot edges given as a NumPy array
+    assert lines[2:5] == [f"(-{d}, {d}) [-0.1, 0.12]" for d in ("0.03", "0.04", "0.05")], lines[2:5]
+    # block 2: four grid points, every one verified, all from one NLP
+    points = [ln for ln in lines if ln.startswith("{'zmp.delta'")]
+    assert len(points) == 4 and all(ln.endswith(" N True") for ln in points), points
+    assert any(ln.startswith("1 NLP built;") for ln in lines), lines
+    # block 3: the saved manifold reloads
+    assert any(ln.startswith("talos 200.0 0.04 ") and ln.endswith("(39,)") for ln in lines), lines
+    # block 4: the added constraint holds: both knees bent by at least 0.5 rad at s = 1
+    knees = next(ln for ln in lines if ln.startswith("Solve_Succeeded ["))
+    assert all(float(v) >= 0.5 - 1e-6 for v in knees.split("[")[1].rstrip("]").split()), knees
+    # block 5: the options reached IPOPT and it converged
+    assert "'status': 'Solve_Succeeded', 'success': True" in lines[-1], lines[-1]
 
 
 def test_generated_reference_pages_are_current():
     assert docgen(["--check"]) == 0, "run: python -m stsopt.cli.docgen"
 
 
-@pytest.mark.parametrize("page", ["index.md", "method.md", "problem.md", "scripting.md", "cli.md", "metrics.md", "bench.md", "export.md"])
-def test_readme_links_resolve(page):
+def _readme_doc_links() -> list[str]:
+    """The docs/ pages README.md links to, in order (each once)."""
     readme = (ROOT / "README.md").read_text()
-    assert f"docs/{page}" in readme
+    return list(dict.fromkeys(re.findall(r"\]\(docs/([^)#\s]+)", readme)))
+
+
+def test_readme_links_the_reference_pages():
+    # the pages a reader of the README needs; the rest is whatever README.md links
+    assert {"index.md", "problem.md", "cli.md", "scripting.md"} <= set(_readme_doc_links())
+
+
+@pytest.mark.parametrize("page", _readme_doc_links())
+def test_readme_links_resolve(page):
     assert (ROOT / "docs" / page).exists()
