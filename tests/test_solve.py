@@ -8,6 +8,7 @@ import pytest
 import stsopt
 
 
+@pytest.mark.slow
 def test_robust_manifold_verifies_densely(robust_solved):
     nlp, solution, manifold = robust_solved
     assert solution.success, solution.status
@@ -17,6 +18,7 @@ def test_robust_manifold_verifies_densely(robust_solved):
     assert report.limit_violation <= 1e-12
 
 
+@pytest.mark.slow
 def test_robust_zmp_anticipates_the_force(robust_solved):
     """Paper Fig. 3b: the robust ZMP sits near -delta at s = 0 and near +delta at s = 1."""
     _, _, manifold = robust_solved
@@ -26,6 +28,7 @@ def test_robust_zmp_anticipates_the_force(robust_solved):
     assert abs(report.zmp_end - delta) < 0.1 * delta
 
 
+@pytest.mark.slow
 def test_functional_zmp_stays_near_zero(functional_solved):
     nlp, solution, manifold = functional_solved
     assert solution.success, solution.status
@@ -34,6 +37,7 @@ def test_functional_zmp_stays_near_zero(functional_solved):
     assert max(abs(report.zmp_min), abs(report.zmp_max)) < 0.1 * manifold.delta
 
 
+@pytest.mark.slow
 def test_robust_cost_beats_functional_on_the_robust_objective(robust_solved, functional_solved):
     """The functional solution is feasible for the robust NLP (same constraints), so the
     robust optimum must not be worse on the robust cost: a second point as a check."""
@@ -46,6 +50,7 @@ def test_robust_cost_beats_functional_on_the_robust_objective(robust_solved, fun
     assert sol_r.objective < 0.9 * f_of_functional
 
 
+@pytest.mark.slow
 def test_objective_matches_an_independent_numeric_evaluation(robust_solved):
     """The robust cost recomputed from numeric Pinocchio at the cost samples."""
     from stsopt.nlp.costs import robust_cost
@@ -62,6 +67,7 @@ def test_objective_matches_an_independent_numeric_evaluation(robust_solved):
     assert solution.objective == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_hand_and_joint_constraints_hold_on_the_samples(robust_solved):
     nlp, solution, _ = robust_solved
     assert solution.max_violation < 1e-6
@@ -107,8 +113,12 @@ def test_pointwise_independent_solves_match_the_joint_table(problem):
     """The default pointwise path solves one NLP per sample; each entry is feasible on its own."""
     p = problem.with_overrides({"variant": "pointwise", "sampling.manifold_samples": 5})
     nlp, sol = stsopt.solve_problem(p)
-    assert sol.success and "independent" in sol.solver
+    assert sol.success
     assert nlp.max_violation(sol.x) < 1e-6
+    # independent entries: a table on s = 0, 0.5, 1 has the entries of the table on s = 0, 0.25, ..., 1
+    coarse_nlp, coarse = stsopt.solve_problem(p.with_overrides({"sampling.manifold_samples": 3}))
+    assert coarse.success
+    np.testing.assert_allclose(coarse.weights, sol.weights[:, ::2], atol=1e-6)
     joint_nlp, joint = stsopt.solve_problem(p.with_overrides({"solver.pointwise": "joint"}))
     assert joint.success
     # the robust objective decomposes over the entries: both paths reach optima of similar quality
