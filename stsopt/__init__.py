@@ -17,7 +17,8 @@ from stsopt.nlp.builder import ManifoldNLP, build  # noqa: E402
 from stsopt.errors import ArtifactError, InfeasibleError, ProblemError, RobotError, StsoptError  # noqa: E402
 from stsopt.export.library import load_exported  # noqa: E402
 from stsopt.manifold.manifold import Manifold, load_manifold  # noqa: E402
-from stsopt.problem.settings import Problem, load_problem  # noqa: E402
+from stsopt.problem.loading import load_problem  # noqa: E402
+from stsopt.problem.settings import Problem  # noqa: E402
 from stsopt.solver.solve import Solution, solve, solve_problem  # noqa: E402
 from stsopt.report.sweep import SweepResult, sweep  # noqa: E402
 from stsopt.analysis.verify import VerifyReport, verify  # noqa: E402

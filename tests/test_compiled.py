@@ -107,7 +107,7 @@ def test_a_foreign_library_is_refused_loudly(small, compile_cache):
 
 def test_structure_hash_is_stable_across_processes(small):
     nlp = stsopt.build(small)
-    code = ("import stsopt; from stsopt import compiled; import sys\n"
+    code = ("import stsopt; from stsopt.solver import compiled; import sys\n"
             f"p = stsopt.load_problem({str(small_path())!r}).with_overrides({SMALL!r})\n"
             "print(compiled.nlp_hash(stsopt.build(p)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

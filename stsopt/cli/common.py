@@ -20,7 +20,7 @@ def default_problem_path() -> str:
 
 def problem_help() -> str:
     """Help text of the PROBLEM argument, naming the bundled problems."""
-    from stsopt.problem.settings import bundled_problems
+    from stsopt.problem.loading import bundled_problems
 
     return (f"problem TOML file, or the name of a problem shipped with stsopt ({', '.join(bundled_problems())}); "
             f"default: {DEFAULT_PROBLEM}, the paper's settings (bundled, so it works from any folder)")
@@ -36,7 +36,7 @@ def add_problem_args(p: argparse.ArgumentParser) -> None:
 
 def load(problem_arg: str | None, sets: list[str] = (), variant: str | None = None):
     """The problem of PROBLEM (default: the bundled one) with the `--set` overrides and the variant."""
-    from stsopt.problem.settings import load_problem, parse_override
+    from stsopt.problem.loading import load_problem, parse_override
 
     problem = load_problem(problem_arg or default_problem_path())
     overrides = dict(parse_override(s) for s in sets)

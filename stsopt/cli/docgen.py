@@ -36,7 +36,7 @@ def cli_reference() -> str:
 
 
 def _pages() -> dict[str, str]:
-    from stsopt.problem.settings import settings_reference
+    from stsopt.problem.loading import settings_reference
 
     return {"problem.md": settings_reference(), "cli.md": cli_reference()}
 

@@ -95,7 +95,7 @@ def _summary_row(variant: str, solution, report, path) -> dict:
 def cmd_solve(args) -> int:
     """Run `stsopt solve`: 0 solved and verified, 1 not verified; errors raise `StsoptError`."""
     from stsopt.analysis.verify import verify
-    from stsopt.problem.settings import parse_override
+    from stsopt.problem.loading import parse_override
 
     check_samples(args.samples)
     problem = load(args.problem, args.set, args.variant)

@@ -136,7 +136,7 @@ class Manifold:
     def load_robot(self):
         """The Pinocchio robot of this manifold (loaded once)."""
         if self._robot is None:
-            from stsopt.problem.settings import RobotSettings
+            from stsopt.problem.sections import RobotSettings
             from stsopt.model.robot import load_robot
 
             r = self.payload["robot"]

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.errors import RobotError
-from stsopt.problem.settings import JointSettings
+from stsopt.problem.sections import JointSettings
 from stsopt.model.robot import ActiveJoint, Robot
 
 MIRROR = np.diag([1.0, -1.0, 1.0])

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.errors import RobotError, close_matches
-from stsopt.problem.settings import RobotSettings
+from stsopt.problem.sections import RobotSettings
 
 #: Pinocchio joint models an *active* joint may have (one dof, exp(S q) motion).
 SUPPORTED_ACTIVE_JOINTS = {

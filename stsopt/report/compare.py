@@ -23,7 +23,8 @@ from stsopt.errors import StsoptError, close_matches
 from stsopt.files import prepare_output_dir, write_atomic
 from stsopt.manifold.manifold import Manifold, load_manifold
 from stsopt.analysis.metrics import ManifoldEvaluation, ManifoldMetrics, evaluate, manifold_metrics
-from stsopt.problem.settings import VARIANTS, Problem
+from stsopt.problem.sections import VARIANTS
+from stsopt.problem.settings import Problem
 from stsopt.analysis.verify import VerifyReport, verify
 
 TIMING_COLUMNS = ("build_time", "solve_time")
@@ -291,7 +292,7 @@ def _report_text(problem, results, rows, files, highlight, method, reason, comma
 # Sweeps ----------------------------------------------------------------------
 def parse_sweep(sets: list[str]) -> tuple[dict[str, Any], tuple[str, list[Any]] | None]:
     """Split ``--set`` items into fixed overrides and at most one sweep ``key=v1,v2,...``."""
-    from stsopt.problem.settings import parse_override
+    from stsopt.problem.loading import parse_override
 
     fixed: dict[str, Any] = {}
     sweep: tuple[str, list[Any]] | None = None

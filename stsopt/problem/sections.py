@@ -1,0 +1,383 @@
+"""The sections of a problem file: one validated dataclass per section, with units.
+
+Units: forces [N], lengths [m], angles [rad].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+
+from stsopt.errors import ProblemError
+
+
+VARIANTS = ("pointwise", "functional", "robust", "conditional")
+BASIS_KINDS = ("bernstein", "rbf", "table")
+ZMP_MODELS = ("simplified", "full")
+LIMIT_MODES = ("control_points", "samples")
+COST_KINDS = ("standard", "robust", "conditional")
+COM_DERIVATIVES = ("differences", "exact")
+
+
+def _fail(key: str, value: Any, expected: str) -> None:
+    raise ProblemError(f"{key} = {value!r}: expected {expected}")
+
+
+@dataclass
+class RobotSettings:
+    """Which robot, which frames, and the default posture.
+
+    Attributes:
+        name: example-robot-data robot name (e.g. ``"talos"``).
+        hands: frame names where the human force acts (force split equally).
+        soles: the two sole frames; both flat on the ground.
+        anchor_sole: the sole that is kept fixed on the ground (one of ``soles``).
+        posture: joint-name -> value [rad] overrides of the loader's default
+            posture (``q0``, half-sitting for Talos).
+        sole_tolerance: how far the two soles may be from coplanar and parallel
+            at the default posture [m and rad] (assumption 1: both flat).
+    """
+
+    name: str = ""
+    hands: list[str] = field(default_factory=list)
+    soles: list[str] = field(default_factory=list)
+    anchor_sole: str = ""
+    posture: dict[str, float] = field(default_factory=dict)
+    sole_tolerance: float = 1e-3
+
+    def validate(self, p: str) -> None:
+        if not self.name:
+            _fail(f"{p}.name", self.name, "an example-robot-data robot name such as 'talos'")
+        if not self.hands:
+            _fail(f"{p}.hands", self.hands, "a non-empty list of hand frame names")
+        if len(self.soles) != 2 or self.soles[0] == self.soles[1]:
+            _fail(f"{p}.soles", self.soles, "exactly two different sole frame names")
+        if len(set(self.hands)) != len(self.hands):
+            _fail(f"{p}.hands", self.hands, "each hand frame listed once")
+        if not (0 < self.sole_tolerance < 0.1):
+            _fail(f"{p}.sole_tolerance", self.sole_tolerance, "a tolerance in (0, 0.1) [m and rad]")
+        if not self.anchor_sole:
+            self.anchor_sole = self.soles[0]
+        if self.anchor_sole not in self.soles:
+            _fail(f"{p}.anchor_sole", self.anchor_sole, f"one of {self.soles}")
+
+
+@dataclass
+class JointSettings:
+    """Active joints.
+
+    Attributes:
+        pairs: ``[left, right]`` joint-name pairs that move as mirror twins
+            (one coordinated coordinate each; the sign comes from the joint axes).
+        single: active joints without a twin (one coordinate each).
+        highlight: joint drawn highlighted in the comparison figures
+            ('' = the one with the largest jump in the pointwise table).
+    """
+
+    pairs: list[list[str]] = field(default_factory=list)
+    single: list[str] = field(default_factory=list)
+    highlight: str = ""
+
+    def validate(self, p: str) -> None:
+        for i, pair in enumerate(self.pairs):
+            if len(pair) != 2 or not all(isinstance(n, str) for n in pair):
+                _fail(f"{p}.pairs[{i}]", pair, "a [left, right] pair of joint names")
+        if not self.pairs and not self.single:
+            _fail(f"{p}.pairs", self.pairs, "at least one active joint (pairs or single)")
+        names = [n for pair in self.pairs for n in pair] + list(self.single)
+        seen = set()
+        for n in names:
+            if n in seen:
+                _fail(p, n, "each active joint listed once")
+            seen.add(n)
+
+
+@dataclass
+class ForceSettings:
+    """Human force model.
+
+    Attributes:
+        f_max: largest expected horizontal pull on the hands together [N].
+        vertical_ratio: vertical force as a fraction of the horizontal one
+            (positive = upwards); used by the ``full`` ZMP model only.
+    """
+
+    f_max: float = 200.0
+    vertical_ratio: float = 0.0
+
+    def validate(self, p: str) -> None:
+        if not (self.f_max > 0 and math.isfinite(self.f_max)):
+            _fail(f"{p}.f_max", self.f_max, "a finite force > 0 [N]")
+        if not (-1.0 <= self.vertical_ratio <= 1.0):
+            _fail(f"{p}.vertical_ratio", self.vertical_ratio, "a ratio in [-1, 1]")
+
+
+@dataclass
+class ZmpSettings:
+    """Static ZMP model and support band, from center - delta to center + delta, in m.
+
+    Attributes:
+        model: ``simplified`` (paper eq. 2) or ``full`` (eq. 1, vertical force).
+        delta: half-width of the support band [m] (paper: 0.05).
+        center: centre of the band along the sagittal axis [m] (0 = sole midpoint).
+        foot_edges: back and front edges of the feet along x [m] (figures only).
+    """
+
+    model: str = "simplified"
+    delta: float = 0.05
+    center: float = 0.0
+    foot_edges: list[float] = field(default_factory=lambda: [-0.10, 0.10])
+
+    def validate(self, p: str) -> None:
+        if self.model not in ZMP_MODELS:
+            _fail(f"{p}.model", self.model, f"one of {list(ZMP_MODELS)}")
+        if not (self.delta > 0 and math.isfinite(self.delta)):
+            _fail(f"{p}.delta", self.delta, "a band half-width > 0 [m]")
+        if not math.isfinite(self.center):
+            _fail(f"{p}.center", self.center, "a finite position [m]")
+        if len(self.foot_edges) != 2 or not self.foot_edges[0] < self.foot_edges[1]:
+            _fail(f"{p}.foot_edges", self.foot_edges, "[back, front] with back < front [m]")
+
+    @property
+    def band(self) -> tuple[float, float]:
+        return (self.center - self.delta, self.center + self.delta)
+
+
+@dataclass
+class HandSettings:
+    """Hand displacement limit.
+
+    Attributes:
+        radius: largest distance of each hand from its default position [m].
+    """
+
+    radius: float = 0.10
+
+    def validate(self, p: str) -> None:
+        if not (self.radius >= 0 and math.isfinite(self.radius)):
+            _fail(f"{p}.radius", self.radius, "a distance >= 0 [m]")
+
+
+@dataclass
+class BasisSettings:
+    """Functional representation of the manifold.
+
+    Attributes:
+        kind: ``bernstein`` (paper), ``rbf`` (normalised Gaussian RBFs) or
+            ``table`` (piecewise-linear lookup table, used by ``pointwise``).
+        n: number of control points (paper: 11).
+        rbf_width: RBF standard deviation in s; 0 means 1 / (n - 1).
+    """
+
+    kind: str = "bernstein"
+    n: int = 11
+    rbf_width: float = 0.0
+
+    def validate(self, p: str) -> None:
+        if self.kind not in BASIS_KINDS:
+            _fail(f"{p}.kind", self.kind, f"one of {list(BASIS_KINDS)}")
+        if not 2 <= self.n <= 100:
+            _fail(f"{p}.n", self.n, "an integer in [2, 100]")
+        if self.rbf_width < 0:
+            _fail(f"{p}.rbf_width", self.rbf_width, "a width >= 0 (0 = automatic)")
+
+
+@dataclass
+class SamplingSettings:
+    """Where in s and in force the problem is evaluated.
+
+    Attributes:
+        manifold_samples: s samples of the cost sum (paper eq. 8, D + 1).
+        constraint_samples: s samples where ZMP band, hand radius (and
+            sample-wise joint limits) are imposed; denser than the cost
+            samples so the constraints also hold between them.
+        force_samples: force samples p in [0, f_max] of the robust cost.
+    """
+
+    manifold_samples: int = 21
+    constraint_samples: int = 41
+    force_samples: int = 21
+
+    def validate(self, p: str) -> None:
+        for key in ("manifold_samples", "constraint_samples", "force_samples"):
+            v = getattr(self, key)
+            if not 2 <= v <= 10001:
+                _fail(f"{p}.{key}", v, "an integer in [2, 10001]")
+
+
+@dataclass
+class CostSettings:
+    """Cost options.
+
+    Attributes:
+        kind: ``standard`` (eq. 5), ``robust`` (eq. 6) or ``conditional``
+            (force weights conditioned on s plus motion terms, see the
+            ``conditional`` section); empty = the variant's default
+            (functional: standard; pointwise, robust: robust; conditional:
+            conditional).
+        smoothing: softplus width of the smoothed ReLU [m]; 0 = exact hinge.
+        force_weights: weight of each robust force sample (length
+            ``force_samples``); empty = all ones (the paper's plain sum).
+        regularization: weight of ||w - w_default||^2 [1/rad^2], a tie-breaker
+            between the many postures of nearly equal cost (the robust
+            optimum is degenerate); 1e-4 adds about 0.3% to the paper's cost
+            and cuts IPOPT from ~140 to ~20 iterations; 0 = the paper's cost
+            alone. Never applied to the pointwise table (each entry is solved
+            as the paper poses it).
+        integration: ``samples`` (the paper's sum over ``force_samples``) or
+            ``exact`` (closed-form integral over [0, f_max], divided by the
+            sample spacing; simplified ZMP, no smoothing or weights).
+    """
+
+    kind: str = ""
+    smoothing: float = 0.0
+    force_weights: list[float] = field(default_factory=list)
+    regularization: float = 1e-4
+    integration: str = "samples"
+
+    def validate(self, p: str) -> None:
+        if self.kind and self.kind not in COST_KINDS:
+            _fail(f"{p}.kind", self.kind, f"one of {list(COST_KINDS)} or '' (variant default)")
+        if self.smoothing < 0:
+            _fail(f"{p}.smoothing", self.smoothing, "a width >= 0 [m]")
+        if any((w < 0 or not math.isfinite(w)) for w in self.force_weights):
+            _fail(f"{p}.force_weights", self.force_weights, "finite weights >= 0")
+        if self.force_weights and sum(self.force_weights) <= 0:
+            _fail(f"{p}.force_weights", self.force_weights, "at least one weight > 0")
+        if self.regularization < 0:
+            _fail(f"{p}.regularization", self.regularization, "a weight >= 0")
+        if self.integration not in ("samples", "exact"):
+            _fail(f"{p}.integration", self.integration, "'samples' or 'exact'")
+        if self.integration == "exact" and (self.smoothing > 0 or self.force_weights):
+            _fail(f"{p}.integration", self.integration,
+                  "'samples' when cost.smoothing or cost.force_weights are set")
+
+
+@dataclass
+class ConditionalSettings:
+    """The conditional robust cost and its motion terms (used when the cost is ``conditional``).
+
+    Cost: sum over manifold samples s_i and force samples p_j of
+    w_ij * (hinge^2 of the band violation of the static ZMP of q(s_i) under
+    p_j), with w_ij proportional to exp(-(p_j - s_i f_max)^2 / (2 sigma^2)),
+    normalised so that sum_j w_ij = 1 for every s_i; plus the motion terms
+    com_velocity * mean_i((1 - s_i^2) x_com'(s_i)^2)
+    + com_acceleration * mean_i(x_com''(s_i)^2)
+    + joint_velocity * mean_i((1 - s_i^2) ||q'(s_i)||^2), with ' = d/ds.
+    Sigma and the three weights are NLP parameters (values: no rebuild).
+
+    Attributes:
+        force_sigma: width sigma of the force weights around the own force s f_max [N].
+        manifold_samples: s samples of the cost (replaces ``sampling.manifold_samples``).
+        force_samples: force samples p in [0, f_max] (replaces ``sampling.force_samples``).
+        com_velocity: weight of mean((1 - s^2) x_com'(s)^2) [1/m^2].
+        com_acceleration: weight of mean(x_com''(s)^2) [1/m^2].
+        joint_velocity: weight of mean((1 - s^2) ||q'(s)||^2) [1/rad^2].
+        com_derivative: how x_com' and x_com'' are formed: ``differences``
+            (finite differences of x_com on the uniform s grid of the cost;
+            second order, one-sided at the ends) or ``exact`` (x_com' = J_com(q) q'
+            by automatic differentiation, x_com'' by differences of it; IPOPT's
+            Hessian then needs third derivatives of the kinematics: slow).
+    """
+
+    force_sigma: float = 50.0
+    manifold_samples: int = 41
+    force_samples: int = 41
+    com_velocity: float = 1.0
+    com_acceleration: float = 0.01
+    joint_velocity: float = 1e-3
+    com_derivative: str = "differences"
+
+    def validate(self, p: str) -> None:
+        if not (self.force_sigma > 0 and math.isfinite(self.force_sigma)):
+            _fail(f"{p}.force_sigma", self.force_sigma, "a finite force width > 0 [N]")
+        for key in ("manifold_samples", "force_samples"):
+            v = getattr(self, key)
+            if not 4 <= v <= 10001:
+                _fail(f"{p}.{key}", v, "an integer in [4, 10001] (the differences along s need 4 samples)")
+        for key in ("com_velocity", "com_acceleration", "joint_velocity"):
+            v = getattr(self, key)
+            if not (v >= 0 and math.isfinite(v)):
+                _fail(f"{p}.{key}", v, "a finite weight >= 0")
+        if self.com_derivative not in COM_DERIVATIVES:
+            _fail(f"{p}.com_derivative", self.com_derivative, f"one of {list(COM_DERIVATIVES)}")
+
+
+@dataclass
+class LimitSettings:
+    """Joint limits.
+
+    Attributes:
+        mode: ``control_points`` (bounds on the control points: by the convex
+            hull property they hold for every s) or ``samples`` (the paper's
+            form: only at the constraint samples).
+        margin: distance kept from each limit [rad].
+    """
+
+    mode: str = "control_points"
+    margin: float = 0.0
+
+    def validate(self, p: str) -> None:
+        if self.mode not in LIMIT_MODES:
+            _fail(f"{p}.mode", self.mode, f"one of {list(LIMIT_MODES)}")
+        if self.margin < 0:
+            _fail(f"{p}.margin", self.margin, "a margin >= 0 [rad]")
+
+
+@dataclass
+class SolverSettings:
+    """NLP solver.
+
+    Attributes:
+        name: CasADi ``nlpsol`` plugin (default ``ipopt``).
+        options: options passed to ``casadi.nlpsol`` untouched
+            (e.g. ``{"ipopt.max_iter" = 500}``).
+        tolerance: largest constraint violation accepted as feasible [m or rad].
+        lifted: add the coordinates at each sample as variables tied to the
+            control points by linear equalities (block-diagonal Hessian; faster).
+        compile: compiled NLP functions: ``"auto"`` (use the compiled library
+            of this NLP structure when it is cached, else solve uncompiled
+            and compile it in the background for the next solve), ``true``
+            (compile now and wait; CLI ``--compile``) or ``false`` (never;
+            ``--no-compile``). Libraries are cached by the NLP's structure,
+            so changing a value (band, f_max, ...) never recompiles.
+        pointwise: how the pointwise table is solved: ``independent`` (the
+            paper's lookup table: one NLP per force sample, each started from
+            the default posture) or ``joint`` (one NLP holding all postures).
+    """
+
+    name: str = "ipopt"
+    options: dict[str, Any] = field(default_factory=dict)
+    tolerance: float = 1e-6
+    lifted: bool = True
+    compile: Any = "auto"
+    pointwise: str = "independent"
+
+    def validate(self, p: str) -> None:
+        if not self.name:
+            _fail(f"{p}.name", self.name, "a casadi nlpsol plugin name such as 'ipopt'")
+        if not self.tolerance > 0:
+            _fail(f"{p}.tolerance", self.tolerance, "a tolerance > 0")
+        if self.compile not in (True, False, "auto") or isinstance(self.compile, (int, float)) and \
+                not isinstance(self.compile, bool):
+            _fail(f"{p}.compile", self.compile, 'true, false or "auto"')
+        if self.pointwise not in ("independent", "joint"):
+            _fail(f"{p}.pointwise", self.pointwise, "'independent' or 'joint'")
+
+
+SECTIONS: dict[str, type] = {
+    "robot": RobotSettings,
+    "joints": JointSettings,
+    "force": ForceSettings,
+    "zmp": ZmpSettings,
+    "hands": HandSettings,
+    "basis": BasisSettings,
+    "sampling": SamplingSettings,
+    "cost": CostSettings,
+    "conditional": ConditionalSettings,
+    "limits": LimitSettings,
+    "solver": SolverSettings,
+}
+TOP_LEVEL = ("name", "variant")
