@@ -7,13 +7,16 @@ Modules, in the order of the data flow:
 - `mjcf`: the MuJoCo model of the robot (`build_sim_model`, `sim_model_for`, `SimModel`);
 - `measure`: soles, support polygon, CoP from the contact forces (`measure`, `contact_cop`, `polygon_margin`);
 - `reference`: the frozen reference (`frozen_default`), exported postures, the commanded posture placed on the feet;
-- `control`: the online controller (`ManifoldController`);
+- `control`: the controller protocol (`Controller`, `Observation`, `Command`) and the shipped
+  controllers (`CONTROLLERS`: `ManifoldController`, filtered, `CopFeedbackController`);
 - `verdict`: the success criterion applied to the measurements;
 - `rollout`: one rollout (`rollout`, `RolloutResult`);
 - `grid`: the grid over (M, h) and manifolds (`run_grid`, `GridResult`);
 - `report`: results.csv, figures and summary.md of `stsopt simulate`.
 """
 
+from stsopt.sim.control import CONTROLLERS, Command, Controller, CopFeedbackController, ManifoldController, \
+    Observation
 from stsopt.sim.grid import GridResult, run_grid
 from stsopt.sim.human import HumanForce, SimulationError
 from stsopt.sim.measure import contact_cop, polygon_margin, sole_corners
@@ -22,6 +25,7 @@ from stsopt.sim.reference import FrozenManifold, exported_posture, frozen_defaul
 from stsopt.sim.rollout import RolloutResult, rollout
 from stsopt.sim.settings import DEFAULT_GAINS, INTEGRATORS, Criterion, SimSettings, parse_gains
 
-__all__ = ["Criterion", "DEFAULT_GAINS", "FrozenManifold", "GridResult", "HumanForce", "INTEGRATORS", "RolloutResult", "SimModel",
+__all__ = ["CONTROLLERS", "Command", "Controller", "CopFeedbackController", "ManifoldController", "Observation",
+           "Criterion", "DEFAULT_GAINS", "FrozenManifold", "GridResult", "HumanForce", "INTEGRATORS", "RolloutResult", "SimModel",
            "SimSettings", "SimulationError", "build_sim_model", "contact_cop", "exported_posture", "frozen_default",
            "parse_gains", "polygon_margin", "rollout", "run_grid", "sim_model_for", "sole_corners"]

@@ -1,6 +1,24 @@
-"""Online controller: measured hand force -> manifold position s -> joint command.
+"""Online controllers: what the robot reads each control tick -> manifold position s -> joint command.
 
-At a fixed rate (the paper: 20 Hz) the controller reads the measured total
+The protocol (`Controller`): at every control tick the rollout hands the
+controller an `Observation` (time, measured hand force, CoP, base state, the
+static ZMP predicted for the current command) and sends the `Command` it
+returns (s and the active joint values q) to the servos. Shipped (`CONTROLLERS`,
+`stsopt simulate --controller NAME`):
+
+- `paper`: `ManifoldController`, s = f / f_max (the paper's controller);
+- `filtered`: the same with a first-order low-pass on s (1 Hz unless
+  `SimSettings.cutoff` says otherwise);
+- `cop`: `CopFeedbackController`, s = f / f_max + k (CoP - predicted ZMP), k = -1 /m,
+  a CoP/ZMP feedback on s (the paper's future work).
+
+A controller that commands s subclasses `ManifoldController` and overrides
+`target(obs)`; one that commands joints implements `step(obs)` and returns a
+`Command` with its own q. `make_controller` turns a name, a factory
+`factory(manifold, posture, settings) -> Controller` or an instance into a
+controller for one rollout.
+
+`ManifoldController`: at a fixed rate (the paper: 20 Hz) the controller reads the measured total
 horizontal hand force f [N], maps it to s = f / f_max and commands the active
 joints q(s). Optional smoothing of s: a first-order low-pass filter (cut-off
 [Hz]) and a rate limit [1/s], applied in that order.
@@ -32,6 +50,44 @@ import numpy as np
 
 from stsopt.errors import StsoptError
 from stsopt.sim.human import SimulationError
+
+
+#: controller flags counted per rollout (the n_* columns of results.csv)
+FLAG_KEYS = ("invalid_input", "saturated", "invalid_posture", "clipped")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a controller reads at one control tick.
+
+    Attributes:
+        t: time since the force onset [s].
+        force: measured total horizontal hand force [N] (noise and latency of the sensor included).
+        cop: centre of pressure (x, y) relative to the soles' midpoint [m], from the contact forces of
+            the latest monitor tick (at most one monitor period old); NaNs without contact.
+        base_position: world position of the floating base [m].
+        base_quaternion: its orientation (w, x, y, z).
+        base_velocity: its linear and angular velocity (6) [m/s, rad/s] (MuJoCo free-joint `qvel`).
+        pitch: base pitch [rad].
+        zmp_reference: static ZMP of the current command under the measured force, relative to the
+            soles' midpoint [m] (`stsopt.model.zmp.zmp_full`, the optimiser's model).
+    """
+
+    t: float
+    force: float
+    cop: np.ndarray
+    base_position: np.ndarray
+    base_quaternion: np.ndarray
+    base_velocity: np.ndarray
+    pitch: float
+    zmp_reference: float
+
+    @classmethod
+    def of_force(cls, force: float, t: float = 0.0) -> Observation:
+        """An observation with only a force (the rest NaN or zero): for tests and force-only controllers."""
+        nan2 = np.full(2, np.nan)
+        return cls(t=t, force=force, cop=nan2, base_position=np.zeros(3), base_quaternion=np.array([1.0, 0, 0, 0]),
+                   base_velocity=np.zeros(6), pitch=0.0, zmp_reference=math.nan)
 
 
 @dataclass(frozen=True)
@@ -68,8 +124,30 @@ def _as_vector(value) -> np.ndarray:
             return np.full(1, np.nan)
 
 
-class ManifoldController:
-    """Force-to-posture controller on a one-dimensional manifold.
+class Controller:
+    """The controller protocol: one `step` per control tick.
+
+    Attributes a rollout uses: `last` (the current `Command`, the one before
+    the first tick included), `flags` (counts of `FLAG_KEYS`; missing keys
+    count 0) and `reset()` (called once before the first tick).
+    """
+
+    last: Command
+
+    def reset(self) -> None:
+        """Back to the state before the first tick."""
+
+    def step(self, obs: Observation) -> Command:
+        """Read one observation and return the command to send."""
+        raise NotImplementedError
+
+    @property
+    def flags(self) -> dict[str, int]:
+        return {}
+
+
+class ManifoldController(Controller):
+    """Force-to-posture controller on a one-dimensional manifold (the paper's: s = f / f_max).
 
     Args:
         posture: callable s -> active joint values (length d).
@@ -173,8 +251,22 @@ class ManifoldController:
             return 1.0, True
         return force / self.f_max, False
 
+    def target(self, obs: Observation, force: float) -> tuple[float, bool]:
+        """(s before smoothing, saturated) at a tick with a finite measured `force` [N].
+
+        The paper's map s = f / f_max (`s_target`); subclasses change it.
+        """
+        return self.s_target(force)
+
+    def step(self, obs: Observation) -> Command:
+        """One control tick (the `Controller` protocol)."""
+        return self._update(obs.force, obs)
+
     def update(self, force) -> Command:
         """Read one force sample [N] and return the command to send."""
+        return self._update(force, None)
+
+    def _update(self, force, obs: Observation | None) -> Command:
         self.n_updates += 1
         try:
             f = float(force)
@@ -184,7 +276,7 @@ class ManifoldController:
             self.n_invalid_input += 1
             self.last = Command(force=f, s=self.s, q=self.q.copy(), invalid_input=True)
             return self.last
-        target, saturated = self.s_target(f)
+        target, saturated = self.s_target(f) if obs is None else self.target(obs, f)
         s = self.s + self._alpha * (target - self.s)
         if self.max_rate is not None:
             step = self.max_rate * self.period
@@ -200,3 +292,91 @@ class ManifoldController:
         self.s, self.q = s, q
         self.last = Command(force=f, s=s, q=q.copy(), saturated=saturated, clipped=clipped)
         return self.last
+
+
+class CopFeedbackController(ManifoldController):
+    """CoP/ZMP feedback on s: s = f / f_max + gain * low-pass(CoP x - predicted static ZMP), clipped to [0, 1].
+
+    The force map of the paper plus a correction by the dynamic part of the
+    CoP (the measured CoP minus the static ZMP the optimiser's model predicts
+    for the current command and force). The default gain is negative: while
+    the posture moves the CoM back, the ankle torque that accelerates it
+    pushes the CoP *forward*, so a CoP ahead of its prediction slows the
+    lean-back (s shrinks) and one behind it speeds it up. Positive gains
+    (1 and 3 /m) feed that motion back and tipped the robot in every cell of
+    a 3 x 3 grid; -1 /m stayed close to the paper's controller, -3 /m did
+    worse (docs/simulation.md). Without contact or a prediction the correction is 0.
+
+    Args:
+        gain: [1/m] (default -1: 1 cm of CoP error moves s by 0.01).
+        error_cutoff: low-pass cut-off of the CoP error [Hz] (None: off).
+        (the rest: `ManifoldController`)
+    """
+
+    def __init__(self, *args, gain: float = -1.0, error_cutoff: float | None = 2.0, **kwargs):
+        if not (isinstance(gain, (int, float)) and math.isfinite(gain)):
+            raise SimulationError(f"CoP feedback gain = {gain!r}: expected a finite number [1/m]")
+        if error_cutoff is not None and not (math.isfinite(error_cutoff) and error_cutoff > 0):
+            raise SimulationError(f"CoP error cutoff = {error_cutoff!r}: expected a finite frequency > 0 [Hz]")
+        self.gain = float(gain)
+        self.error_cutoff = error_cutoff
+        super().__init__(*args, **kwargs)
+        self._beta = 1.0 - math.exp(-2.0 * math.pi * error_cutoff * self.period) if error_cutoff else 1.0
+
+    def reset(self) -> None:
+        self.error = 0.0
+        super().reset()
+
+    def target(self, obs: Observation, force: float) -> tuple[float, bool]:
+        s, saturated = self.s_target(force)
+        e = float(obs.cop[0]) - float(obs.zmp_reference)
+        if math.isfinite(e):
+            self.error += self._beta * (e - self.error)
+        return min(max(s + self.gain * self.error, 0.0), 1.0), saturated
+
+
+def _paper(manifold, posture, settings) -> ManifoldController:
+    return ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
+                                            cutoff=settings.cutoff, max_rate=settings.max_rate)
+
+
+def _filtered(manifold, posture, settings) -> ManifoldController:
+    return ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
+                                            cutoff=settings.cutoff or 1.0, max_rate=settings.max_rate)
+
+
+def _cop(manifold, posture, settings) -> CopFeedbackController:
+    return CopFeedbackController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
+                                               cutoff=settings.cutoff, max_rate=settings.max_rate)
+
+
+#: name -> (factory(manifold, posture, settings) -> Controller, one-line description)
+CONTROLLERS: dict[str, tuple[Callable, str]] = {
+    "paper": (_paper, "the paper's s = f / f_max (SimSettings.cutoff / max_rate apply if set)"),
+    "filtered": (_filtered, "s = f / f_max through a first-order low-pass (1 Hz unless SimSettings.cutoff)"),
+    "cop": (_cop, "s = f / f_max - 1 /m x low-pass 2 Hz (CoP x - predicted static ZMP), clipped to [0, 1]"),
+}
+
+
+def controller_factory(spec) -> Callable:
+    """The factory of a controller name in `CONTROLLERS`, or `spec` itself if it is callable."""
+    if isinstance(spec, str):
+        if spec not in CONTROLLERS:
+            raise SimulationError(f"controller {spec!r}: expected one of {', '.join(CONTROLLERS)}")
+        return CONTROLLERS[spec][0]
+    if callable(spec):
+        return spec
+    raise SimulationError(f"controller {spec!r}: expected a name ({', '.join(CONTROLLERS)}), a factory "
+                          f"(manifold, posture, settings) -> Controller or a Controller")
+
+
+def make_controller(spec, manifold, posture, settings) -> Controller:
+    """The controller of one rollout: `spec` is a name, a factory or a `Controller` instance (reset here)."""
+    if isinstance(spec, Controller):
+        spec.reset()
+        return spec
+    controller = controller_factory(spec)(manifold, posture, settings)
+    if not (hasattr(controller, "step") and hasattr(controller, "last")):
+        raise SimulationError(f"controller factory {spec!r} returned {type(controller).__name__}: expected an "
+                              f"object with step(observation) -> Command and last (a Controller)")
+    return controller

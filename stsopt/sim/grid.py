@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
+from stsopt.sim.control import controller_factory
 from stsopt.sim.human import SimulationError
 from stsopt.sim.reference import exported_posture, kind_of, reference_of
 from stsopt.sim.rollout import RolloutResult, rollout
@@ -60,7 +61,8 @@ class GridResult:
 _WORKER: dict = {}
 
 
-def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: SimSettings) -> None:
+def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: SimSettings,
+                 controller="paper", hook=None) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     refs = []
     for label, kind, payload, export in references:
@@ -68,12 +70,15 @@ def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: 
         refs.append((label, manifold, exported_posture(export, manifold) if export else None))
     _WORKER["refs"] = refs
     _WORKER["settings"] = settings
+    _WORKER["controller"] = controller
+    _WORKER["hook"] = hook
 
 
 def _run_task(task: tuple[int, int, float, float]) -> tuple[int, RolloutResult]:
     index, ref_index, peak, rise = task
     label, manifold, posture = _WORKER["refs"][ref_index]
-    result = rollout(manifold, peak, rise, _WORKER["settings"], posture=posture, record=False, label=label)
+    result = rollout(manifold, peak, rise, _WORKER["settings"], posture=posture, record=False, label=label,
+                     controller=_WORKER["controller"], hook=_WORKER["hook"])
     return index, result
 
 
@@ -107,7 +112,8 @@ class _Progress:
 
 def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: Sequence[float],
              settings: SimSettings | None = None, jobs: int = 1, labels: Sequence[str] | None = None,
-             progress: bool = True, stream=None, exports: Sequence[str | None] | None = None) -> GridResult:
+             progress: bool = True, stream=None, exports: Sequence[str | None] | None = None,
+             controller="paper", hook=None) -> GridResult:
     """Run every (M, h) cell for every manifold, over `jobs` processes.
 
     Results do not depend on `jobs` (every rollout starts from a fresh state).
@@ -123,10 +129,14 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
         stream: where the progress line goes (default stderr).
         exports: per manifold, an export folder (`stsopt export`) whose compiled
             `active_of_s` the controller calls instead of `Manifold.active`, or None.
+        controller: a name in `stsopt.sim.control.CONTROLLERS` or a factory
+            `(manifold, posture, settings) -> Controller` (one controller per rollout).
+        hook: per-step hook of every rollout (see `rollout`); with `jobs` > 1 it runs in the workers.
     """
     import multiprocessing
 
     settings = settings or SimSettings()
+    controller_factory(controller)  # refuse an unknown name before any work
     if not isinstance(jobs, int) or jobs < 1:
         raise SimulationError(f"jobs = {jobs!r}: expected an integer >= 1")
     labels = list(labels) if labels is not None else [m.variant for m in manifolds]
@@ -150,7 +160,7 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
     # longest rollouts first: better load balance, same results
     order = sorted(tasks, key=lambda task: -task[3])
     if jobs == 1:
-        _worker_init(references, settings)
+        _worker_init(references, settings, controller, hook)
         for task in order:
             index, result = _run_task(task)
             out[index] = result
@@ -160,7 +170,7 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
         # fork (Linux): workers inherit the loaded modules and need no __main__ guard
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        with ctx.Pool(processes=jobs, initializer=_worker_init, initargs=(references, settings)) as pool:
+        with ctx.Pool(processes=jobs, initializer=_worker_init, initargs=(references, settings, controller, hook)) as pool:
             for index, result in pool.imap_unordered(_run_task, order, chunksize=1):
                 out[index] = result
                 if bar:

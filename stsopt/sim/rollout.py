@@ -2,9 +2,12 @@
 
 `rollout` composes the parts, one physics step at a time:
 
-- `Setpoints.step`: the controller at its rate (measured force -> command)
-  and the servo targets between its commands;
+- `Setpoints.step`: the controller at its rate (an `Observation`: measured
+  force, CoP, base state, time -> `Command`) and the servo targets between its
+  commands; the controller is any `stsopt.sim.control.Controller` (by name,
+  factory or instance);
 - `apply_hand_forces`: the human force at the hand frames;
+- the optional per-step hook `hook(t, sim, data)` (e.g. a push, a recorder);
 - `stsopt.sim.measure.measure`: the state at each monitor tick;
 - `stsopt.sim.verdict.Verdict`: the success criterion;
 - `Recorder`: the time series (optional).
@@ -22,7 +25,7 @@ import numpy as np
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.mujoco import import_mujoco
 from stsopt.model.zmp import zmp_full
-from stsopt.sim.control import Command, ManifoldController
+from stsopt.sim.control import FLAG_KEYS, Command, Controller, Observation, make_controller
 from stsopt.sim.human import HumanForce
 from stsopt.sim.measure import Measurement, hand_point, measure, sole_positions
 from stsopt.sim.mjcf import SimModel, sim_model_for
@@ -142,9 +145,14 @@ class Setpoints:
         measured: the force the controller last read [N].
     """
 
-    def __init__(self, controller: ManifoldController, sensor, ref: PostureReference, settings: SimSettings,
-                 dt: float):
+    def __init__(self, controller: Controller, sensor, ref: PostureReference, settings: SimSettings,
+                 dt: float, sim: SimModel | None = None):
         self.controller, self.sensor, self.ref, self.dt = controller, sensor, ref, dt
+        self.mass = sim.mass if sim is not None else ref.robot.mass
+        root_joint = sim.model.body_jntadr[sim.root_body] if sim is not None else -1
+        self.base_qpos = int(sim.model.jnt_qposadr[root_joint]) if root_joint >= 0 else 0
+        self.base_qvel = int(sim.model.jnt_dofadr[root_joint]) if root_joint >= 0 else 0
+        self.vertical_ratio = settings.vertical_ratio
         self.period = 1.0 / settings.control_rate
         self.interpolate = settings.setpoint == "interpolate"
         self.command: Command = controller.last
@@ -154,13 +162,26 @@ class Setpoints:
         self.tick = 0.0
         self.target_from = np.array(self.command.q)
 
-    def step(self, t: float, data) -> None:
-        """Run the controller if its period has come, and set the servo targets of this physics step."""
+    def observe(self, t: float, data, m: Measurement) -> Observation:
+        """The controller's `Observation` at time `t` (CoP of the latest measurement `m`)."""
+        ref, f = self.posture, self.measured
+        zmp = (zmp_full(ref.com_x, ref.hand_x, ref.hand_z, f, self.vertical_ratio * f, self.mass)
+               if math.isfinite(f) else math.nan)
+        a, v = self.base_qpos, self.base_qvel
+        return Observation(t=t, force=f, cop=m.cop - m.mid, base_position=np.array(data.qpos[a:a + 3]),
+                           base_quaternion=np.array(data.qpos[a + 3:a + 7]), base_velocity=np.array(data.qvel[v:v + 6]),
+                           pitch=m.pitch, zmp_reference=zmp)
+
+    def step(self, t: float, data, m: Measurement) -> None:
+        """Run the controller if its period has come, and set the servo targets of this physics step.
+
+        `m` is the latest measurement (its CoP goes into the controller's observation).
+        """
         act = self.ref.act
         if t >= self.next_control - 1e-9:
             self.measured = self.sensor.read(t)
             self.target_from = np.array(data.ctrl[act])
-            self.command = self.controller.update(self.measured)
+            self.command = self.controller.step(self.observe(t, data, m))
             self.posture = self.ref.posture(self.command.q)
             self.tick = self.next_control
             self.next_control += self.period
@@ -228,7 +249,8 @@ class Recorder:
 
 def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSettings | None = None,
             posture: Callable | None = None, record: bool = True, label: str | None = None,
-            sim: SimModel | None = None, human: HumanForce | None = None) -> RolloutResult:
+            sim: SimModel | None = None, human: HumanForce | None = None, controller="paper",
+            hook: Callable | None = None) -> RolloutResult:
     """Simulate the manifold controller under the human force of one (M, h) cell.
 
     Before t = 0 the robot stands at zero force for `settings.pre_roll`
@@ -252,25 +274,30 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         label: name in the result (default: the manifold's variant).
         sim: a prebuilt model (default: `sim_model_for(manifold, settings)`).
         human: a custom force model (default: `settings.human(peak, rise_time)`).
+        controller: a name in `stsopt.sim.control.CONTROLLERS` (default `"paper"`: s = f / f_max), a
+            factory `(manifold, posture, settings) -> Controller`, or a `Controller` (reset first).
+        hook: called as `hook(t, sim, data)` at every physics step after the hand forces are set
+            and before `mj_step` (it may add forces to `data.qfrc_applied` or `data.xfrc_applied`, or
+            record); None: no hook.
     """
     settings = settings or SimSettings()
     mujoco = import_mujoco()
     sim = sim or sim_model_for(manifold, settings)
     human = human or settings.human(peak, rise_time, n_hands=len(manifold.hand_frames))
     ref = PostureReference(manifold, sim)
-    controller = ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
-                                                  cutoff=settings.cutoff, max_rate=settings.max_rate)
+    controller = make_controller(controller, manifold, posture, settings)
     model = sim.model
     data = mujoco.MjData(model)
     wall0 = time.perf_counter()
     dt = model.opt.timestep
-    setpoints = Setpoints(controller, human.sensor(), ref, settings, dt)
+    setpoints = Setpoints(controller, human.sensor(), ref, settings, dt, sim)
 
     mujoco.mj_setState(model, data, settled_state(sim, ref, setpoints.command.q, settings),
                        mujoco.mjtState.mjSTATE_INTEGRATION)
     data.time = 0.0
     mujoco.mj_forward(model, data)
     verdict = Verdict(settings.criterion, manifold.band, sole_positions(sim, data))
+    m = measure(sim, data, mujoco)  # the controller's first observation (read only)
 
     t_end = human.duration
     n_steps = round(t_end / dt)
@@ -283,8 +310,10 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         t = k * dt
         if t >= stop_at:
             break
-        setpoints.step(t, data)
+        setpoints.step(t, data, m)
         apply_hand_forces(sim, data, human, t, mujoco)
+        if hook is not None:
+            hook(t, sim, data)
         mujoco.mj_step(model, data)
         if k % monitor_every:
             continue
@@ -305,6 +334,6 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         left_band=bool(verdict.band_excess > 0.0), band_excess=float(max(verdict.band_excess, 0.0)),
         cop_range=(float(verdict.cop_min), float(verdict.cop_max)), max_slip=float(verdict.max_slip),
         max_base_error=float(verdict.max_base), max_pitch_error=float(verdict.max_pitch),
-        flags=controller.flags, sim_time=float(min(k * dt, t_end)), wall_time=time.perf_counter() - wall0,
+        flags={k: int(controller.flags.get(k, 0)) for k in FLAG_KEYS}, sim_time=float(min(k * dt, t_end)), wall_time=time.perf_counter() - wall0,
         series=recorder.series() if recorder is not None else None)
 
