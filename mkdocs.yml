@@ -28,8 +28,6 @@ plugins:
         python:
           paths: [.]
           options:
-            extensions:   # reST roles, "::" and "[a] [b]" in docstrings to Markdown; see the file
-              - docs_ext/griffe_rest.py:RestToMarkdown
             docstring_style: google
             docstring_options:
               warn_unknown_params: false
@@ -58,12 +56,13 @@ nav:
   - API reference:
       - stsopt: api/stsopt.md
       - stsopt.problem: api/problem.md
-      - stsopt.builder: api/builder.md
-      - stsopt.solve: api/solve.md
+      - stsopt.model: api/model.md
       - stsopt.manifold: api/manifold.md
-      - stsopt.verify: api/verify.md
-      - stsopt.compare: api/compare.md
-      - stsopt.metrics: api/metrics.md
+      - stsopt.nlp: api/nlp.md
+      - stsopt.solver: api/solver.md
+      - stsopt.analysis: api/analysis.md
+      - stsopt.report: api/report.md
       - stsopt.bench: api/bench.md
       - stsopt.export: api/export.md
-      - stsopt.errors: api/errors.md
+      - stsopt.sim: api/sim.md
+      - stsopt.errors, stsopt.files: api/errors.md

@@ -1,7 +1,6 @@
 """stsopt: joint-space reference manifolds for humanoids that physically assist people.
 
-Scripting in a few lines::
-
+Scripting in a few lines:
     import stsopt
     problem = stsopt.load_problem("problems/talos_sts.toml").with_overrides({"zmp.delta": 0.04})
     nlp = stsopt.build(problem)            # inspectable NLP (x, f, g, bounds)

@@ -1,7 +1,7 @@
 """Exceptions raised by stsopt.
 
 Every user mistake (bad problem file, unknown joint, corrupt artifact) raises a
-subclass of :class:`StsoptError`; the CLI prints its message on one line and
+subclass of `StsoptError`; the CLI prints its message on one line and
 exits with code 2. Anything else is a bug and keeps its traceback.
 """
 
@@ -48,14 +48,14 @@ class InfeasibleError(SolverError):
     """The solver did not find a point that satisfies the constraints.
 
     Attributes:
-        solution: the :class:`stsopt.solver.solve.Solution` that failed, for inspection.
-        worst: list of ``(label, violation)`` pairs, worst first.
+        solution: the `stsopt.solver.solve.Solution` that failed, for inspection.
+        worst: list of `(label, violation)` pairs, worst first.
     """
 
 
 
 def close_matches(name: str, candidates: Iterable[str], n: int = 5) -> str:
-    """Human-readable hint listing the candidates closest to ``name``."""
+    """Human-readable hint listing the candidates closest to `name`."""
     candidates = list(candidates)
     matches = difflib.get_close_matches(name, candidates, n=n, cutoff=0.5)
     if not matches:

@@ -1,8 +1,8 @@
 """Output files: one atomic write and one check of output paths for every command.
 
-Readers never see a partial file: :func:`write_atomic` writes a temporary
+Readers never see a partial file: `write_atomic` writes a temporary
 file in the same folder, flushes it and renames it over the target. Every file
-gets the same permissions (``0666`` minus the umask, as ``open`` would give),
+gets the same permissions (`0666` minus the umask, as `open` would give),
 whatever wrote it (text, figures, CSV).
 """
 
@@ -22,10 +22,10 @@ def _umask_mode() -> int:
 
 
 def write_atomic(path: str | Path, data: str | bytes, error: type[StsoptError] = StsoptError) -> Path:
-    """Write ``data`` (text as UTF-8, or bytes) to ``path`` atomically.
+    """Write `data` (text as UTF-8, or bytes) to `path` atomically.
 
     Raises:
-        error: the folder does not exist or is not writable, or ``path`` is a folder.
+        error: the folder does not exist or is not writable, or `path` is a folder.
     """
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
@@ -60,7 +60,7 @@ def write_atomic(path: str | Path, data: str | bytes, error: type[StsoptError] =
 
 
 def save_figure(fig, path: str | Path, dpi: int = 150) -> Path:
-    """Save a Matplotlib figure as PNG with :func:`write_atomic` and close it."""
+    """Save a Matplotlib figure as PNG with `write_atomic` and close it."""
     import io
 
     import matplotlib.pyplot as plt
@@ -74,10 +74,10 @@ def save_figure(fig, path: str | Path, dpi: int = 150) -> Path:
 
 
 def prepare_output_dir(out: str | Path, option: str = "--out") -> Path:
-    """Create the output folder ``out`` if needed and check it is writable.
+    """Create the output folder `out` if needed and check it is writable.
 
     Raises:
-        StsoptError: ``out`` is a file, or the folder cannot be created or written.
+        StsoptError: `out` is a file, or the folder cannot be created or written.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():

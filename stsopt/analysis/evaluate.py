@@ -16,8 +16,8 @@ from stsopt.model.zmp import zmp as zmp_model
 def evaluate_dense(manifold: Manifold, s: np.ndarray) -> dict[str, np.ndarray]:
     """Numeric Pinocchio CoM, hand and sole positions along the manifold.
 
-    Returns arrays ``com`` (N x 3), ``hands`` (N x n_hands x 3), ``soles``
-    (N x 2 x 3) [m], ``active`` (N x d) [rad] and ``q`` (N x nq).
+    Returns arrays `com` (N x 3), `hands` (N x n_hands x 3), `soles`
+    (N x 2 x 3) [m], `active` (N x d) [rad] and `q` (N x nq).
     """
     import pinocchio as pin
 
@@ -37,13 +37,13 @@ def evaluate_dense(manifold: Manifold, s: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def evaluate_dense_casadi(manifold: Manifold, s: np.ndarray) -> dict[str, np.ndarray]:
-    """The same positions as :func:`evaluate_dense`, from the symbolic kinematics.
+    """The same positions as `evaluate_dense`, from the symbolic kinematics.
 
     One CasADi kinematics function (CoM, hand and sole frames), mapped over
     all values of s in one call: about 100 times faster than the Python loop
     over numeric Pinocchio, for sweeps that verify many manifolds. Checked
-    against :func:`evaluate_dense` in the tests. Returns ``com``, ``hands``,
-    ``soles`` and ``active`` (no full configurations).
+    against `evaluate_dense` in the tests. Returns `com`, `hands`,
+    `soles` and `active` (no full configurations).
     """
     s = np.asarray(s, dtype=float)
     active = manifold.active(s)
@@ -55,7 +55,7 @@ def evaluate_dense_casadi(manifold: Manifold, s: np.ndarray) -> dict[str, np.nda
 
 
 def _dense_kinematics(manifold: Manifold):
-    """The symbolic kinematics of ``manifold`` (hands, then soles), built once per manifold."""
+    """The symbolic kinematics of `manifold` (hands, then soles), built once per manifold."""
     cached = getattr(manifold, "_dense_kinematics", None)
     if cached is None:
         from stsopt.model.kinematics import SymbolicKinematics
@@ -83,12 +83,12 @@ def default_positions(manifold: Manifold) -> dict[str, np.ndarray]:
 
 
 def static_zmp(manifold: Manifold, dense: dict[str, np.ndarray], forces) -> np.ndarray:
-    """Static ZMP [m] of the evaluated postures under horizontal hand forces ``forces`` [N].
+    """Static ZMP [m] of the evaluated postures under horizontal hand forces `forces` [N].
 
     Args:
-        dense: positions from :func:`evaluate_dense` or :func:`evaluate_dense_casadi`.
+        dense: positions from `evaluate_dense` or `evaluate_dense_casadi`.
         forces: one force per posture (e.g. the own force s f_max), or an array
-            that broadcasts against a column of postures (``forces[None, :]``
+            that broadcasts against a column of postures (`forces[None, :]`
             gives a grid: rows are postures, columns forces).
 
     Uses the artifact's ZMP model and vertical force ratio, and the robot's mass.

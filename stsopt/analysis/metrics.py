@@ -1,7 +1,7 @@
 """Metrics that compare manifolds (definitions in docs/metrics.md).
 
 The functions on arrays are pure and are tested on hand-built manifolds;
-:func:`manifold_metrics` evaluates them on a :class:`~stsopt.manifold.manifold.Manifold`
+`manifold_metrics` evaluates them on a `Manifold`
 with numeric Pinocchio.
 """
 
@@ -51,7 +51,7 @@ def tolerated_force_range(a, b, band: tuple[float, float], f_max: float) -> np.n
 
 
 def tolerated_force_range_grid(zmp_grid: np.ndarray, forces: np.ndarray, band) -> np.ndarray:
-    """Length [N] of the forces (columns of ``zmp_grid``) whose ZMP is in the band, per row.
+    """Length [N] of the forces (columns of `zmp_grid`) whose ZMP is in the band, per row.
 
     For ZMP models that are not affine in the force; each grid force stands
     for the interval half-way to its neighbours.

@@ -1,8 +1,8 @@
 """Dense verification of a manifold with numeric Pinocchio.
 
 Constraints are imposed at samples of s; between the samples they can be
-violated. ``verify`` evaluates the manifold at many values of s (default 2001)
-with numeric Pinocchio (``pin.centerOfMass``, frame placements; independent of
+violated. `verify` evaluates the manifold at many values of s (default 2001)
+with numeric Pinocchio (`pin.centerOfMass`, frame placements; independent of
 the CasADi expressions the solver used) and reports the worst ZMP-band excess
 at the own force, hand-displacement excess and joint-limit violation.
 """
@@ -27,16 +27,22 @@ class VerifyReport:
 
     Attributes:
         samples: number of s values checked.
-        zmp_excess, zmp_excess_s: worst distance of the own-force ZMP outside
+        zmp_excess: worst distance of the own-force ZMP outside
             the band [m] and where (s).
-        hand_excess, hand_excess_s: worst hand distance beyond the radius [m].
-        limit_violation, limit_violation_joint: worst joint-limit violation [rad].
+        zmp_excess_s: worst distance of the own-force ZMP outside
+            the band [m] and where (s).
+        hand_excess: worst hand distance beyond the radius [m].
+        hand_excess_s: worst hand distance beyond the radius [m].
+        limit_violation: worst joint-limit violation [rad].
+        limit_violation_joint: worst joint-limit violation [rad].
         sole_drift: largest displacement of the non-anchor sole from its
             default ground position [m] (0 for mirror-symmetric motions; the
             feet must not move, assumption 1).
-        zmp_min, zmp_max: range of the own-force ZMP over s [m].
-        zmp_start, zmp_end: own-force ZMP at s = 0 and s = 1 [m].
-        tolerances: the thresholds used; ``passed`` is True when all hold.
+        zmp_min: range of the own-force ZMP over s [m].
+        zmp_max: range of the own-force ZMP over s [m].
+        zmp_start: own-force ZMP at s = 0 and s = 1 [m].
+        zmp_end: own-force ZMP at s = 0 and s = 1 [m].
+        tolerances: the thresholds used; `passed` is True when all hold.
     """
 
     samples: int
@@ -76,11 +82,11 @@ class VerifyReport:
 
 def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = None,
            method: str = "pinocchio") -> VerifyReport:
-    """Check the manifold's constraints at ``samples`` equally spaced values of s.
+    """Check the manifold's constraints at `samples` equally spaced values of s.
 
     Args:
-        method: ``pinocchio`` (numeric Pinocchio at every s: independent of the
-            CasADi expressions the solver used) or ``casadi`` (the symbolic
+        method: `pinocchio` (numeric Pinocchio at every s: independent of the
+            CasADi expressions the solver used) or `casadi` (the symbolic
             kinematics mapped over s in one call; fast, for sweeps).
     """
     tol = dict(DEFAULT_TOLERANCES)

@@ -264,7 +264,9 @@ def run_bench(base: Problem, out: Path, problems: list[str], solvers: list[str],
         base: the problem the named problems modify.
         out: output folder (`results.csv`, `report.md`, profile figures); runs already in its
             `results.csv` are not run again.
-        problems, solvers, settings: names (see `list_text`).
+        problems: names (see `list_text`).
+        solvers: names (see `list_text`).
+        settings: names (see `list_text`).
         repeats: runs of each combination.
         time_limit: seconds per solve.
         progress: receives one line per run.

@@ -1,10 +1,10 @@
 """The solved manifold q(s) and its artifact file.
 
-A :class:`Manifold` carries everything needed to evaluate q(s) = C W phi(s)^T:
+A `Manifold` carries everything needed to evaluate q(s) = C W phi(s)^T:
 control points, basis, coordination matrix, joint names, default posture,
 robot id, the problem settings and the solver's statistics. It is saved as a
 JSON file with a SHA-256 checksum of its payload, written atomically; loading
-refuses corrupt, truncated and foreign files with :class:`ArtifactError`.
+refuses corrupt, truncated and foreign files with `ArtifactError`.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ REQUIRED = ("robot", "joint_names", "coordinates", "coordination", "basis", "wei
 class Manifold:
     """A joint-space reference manifold q(s), s in [0, 1].
 
-    Build one from a solved NLP with :meth:`from_solution`, or read one with
-    :func:`load_manifold`. Units: joint values [rad or m], forces [N].
+    Build one from a solved NLP with `from_solution`, or read one with
+    `load_manifold`. Units: joint values [rad or m], forces [N].
     """
 
     def __init__(self, payload: dict[str, Any]):
@@ -61,7 +61,7 @@ class Manifold:
     # Public, stable API ---------------------------------------------------
     @property
     def robot(self) -> str:
-        """example-robot-data name of the robot (e.g. ``"talos"``)."""
+        """example-robot-data name of the robot (e.g. `"talos"`)."""
         return self.payload["robot"]["name"]
 
     @property
@@ -158,7 +158,7 @@ class Manifold:
     # Construction and files -----------------------------------------------
     @classmethod
     def from_solution(cls, nlp, solution) -> "Manifold":
-        """Manifold of a solved :class:`~stsopt.nlp.builder.ManifoldNLP`."""
+        """Manifold of a solved `ManifoldNLP`."""
         problem = nlp.problem
         robot = nlp.robot
         payload = {

@@ -3,9 +3,9 @@
 For a left joint with world axis a_L (at the default posture), the mirror image
 of its motion through the sagittal plane (y -> -y, reflection M) is a rotation
 about -M a_L by the same angle. The right twin with axis a_R therefore moves by
-``sign * q_L`` with ``sign = a_R . (-M a_L)``: +1 for pitch joints (about y),
+`sign * q_L` with `sign = a_R . (-M a_L)`: +1 for pitch joints (about y),
 -1 for roll (x) and yaw (z) joints. For prismatic joints a translation maps to
-M a_L, so ``sign = a_R . (M a_L)``.
+M a_L, so `sign = a_R . (M a_L)`.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ class Coordination:
     """Active joints, coordinated coordinates and the matrix between them.
 
     Attributes:
-        joints: active joints, rows of ``matrix`` (left, right, left, right, ..., singles).
-        coordinates: names of the coordinated coordinates (columns of ``matrix``).
+        joints: active joints, rows of `matrix` (left, right, left, right, ..., singles).
+        coordinates: names of the coordinated coordinates (columns of `matrix`).
         matrix: C, shape (len(joints), len(coordinates)); q_active = C v.
     """
 
@@ -40,12 +40,12 @@ class Coordination:
         return [j.name for j in self.joints]
 
     def coordinate_values(self, q_active: np.ndarray) -> np.ndarray:
-        """Least-squares coordinates v with C v closest to ``q_active``."""
+        """Least-squares coordinates v with C v closest to `q_active`."""
         return np.linalg.lstsq(self.matrix, np.asarray(q_active, dtype=float), rcond=None)[0]
 
 
 def world_axis(robot: Robot, joint: ActiveJoint) -> np.ndarray:
-    """Axis of ``joint`` in the world frame at the default posture."""
+    """Axis of `joint` in the world frame at the default posture."""
     pin = robot.pin
     q = robot.place_root(robot.q_default)
     data = robot.model.createData()
@@ -54,7 +54,7 @@ def world_axis(robot: Robot, joint: ActiveJoint) -> np.ndarray:
 
 
 def mirror_sign(robot: Robot, left: ActiveJoint, right: ActiveJoint) -> float:
-    """+1 or -1 such that ``q_right = sign * q_left`` mirrors the left motion."""
+    """+1 or -1 such that `q_right = sign * q_left` mirrors the left motion."""
     if left.kind != right.kind:
         raise RobotError(f"joints.pairs: {left.name} is {left.kind} but {right.name} is {right.kind}")
     a_left, a_right = world_axis(robot, left), world_axis(robot, right)

@@ -35,11 +35,12 @@ class ActiveJoint:
 
     Attributes:
         name: Pinocchio joint name.
-        joint_id: index in ``model.joints``.
+        joint_id: index in `model.joints`.
         idx_q: index in the configuration vector.
-        kind: ``revolute`` or ``prismatic``.
+        kind: `revolute` or `prismatic`.
         axis: unit axis in the joint frame.
-        lower, upper: position limits [rad or m].
+        lower: position limits [rad or m].
+        upper: position limits [rad or m].
     """
 
     name: str
@@ -55,7 +56,7 @@ class Robot:
     """A loaded robot with the frames and default posture of a problem.
 
     Args:
-        settings: the problem's ``[robot]`` table.
+        settings: the problem's `[robot]` table.
     """
 
     def __init__(self, settings: RobotSettings):
@@ -118,14 +119,14 @@ class Robot:
 
     # Lookup ---------------------------------------------------------------
     def joint_id(self, name: str, key: str = "joint") -> int:
-        """Index of joint ``name``; unknown names list the close matches."""
+        """Index of joint `name`; unknown names list the close matches."""
         if not self.model.existJointName(name):
             raise RobotError(f"{key} = {name!r}: no such joint in {self.name} "
                              f"({close_matches(name, list(self.model.names)[1:])})")
         return int(self.model.getJointId(name))
 
     def frame_id(self, name: str, key: str = "frame") -> int:
-        """Index of frame ``name``; unknown names list the close matches."""
+        """Index of frame `name`; unknown names list the close matches."""
         if not self.model.existFrame(name):
             names = [f.name for f in self.model.frames]
             raise RobotError(f"{key}: {name!r} is no frame of {self.name} "
@@ -178,7 +179,7 @@ class Robot:
         return pin.SE3(np.eye(3), -midpoint)
 
     def place_root(self, q: np.ndarray) -> np.ndarray:
-        """Configuration ``q`` with its free-flyer root moved so the anchor sole is on the ground."""
+        """Configuration `q` with its free-flyer root moved so the anchor sole is on the ground."""
         pin = self.pin
         q = np.array(q, dtype=float).copy()
         q[:7] = pin.SE3ToXYZQUAT(pin.SE3.Identity())
@@ -226,7 +227,7 @@ def _cached_robot(key: tuple) -> Robot:
 
 
 def load_robot(settings: RobotSettings) -> Robot:
-    """Load (and cache) the robot of a problem's ``[robot]`` table."""
+    """Load (and cache) the robot of a problem's `[robot]` table."""
     key = (settings.name, tuple(settings.hands), tuple(settings.soles),
            settings.anchor_sole, tuple(sorted(settings.posture.items())), settings.sole_tolerance)
     return _cached_robot(key)

@@ -1,5 +1,5 @@
 """Problem builder: assembles basis, coordination, kinematics, ZMP, costs and
-constraints into one NLP (paper eq. 8) that CasADi's ``nlpsol`` can solve.
+constraints into one NLP (paper eq. 8) that CasADi's `nlpsol` can solve.
 
 Decision variables: the coordinated control points W (r x n), stacked as
 x = vec(W) = [w_1; ...; w_n], so that q(s) = (phi(s) kron C) x = C W phi(s)^T.
@@ -35,24 +35,38 @@ from stsopt.model.zmp import zmp as zmp_model
 
 @dataclass
 class ManifoldNLP:
-    """An inspectable NLP: ``min f(x, p) s.t. lbg <= g(x, p) <= ubg, lbx <= x <= ubx``.
+    """An inspectable NLP: `min f(x, p) s.t. lbg <= g(x, p) <= ubg, lbx <= x <= ubx`.
 
     Attributes:
         problem: the validated problem it was built from.
-        robot, coordination, basis, kinematics: the model pieces.
-        x, p, f, g: CasADi MX decision vector, parameter vector, cost and constraints.
-        p_value: numeric value of ``p`` for ``problem`` (see :mod:`stsopt.nlp.parameters`).
-        layout: names and sizes of the blocks of ``p``.
-        lbx, ubx, lbg, ubg, x0: numeric bounds and initial guess.
-        labels: one label per row of g (e.g. ``zmp_band[s=0.5000]``).
-        rows: row range of each named constraint block in g (``zmp_band``, ...).
+        robot: the model pieces.
+        coordination: the model pieces.
+        basis: the model pieces.
+        kinematics: the model pieces.
+        x: CasADi MX decision vector, parameter vector, cost and constraints.
+        p: CasADi MX decision vector, parameter vector, cost and constraints.
+        f: CasADi MX decision vector, parameter vector, cost and constraints.
+        g: CasADi MX decision vector, parameter vector, cost and constraints.
+        p_value: numeric value of `p` for `problem` (see `stsopt.nlp.parameters`).
+        layout: names and sizes of the blocks of `p`.
+        lbx: numeric bounds and initial guess.
+        ubx: numeric bounds and initial guess.
+        lbg: numeric bounds and initial guess.
+        ubg: numeric bounds and initial guess.
+        x0: numeric bounds and initial guess.
+        labels: one label per row of g (e.g. `zmp_band[s=0.5000]`).
+        rows: row range of each named constraint block in g (`zmp_band`, ...).
         lift_extra: for the conditional cost (lifted): the values of its extra
             variables (q' and x_com at the cost samples) from the control points.
-        expressions: named MX expressions for inspection (:meth:`value_of`).
-        cost_samples, constraint_samples, force_samples: s and force grids
+        expressions: named MX expressions for inspection (`value_of`).
+        cost_samples: s and force grids
+            (forces [N]); sample_s: every manifold sample of the NLP.
+        constraint_samples: s and force grids
+            (forces [N]); sample_s: every manifold sample of the NLP.
+        force_samples: s and force grids
             (forces [N]); sample_s: every manifold sample of the NLP.
         hand_defaults: default hand positions (3 x n_hands) [m].
-        structure: the settings that shape the NLP (:func:`stsopt.nlp.parameters.structure_key`).
+        structure: the settings that shape the NLP (`stsopt.nlp.parameters.structure_key`).
         build_time: wall time to build [s].
     """
 
@@ -113,24 +127,24 @@ class ManifoldNLP:
         return x
 
     def nlp_dict(self) -> dict:
-        """``{"x", "p", "f", "g"}`` for ``casadi.nlpsol``."""
+        """`{"x", "p", "f", "g"}` for `casadi.nlpsol`."""
         return {"x": self.x, "p": self.p, "f": self.f, "g": self.g}
 
     def function(self) -> ca.Function:
-        """The NLP as one ``casadi.Function`` (x, p) -> (f, g); its serialization is the structure."""
+        """The NLP as one `casadi.Function` (x, p) -> (f, g); its serialization is the structure."""
         if "nlp" not in self._functions:
             self._functions["nlp"] = ca.Function("nlp", [self.x, self.p], [self.f, self.g],
                                                  ["x", "p"], ["f", "g"])
         return self._functions["nlp"]
 
     def evaluate(self, x, p=None) -> tuple[float, np.ndarray]:
-        """NLP objective (with regularization and user terms) and constraints at ``x``
-        (parameters ``p``, default the problem's own values)."""
+        """NLP objective (with regularization and user terms) and constraints at `x`
+        (parameters `p`, default the problem's own values)."""
         f, g = self.function()(np.asarray(x, dtype=float), self.p_value if p is None else p)
         return float(f), np.array(g).ravel()
 
     def cost(self, x) -> float:
-        """The problem's own cost at ``x``: the paper's standard or robust cost [m^2],
+        """The problem's own cost at `x`: the paper's standard or robust cost [m^2],
         without the regularization (user cost terms are included)."""
         if "cost" not in self._functions:
             base = self.f_base if self.f_base is not None else self.f
@@ -138,12 +152,12 @@ class ManifoldNLP:
         return float(self._functions["cost"](np.asarray(x, dtype=float), self.p_value))
 
     def violations(self, x) -> np.ndarray:
-        """Per-row violation of the constraints at ``x`` (0 when satisfied)."""
+        """Per-row violation of the constraints at `x` (0 when satisfied)."""
         _, g = self.evaluate(x)
         return np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
 
     def max_violation(self, x) -> float:
-        """Largest violation of g and of the variable bounds at ``x``."""
+        """Largest violation of g and of the variable bounds at `x`."""
         x = np.asarray(x, dtype=float)
         v = self.violations(x)
         vx = np.maximum(np.maximum(self.lbx - x, x - self.ubx), 0.0)
@@ -155,14 +169,14 @@ class ManifoldNLP:
         return [(self.labels[i], float(v[i])) for i in order if v[i] > 0]
 
     def add_cost(self, term: ca.MX, name: str = "user_cost") -> None:
-        """Add a user cost term (an MX expression of ``self.x`` and ``self.p``)."""
+        """Add a user cost term (an MX expression of `self.x` and `self.p`)."""
         self.f = self.f + term
         self._user_terms = self._user_terms + term
         self.extra_terms.append(name)
         self._functions = {}  # a new store: NLPs made by with_values keep theirs
 
     def add_constraint(self, expr: ca.MX, lower, upper, name: str = "user") -> None:
-        """Add user constraint rows ``lower <= expr <= upper`` (MX of ``self.x`` and ``self.p``)."""
+        """Add user constraint rows `lower <= expr <= upper` (MX of `self.x` and `self.p`)."""
         expr = ca.vec(expr)
         n = expr.numel()
         self.rows[name] = slice(self.g.numel(), self.g.numel() + n)
@@ -177,7 +191,7 @@ class ManifoldNLP:
         """The same NLP for another problem that differs only in values.
 
         Args:
-            problem: a :class:`Problem`, or ``{"section.key": value}`` overrides
+            problem: a `Problem`, or `{"section.key": value}` overrides
                 of this NLP's problem.
 
         Returns:
@@ -185,7 +199,7 @@ class ManifoldNLP:
             reused) with the new parameter values, bounds and initial guess.
 
         Raises:
-            ProblemError: ``problem`` changes the structure (e.g. ``basis.n``);
+            ProblemError: `problem` changes the structure (e.g. `basis.n`);
                 build it instead.
         """
         if isinstance(problem, dict):
@@ -218,8 +232,8 @@ class ManifoldNLP:
             extra_terms=list(self.extra_terms), build_time=0.0, _functions=self._functions)
 
     def value_of(self, name: str, x) -> np.ndarray:
-        """Value at ``x`` of a named expression of the NLP (see :attr:`expressions`), e.g. the
-        conditional cost's ``com_x_velocity`` and ``com_x_acceleration`` at the cost samples."""
+        """Value at `x` of a named expression of the NLP (see `expressions`), e.g. the
+        conditional cost's `com_x_velocity` and `com_x_acceleration` at the cost samples."""
         if name not in self.expressions:
             raise KeyError(f"no expression {name!r} in this NLP (expressions: {', '.join(self.expressions) or 'none'})")
         key = f"expr:{name}"
@@ -239,9 +253,9 @@ class ManifoldNLP:
 def _bounds(problem: Problem, coordination: Coordination, n: int, n_con: int) -> dict[str, tuple]:
     """Numeric bounds of the value-dependent rows and of the control points.
 
-    Returns a dict: ``zmp_band``, ``hand_radius`` (per constraint sample and
-    hand), ``joint_limit`` (only when the limits are constraint rows) and
-    ``x`` (control-point bounds), each a (lower, upper) pair of arrays.
+    Returns a dict: `zmp_band`, `hand_radius` (per constraint sample and
+    hand), `joint_limit` (only when the limits are constraint rows) and
+    `x` (control-point bounds), each a (lower, upper) pair of arrays.
     """
     lo_band, hi_band = problem.zmp.band
     n_hands = len(problem.robot.hands)
@@ -276,17 +290,17 @@ def _check_values(problem: Problem, mass: float) -> None:
 
 
 def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
-    """Build the NLP of ``problem`` (its variant picks basis and cost).
+    """Build the NLP of `problem` (its variant picks basis and cost).
 
     The problem's values (band, f_max, force weights, regularization,
     smoothing width) are NLP parameters and bounds (see
-    :mod:`stsopt.nlp.parameters`); :meth:`ManifoldNLP.with_values` changes them
+    `stsopt.nlp.parameters`); `ManifoldNLP.with_values` changes them
     without rebuilding.
 
     Args:
         problem: validated problem.
         samples: for the pointwise variant only: build the table for these
-            values of s instead of ``sampling.manifold_samples`` (one posture
+            values of s instead of `sampling.manifold_samples` (one posture
             per value; a single value gives a one-posture NLP).
     """
     start = time.perf_counter()
@@ -354,7 +368,7 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     force_frac = np.linspace(0.0, 1.0, n_force)  # force samples p_j = f_max * j / (P - 1)
 
     def zmp_at(idx, forces):
-        """ZMP for samples ``idx`` (rows) and forces (columns or one per row)."""
+        """ZMP for samples `idx` (rows) and forces (columns or one per row)."""
         cx, hx, hz = com_x[idx], hand_x[idx], hand_z[idx]
         return zmp_model(problem.zmp.model, cx, hx, hz, forces, ratio, mass)
 
@@ -444,14 +458,14 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
 
 def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx, layout, p_sym,
                   lifted: bool) -> dict:
-    """The conditional cost's motion terms along s (see :class:`~stsopt.problem.ConditionalSettings`).
+    """The conditional cost's motion terms along s (see `ConditionalSettings`).
 
     q'(s) = C W phi'(s)^T is exact and linear in the control points. x_com'
     and x_com'' come from finite differences of x_com on the (uniform) cost
-    samples, or, with ``conditional.com_derivative = "exact"``, x_com' =
+    samples, or, with `conditional.com_derivative = "exact"`, x_com' =
     J_com(q) q' by automatic differentiation and x_com'' by differences of it.
 
-    Lifted (``solver.lifted``): the coordinate derivatives u_i = W phi'(s_i)^T
+    Lifted (`solver.lifted`): the coordinate derivatives u_i = W phi'(s_i)^T
     and the differenced quantity y_i (x_com, or x_com' when exact) are
     variables of their own, tied by equalities. The terms are then quadratic
     in (u, y) with a banded Hessian; written directly in the control points

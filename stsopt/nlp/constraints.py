@@ -1,9 +1,9 @@
 """Constraint terms: ZMP in the support band, hands near their default, joint limits.
 
-Each builder returns a :class:`ConstraintBlock` (expression, bounds, one label
+Each builder returns a `ConstraintBlock` (expression, bounds, one label
 per row) so the NLP can name its worst constraints when it is infeasible.
 Joint limits on the control points are bounds on the decision variables
-(:func:`control_point_bounds`): with a non-negative partition-of-unity basis
+(`control_point_bounds`): with a non-negative partition-of-unity basis
 they hold for every s, not only at the samples.
 """
 
@@ -20,7 +20,7 @@ from stsopt.errors import ProblemError
 
 @dataclass
 class ConstraintBlock:
-    """Rows ``lower <= expr <= upper`` with a label per row."""
+    """Rows `lower <= expr <= upper` with a label per row."""
 
     expr: ca.MX
     lower: np.ndarray
@@ -52,7 +52,7 @@ def hand_radius_block(hand_positions, hand_defaults, hand_names, s_values, radiu
 
 
 def joint_limits(coordination: Coordination, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper limits of the active joints, shrunk by ``margin`` [rad]."""
+    """Lower and upper limits of the active joints, shrunk by `margin` [rad]."""
     lo = np.array([j.lower for j in coordination.joints]) + margin
     hi = np.array([j.upper for j in coordination.joints]) - margin
     for j, a, b in zip(coordination.joints, lo, hi):

@@ -1,8 +1,8 @@
 """Cost terms: the standard ZMP cost (paper eq. 5), the robust cost (eq. 6) and
-the conditional robust cost with its motion terms along s (``conditional`` variant).
+the conditional robust cost with its motion terms along s (`conditional` variant).
 
-Both work on NumPy arrays and CasADi expressions (pass ``xp=casadi`` or
-``xp=numpy``-like namespace through :func:`hinge`).
+Both work on NumPy arrays and CasADi expressions (pass `xp=casadi` or
+`xp=numpy`-like namespace through `hinge`).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 
 
 def hinge(x, smoothing: float = 0.0):
-    """ReLU max(x, 0), or its softplus smoothing of width ``smoothing`` [m].
+    """ReLU max(x, 0), or its softplus smoothing of width `smoothing` [m].
 
     softplus_eps(x) = max(x, 0) + eps * log(1 + exp(-|x| / eps)); it tends to
     the ReLU as eps -> 0 and is never below it (at x = 0 it is eps * log 2).
@@ -66,7 +66,7 @@ def robust_cost_exact(a, b, band: tuple[float, float], f_max: float, spacing: fl
 
     For a ZMP affine in the force, z(p) = a + b p (b != 0),
     integral_0^F relu(z(p) - hi)^2 dp = (relu(a + b F - hi)^3 - relu(a - hi)^3) / (3 b),
-    and the same for the lower edge. The integral is divided by ``spacing``
+    and the same for the lower edge. The integral is divided by `spacing`
     (the force-sample spacing f_max / (P - 1)) so it is on the scale of the
     sampled sum it replaces. Twice continuously differentiable in (a, b).
 
@@ -87,8 +87,8 @@ def conditional_weights(s, force_fraction, f_max, sigma):
 
     w_ij proportional to exp(-(p_j - s_i f_max)^2 / (2 sigma^2)) with the force
     samples p_j = force_fraction_j * f_max: the human who has brought the
-    robot to s pulls about s f_max. ``s`` and ``force_fraction`` are numeric
-    (the grids are structure); ``f_max`` and ``sigma`` are numbers or CasADi
+    robot to s pulls about s f_max. `s` and `force_fraction` are numeric
+    (the grids are structure); `f_max` and `sigma` are numbers or CasADi
     symbols (NLP parameters). Each row is shifted by its smallest squared
     distance before the exponential, so no row underflows for a small sigma.
 
@@ -112,7 +112,7 @@ def conditional_cost(zmp_grid, band: tuple[float, float], weights, smoothing: fl
 
     Args:
         zmp_grid: static ZMP, rows = manifold samples s_i, columns = force samples p_j.
-        weights: same shape, e.g. :func:`conditional_weights`.
+        weights: same shape, e.g. `conditional_weights`.
     """
     v = band_violation(zmp_grid, band, smoothing)
     if isinstance(v, np.ndarray) and isinstance(weights, np.ndarray):
@@ -121,7 +121,7 @@ def conditional_cost(zmp_grid, band: tuple[float, float], weights, smoothing: fl
 
 
 def difference_matrices(count: int) -> tuple[np.ndarray, np.ndarray]:
-    """First and second derivative by finite differences on ``count`` uniform samples of [0, 1].
+    """First and second derivative by finite differences on `count` uniform samples of [0, 1].
 
     Central differences inside, second-order one-sided ones at both ends:
     D1 x approximates x'(s_i) and D2 x approximates x''(s_i), both with an
@@ -150,7 +150,8 @@ def motion_cost(s, com_x_velocity, com_x_acceleration, joint_velocity, weights):
 
     Args:
         s: the samples (numeric).
-        com_x_velocity, com_x_acceleration: x_com' and x_com'' per sample (columns).
+        com_x_velocity: x_com' and x_com'' per sample (columns).
+        com_x_acceleration: x_com' and x_com'' per sample (columns).
         joint_velocity: q'(s_i) as columns (d x N).
         weights: three numbers or CasADi scalars.
     """

@@ -1,28 +1,28 @@
 """A problem's numbers as NLP parameters.
 
 Every number that does not change the NLP's structure enters the NLP as part
-of a CasADi parameter vector ``p`` (passed at solve time) or of the bounds
-(``lbg``/``ubg``/``lbx``/``ubx``). Changing such a value therefore never
+of a CasADi parameter vector `p` (passed at solve time) or of the bounds
+(`lbg`/`ubg`/`lbx`/`ubx`). Changing such a value therefore never
 changes the NLP functions, and a compiled library of those functions is
-reused (``stsopt.solver.compiled``). The structure is everything else:
-:func:`structure_key` names it.
+reused (`stsopt.solver.compiled`). The structure is everything else:
+`structure_key` names it.
 
-Parameters (in this order in ``p``):
+Parameters (in this order in `p`):
 
-- ``zmp.center``, ``zmp.delta``: support band [m] (robust and standard costs);
-- ``force.f_max`` [N] and ``force.vertical_ratio`` [-];
-- ``cost.force_weights``: weight of each robust force sample (ones when empty);
-- ``cost.regularization`` [1/rad^2] (0 for the pointwise table);
-- ``cost.smoothing``: softplus width [m] (structural whether it is 0 or not);
-- ``conditional.force_sigma`` [N] and the motion weights
-  ``conditional.com_velocity``, ``conditional.com_acceleration``,
-  ``conditional.joint_velocity`` (conditional cost; unused by the others);
-- ``samples.s``: the value of s at each manifold sample, which sets the own
+- `zmp.center`, `zmp.delta`: support band [m] (robust and standard costs);
+- `force.f_max` [N] and `force.vertical_ratio` [-];
+- `cost.force_weights`: weight of each robust force sample (ones when empty);
+- `cost.regularization` [1/rad^2] (0 for the pointwise table);
+- `cost.smoothing`: softplus width [m] (structural whether it is 0 or not);
+- `conditional.force_sigma` [N] and the motion weights
+  `conditional.com_velocity`, `conditional.com_acceleration`,
+  `conditional.joint_velocity` (conditional cost; unused by the others);
+- `samples.s`: the value of s at each manifold sample, which sets the own
   force s f_max there (a one-entry pointwise table has one sample whose s
   differs between entries).
 
 Bounds: the ZMP band at the own force, the hand radius and the joint limits
-(with ``limits.margin``).
+(with `limits.margin`).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ VALUE_FIELDS = (
 
 
 def structure_key(problem: Problem) -> dict:
-    """The problem settings that shape the NLP (everything but :data:`VALUE_FIELDS`).
+    """The problem settings that shape the NLP (everything but `VALUE_FIELDS`).
 
     Two problems with equal keys build NLPs with the same functions; only
     the parameter values and bounds differ.
@@ -67,7 +67,7 @@ def structure_key(problem: Problem) -> dict:
 
 @dataclass(frozen=True)
 class ParameterLayout:
-    """Names and sizes of the blocks of the parameter vector ``p``."""
+    """Names and sizes of the blocks of the parameter vector `p`."""
 
     names: tuple[str, ...]
     sizes: tuple[int, ...]
@@ -85,12 +85,12 @@ class ParameterLayout:
         raise KeyError(f"no NLP parameter {name!r} (parameters: {', '.join(self.names)})")
 
     def symbol(self, p: ca.MX, name: str) -> ca.MX:
-        """The block ``name`` of the symbolic parameter vector ``p``."""
+        """The block `name` of the symbolic parameter vector `p`."""
         sl = self.slice(name)
         return p[sl.start:sl.stop]
 
     def vector(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        """Stack named values into ``p`` (every block must be given, with its size)."""
+        """Stack named values into `p` (every block must be given, with its size)."""
         parts = []
         for name, size in zip(self.names, self.sizes):
             v = np.atleast_1d(np.asarray(values[name], dtype=float)).ravel()
@@ -104,7 +104,7 @@ class ParameterLayout:
 
 
 def layout(force_samples: int, manifold_samples: int) -> ParameterLayout:
-    """The parameter layout for ``force_samples`` force and ``manifold_samples`` s samples."""
+    """The parameter layout for `force_samples` force and `manifold_samples` s samples."""
     names = ("zmp.center", "zmp.delta", "force.f_max", "force.vertical_ratio", "cost.force_weights",
              "cost.regularization", "cost.smoothing", "conditional.force_sigma", "conditional.com_velocity",
              "conditional.com_acceleration", "conditional.joint_velocity", "samples.s")
@@ -113,10 +113,10 @@ def layout(force_samples: int, manifold_samples: int) -> ParameterLayout:
 
 
 def parameter_values(problem: Problem, s_values: np.ndarray) -> dict[str, np.ndarray]:
-    """The numeric value of each parameter block for ``problem``.
+    """The numeric value of each parameter block for `problem`.
 
     Args:
-        s_values: s at each manifold sample of the NLP (its ``samples.s``).
+        s_values: s at each manifold sample of the NLP (its `samples.s`).
     """
     n_f = problem.force_samples
     weights = np.array(problem.cost.force_weights or np.ones(n_f), dtype=float)

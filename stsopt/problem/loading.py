@@ -20,11 +20,11 @@ BUNDLED_PACKAGE = "stsopt.problems"
 def _bundled_folder():
     """The folder of the bundled problem files (an importlib.resources Traversable).
 
-    A wheel installs ``problems/*.toml`` as ``stsopt/problems/`` (pyproject.toml
-    maps the package ``stsopt.problems`` to ``problems/``). An editable install
+    A wheel installs `problems/*.toml` as `stsopt/problems/` (pyproject.toml
+    maps the package `stsopt.problems` to `problems/`). An editable install
     does not make that folder importable (setuptools' editable finder only maps
-    folders with an ``__init__.py``), nor does running from an uninstalled
-    checkout; both have the source tree, whose ``problems/`` is used then.
+    folders with an `__init__.py`), nor does running from an uninstalled
+    checkout; both have the source tree, whose `problems/` is used then.
     """
     from importlib import resources
 
@@ -35,16 +35,16 @@ def _bundled_folder():
 
 
 def bundled_problems() -> list[str]:
-    """Names of the problem files shipped with stsopt, sorted (e.g. ``["romeo_sts", "talos_sts"]``).
+    """Names of the problem files shipped with stsopt, sorted (e.g. `["romeo_sts", "talos_sts"]`).
 
-    Each name can be passed to :func:`load_problem` from any folder.
+    Each name can be passed to `load_problem` from any folder.
     """
     return sorted(entry.name[: -len(".toml")] for entry in _bundled_folder().iterdir()
                   if entry.name.endswith(".toml") and entry.is_file())
 
 
 def _bare_name(problem: str | Path) -> str | None:
-    """``talos_sts`` for ``"talos_sts"`` or ``"talos_sts.toml"``; None for anything with a folder part."""
+    """`talos_sts` for `"talos_sts"` or `"talos_sts.toml"`; None for anything with a folder part."""
     path = Path(problem)
     if path.is_absolute() or len(path.parts) != 1 or path.suffix not in ("", ".toml"):
         return None
@@ -54,9 +54,9 @@ def _bare_name(problem: str | Path) -> str | None:
 def load_problem(problem: str | Path) -> Problem:
     """Read and validate a problem TOML file, or one of the problems shipped with stsopt.
 
-    ``problem`` is a path to a TOML file, or the bare name of a bundled problem
-    (with or without ``.toml``; see :func:`bundled_problems`), e.g.
-    ``load_problem("talos_sts")``, the paper's Talos settings, from any folder.
+    `problem` is a path to a TOML file, or the bare name of a bundled problem
+    (with or without `.toml`; see `bundled_problems`), e.g.
+    `load_problem("talos_sts")`, the paper's Talos settings, from any folder.
     An existing file wins over a bundled problem of the same name.
 
     Raises:
@@ -90,7 +90,7 @@ def load_problem(problem: str | Path) -> Problem:
 
 
 def parse_override(text: str) -> tuple[str, Any]:
-    """Parse ``key=value`` (value in TOML syntax; bare words are strings)."""
+    """Parse `key=value` (value in TOML syntax; bare words are strings)."""
     if "=" not in text:
         raise ProblemError(f"--set {text!r}: expected key=value, e.g. zmp.delta=0.04")
     key, raw = text.split("=", 1)

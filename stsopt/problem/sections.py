@@ -30,12 +30,12 @@ class RobotSettings:
     """Which robot, which frames, and the default posture.
 
     Attributes:
-        name: example-robot-data robot name (e.g. ``"talos"``).
+        name: example-robot-data robot name (e.g. `"talos"`).
         hands: frame names where the human force acts (force split equally).
         soles: the two sole frames; both flat on the ground.
-        anchor_sole: the sole that is kept fixed on the ground (one of ``soles``).
+        anchor_sole: the sole that is kept fixed on the ground (one of `soles`).
         posture: joint-name -> value [rad] overrides of the loader's default
-            posture (``q0``, half-sitting for Talos).
+            posture (`q0`, half-sitting for Talos).
         sole_tolerance: how far the two soles may be from coplanar and parallel
             at the default posture [m and rad] (assumption 1: both flat).
     """
@@ -69,7 +69,7 @@ class JointSettings:
     """Active joints.
 
     Attributes:
-        pairs: ``[left, right]`` joint-name pairs that move as mirror twins
+        pairs: `[left, right]` joint-name pairs that move as mirror twins
             (one coordinated coordinate each; the sign comes from the joint axes).
         single: active joints without a twin (one coordinate each).
         highlight: joint drawn highlighted in the comparison figures
@@ -101,7 +101,7 @@ class ForceSettings:
     Attributes:
         f_max: largest expected horizontal pull on the hands together [N].
         vertical_ratio: vertical force as a fraction of the horizontal one
-            (positive = upwards); used by the ``full`` ZMP model only.
+            (positive = upwards); used by the `full` ZMP model only.
     """
 
     f_max: float = 200.0
@@ -119,7 +119,7 @@ class ZmpSettings:
     """Static ZMP model and support band, from center - delta to center + delta, in m.
 
     Attributes:
-        model: ``simplified`` (paper eq. 2) or ``full`` (eq. 1, vertical force).
+        model: `simplified` (paper eq. 2) or `full` (eq. 1, vertical force).
         delta: half-width of the support band [m] (paper: 0.05).
         center: centre of the band along the sagittal axis [m] (0 = sole midpoint).
         foot_edges: back and front edges of the feet along x [m] (figures only).
@@ -165,8 +165,8 @@ class BasisSettings:
     """Functional representation of the manifold.
 
     Attributes:
-        kind: ``bernstein`` (paper), ``rbf`` (normalised Gaussian RBFs) or
-            ``table`` (piecewise-linear lookup table, used by ``pointwise``).
+        kind: `bernstein` (paper), `rbf` (normalised Gaussian RBFs) or
+            `table` (piecewise-linear lookup table, used by `pointwise`).
         n: number of control points (paper: 11).
         rbf_width: RBF standard deviation in s; 0 means 1 / (n - 1).
     """
@@ -212,22 +212,22 @@ class CostSettings:
     """Cost options.
 
     Attributes:
-        kind: ``standard`` (eq. 5), ``robust`` (eq. 6) or ``conditional``
+        kind: `standard` (eq. 5), `robust` (eq. 6) or `conditional`
             (force weights conditioned on s plus motion terms, see the
-            ``conditional`` section); empty = the variant's default
+            `conditional` section); empty = the variant's default
             (functional: standard; pointwise, robust: robust; conditional:
             conditional).
         smoothing: softplus width of the smoothed ReLU [m]; 0 = exact hinge.
         force_weights: weight of each robust force sample (length
-            ``force_samples``); empty = all ones (the paper's plain sum).
+            `force_samples`); empty = all ones (the paper's plain sum).
         regularization: weight of ||w - w_default||^2 [1/rad^2], a tie-breaker
             between the many postures of nearly equal cost (the robust
             optimum is degenerate); 1e-4 adds about 0.3% to the paper's cost
             and cuts IPOPT from ~140 to ~20 iterations; 0 = the paper's cost
             alone. Never applied to the pointwise table (each entry is solved
             as the paper poses it).
-        integration: ``samples`` (the paper's sum over ``force_samples``) or
-            ``exact`` (closed-form integral over [0, f_max], divided by the
+        integration: `samples` (the paper's sum over `force_samples`) or
+            `exact` (closed-form integral over [0, f_max], divided by the
             sample spacing; simplified ZMP, no smoothing or weights).
     """
 
@@ -257,7 +257,7 @@ class CostSettings:
 
 @dataclass
 class ConditionalSettings:
-    """The conditional robust cost and its motion terms (used when the cost is ``conditional``).
+    """The conditional robust cost and its motion terms (used when the cost is `conditional`).
 
     Cost: sum over manifold samples s_i and force samples p_j of
     w_ij * (hinge^2 of the band violation of the static ZMP of q(s_i) under
@@ -270,14 +270,14 @@ class ConditionalSettings:
 
     Attributes:
         force_sigma: width sigma of the force weights around the own force s f_max [N].
-        manifold_samples: s samples of the cost (replaces ``sampling.manifold_samples``).
-        force_samples: force samples p in [0, f_max] (replaces ``sampling.force_samples``).
+        manifold_samples: s samples of the cost (replaces `sampling.manifold_samples`).
+        force_samples: force samples p in [0, f_max] (replaces `sampling.force_samples`).
         com_velocity: weight of mean((1 - s^2) x_com'(s)^2) [1/m^2].
         com_acceleration: weight of mean(x_com''(s)^2) [1/m^2].
         joint_velocity: weight of mean((1 - s^2) ||q'(s)||^2) [1/rad^2].
-        com_derivative: how x_com' and x_com'' are formed: ``differences``
+        com_derivative: how x_com' and x_com'' are formed: `differences`
             (finite differences of x_com on the uniform s grid of the cost;
-            second order, one-sided at the ends) or ``exact`` (x_com' = J_com(q) q'
+            second order, one-sided at the ends) or `exact` (x_com' = J_com(q) q'
             by automatic differentiation, x_com'' by differences of it; IPOPT's
             Hessian then needs third derivatives of the kinematics: slow).
     """
@@ -310,8 +310,8 @@ class LimitSettings:
     """Joint limits.
 
     Attributes:
-        mode: ``control_points`` (bounds on the control points: by the convex
-            hull property they hold for every s) or ``samples`` (the paper's
+        mode: `control_points` (bounds on the control points: by the convex
+            hull property they hold for every s) or `samples` (the paper's
             form: only at the constraint samples).
         margin: distance kept from each limit [rad].
     """
@@ -331,21 +331,21 @@ class SolverSettings:
     """NLP solver.
 
     Attributes:
-        name: CasADi ``nlpsol`` plugin (default ``ipopt``).
-        options: options passed to ``casadi.nlpsol`` untouched
-            (e.g. ``{"ipopt.max_iter" = 500}``).
+        name: CasADi `nlpsol` plugin (default `ipopt`).
+        options: options passed to `casadi.nlpsol` untouched
+            (e.g. `{"ipopt.max_iter" = 500}`).
         tolerance: largest constraint violation accepted as feasible [m or rad].
         lifted: add the coordinates at each sample as variables tied to the
             control points by linear equalities (block-diagonal Hessian; faster).
-        compile: compiled NLP functions: ``"auto"`` (use the compiled library
+        compile: compiled NLP functions: `"auto"` (use the compiled library
             of this NLP structure when it is cached, else solve uncompiled
-            and compile it in the background for the next solve), ``true``
-            (compile now and wait; CLI ``--compile``) or ``false`` (never;
-            ``--no-compile``). Libraries are cached by the NLP's structure,
+            and compile it in the background for the next solve), `true`
+            (compile now and wait; CLI `--compile`) or `false` (never;
+            `--no-compile`). Libraries are cached by the NLP's structure,
             so changing a value (band, f_max, ...) never recompiles.
-        pointwise: how the pointwise table is solved: ``independent`` (the
+        pointwise: how the pointwise table is solved: `independent` (the
             paper's lookup table: one NLP per force sample, each started from
-            the default posture) or ``joint`` (one NLP holding all postures).
+            the default posture) or `joint` (one NLP holding all postures).
     """
 
     name: str = "ipopt"

@@ -1,11 +1,11 @@
 """Problem description: validated settings loaded from TOML, overridable by key.
 
 A problem file has one table per section below; every key is optional except
-the robot description. ``Problem.with_overrides({"zmp.delta": 0.04})`` and the
-CLI's ``--set zmp.delta=0.04`` change one field and re-validate (NumPy scalars
+the robot description. `Problem.with_overrides({"zmp.delta": 0.04})` and the
+CLI's `--set zmp.delta=0.04` change one field and re-validate (NumPy scalars
 and arrays are accepted as values). The problem files of the repository's
-``problems/`` folder ship with the package: ``load_problem("talos_sts")`` works
-from any folder (:func:`bundled_problems` lists them).
+`problems/` folder ship with the package: `load_problem("talos_sts")` works
+from any folder (`bundled_problems` lists them).
 
 Units: forces [N], lengths [m], angles [rad].
 """
@@ -27,7 +27,7 @@ from stsopt.problem.sections import _fail, SECTIONS, TOP_LEVEL, VARIANTS, RobotS
 
 @dataclass
 class Problem:
-    """A validated problem description. Build it with :func:`load_problem`."""
+    """A validated problem description. Build it with `load_problem`."""
 
     name: str = "problem"
     variant: str = "robust"
@@ -73,7 +73,7 @@ class Problem:
     # Variant-resolved settings -------------------------------------------
     @property
     def cost_kind(self) -> str:
-        """The cost actually used: the explicit ``cost.kind`` or the variant's."""
+        """The cost actually used: the explicit `cost.kind` or the variant's."""
         if self.cost.kind:
             return self.cost.kind
         # the paper builds its lookup table from the robust cost (sec. III-C: "combining
@@ -84,18 +84,18 @@ class Problem:
 
     @property
     def manifold_samples(self) -> int:
-        """s samples of the cost: ``conditional.manifold_samples`` for the conditional cost."""
+        """s samples of the cost: `conditional.manifold_samples` for the conditional cost."""
         return (self.conditional.manifold_samples if self.cost_kind == "conditional"
                 else self.sampling.manifold_samples)
 
     @property
     def force_samples(self) -> int:
-        """Force samples of the cost: ``conditional.force_samples`` for the conditional cost."""
+        """Force samples of the cost: `conditional.force_samples` for the conditional cost."""
         return self.conditional.force_samples if self.cost_kind == "conditional" else self.sampling.force_samples
 
     @property
     def basis_kind(self) -> str:
-        """``table`` for the pointwise variant, else ``basis.kind``."""
+        """`table` for the pointwise variant, else `basis.kind`."""
         return "table" if self.variant == "pointwise" else self.basis.kind
 
     @property
@@ -107,12 +107,12 @@ class Problem:
         return dataclasses.asdict(self)
 
     def with_overrides(self, overrides: dict[str, Any]) -> "Problem":
-        """A copy with ``{"section.key": value}`` fields replaced, re-validated.
+        """A copy with `{"section.key": value}` fields replaced, re-validated.
 
-        Values may be Python or NumPy scalars (``np.float64``, ``np.int64``,
-        ``np.bool_``, ...) and, for list settings, lists, tuples or NumPy arrays,
-        so a sweep can pass ``np.arange``/``np.linspace`` values directly. A
-        value of the wrong type or out of range raises :class:`ProblemError`
+        Values may be Python or NumPy scalars (`np.float64`, `np.int64`,
+        `np.bool_`, ...) and, for list settings, lists, tuples or NumPy arrays,
+        so a sweep can pass `np.arange`/`np.linspace` values directly. A
+        value of the wrong type or out of range raises `ProblemError`
         naming the setting, the value and what was expected.
         """
         data = self.to_dict()
@@ -150,10 +150,10 @@ def _set_key(data: dict, key: str, value: Any) -> None:
 def _plain(value: Any) -> Any:
     """NumPy scalars as Python scalars, NumPy arrays and tuples as lists; anything else unchanged.
 
-    ``np.int64(7)`` becomes ``7``, ``np.bool_(True)`` ``True``, ``np.arange(3)``
-    ``[0, 1, 2]`` (a 0-d array its element). ``np.float64`` keeps its value;
+    `np.int64(7)` becomes `7`, `np.bool_(True)` `True`, `np.arange(3)`
+    `[0, 1, 2]` (a 0-d array its element). `np.float64` keeps its value;
     other float widths go through their shortest decimal form, so
-    ``np.float32(0.04)`` becomes ``0.04`` rather than ``0.03999999910593033``.
+    `np.float32(0.04)` becomes `0.04` rather than `0.03999999910593033`.
     The result is then checked like any value read from a TOML file.
     """
     if isinstance(value, np.floating) and value.dtype.itemsize != 8:
@@ -168,7 +168,7 @@ def _plain(value: Any) -> Any:
 
 
 def _plain_deep(value: Any) -> Any:
-    """:func:`_plain` applied through lists and tables (for untyped values such as solver options)."""
+    """`_plain` applied through lists and tables (for untyped values such as solver options)."""
     value = _plain(value)
     if isinstance(value, list):
         return [_plain_deep(v) for v in value]
@@ -178,10 +178,10 @@ def _plain_deep(value: Any) -> Any:
 
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:
-    """Check ``value`` against the annotation ``tp``; ints are accepted as floats.
+    """Check `value` against the annotation `tp`; ints are accepted as floats.
 
     NumPy scalars and arrays, and tuples, are accepted where the Python scalar
-    or list would be (converted first, by :func:`_plain`).
+    or list would be (converted first, by `_plain`).
     """
     value = _plain(value)
     origin = typing.get_origin(tp)
@@ -221,7 +221,7 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
 
 
 def problem_from_dict(data: dict[str, Any], source: str = "<dict>") -> Problem:
-    """Validate a nested dict (as parsed from TOML) into a :class:`Problem`."""
+    """Validate a nested dict (as parsed from TOML) into a `Problem`."""
     if not isinstance(data, dict):
         raise ProblemError(f"{source}: expected a table of sections")
     kwargs: dict[str, Any] = {}

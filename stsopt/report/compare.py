@@ -1,9 +1,9 @@
 """Compare pointwise, functional and robust manifolds of one problem.
 
-``compare`` solves (or reuses) each variant, verifies it densely, computes the
-metrics of :mod:`stsopt.analysis.metrics`, draws the figures of :mod:`stsopt.report.figures`
-and writes ``report.md``, ``metrics.csv``, the PNGs and the artifacts into one
-folder. ``sweep`` repeats that for each value of one setting and adds a table
+`compare` solves (or reuses) each variant, verifies it densely, computes the
+metrics of `stsopt.analysis.metrics`, draws the figures of `stsopt.report.figures`
+and writes `report.md`, `metrics.csv`, the PNGs and the artifacts into one
+folder. `sweep` repeats that for each value of one setting and adds a table
 and a plot of the metrics against it.
 """
 
@@ -57,7 +57,7 @@ class VariantResult:
 
 @dataclass
 class Comparison:
-    """What ``compare`` produced."""
+    """What `compare` produced."""
 
     out: Path
     results: dict[str, VariantResult]
@@ -67,7 +67,7 @@ class Comparison:
 
 
 def parse_variants(text: str | list[str] | None) -> list[str]:
-    """``"pointwise,robust"`` -> ["pointwise", "robust"]; unknown names are refused."""
+    """`"pointwise,robust"` -> ["pointwise", "robust"]; unknown names are refused."""
     if text is None:
         return list(VARIANTS)
     items = text if isinstance(text, list) else [t.strip() for t in text.split(",")]
@@ -97,7 +97,7 @@ def solve_variants(problem: Problem, variants: list[str], out: Path, reuse: dict
     """Solve (or reuse) each variant, save its artifact, verify and evaluate it.
 
     Args:
-        reuse: manifolds given by the user (``--from``), reported as reused.
+        reuse: manifolds given by the user (`--from`), reported as reused.
         solved: manifolds this run already solved (e.g. by a sweep).
     """
     from stsopt.solver.solve import raise_for_status, solve_problem
@@ -187,7 +187,7 @@ def markdown_table(rows: list[dict], columns=METRIC_TABLE) -> str:
 def compare(problem: Problem, out: Path, variants: list[str] | None = None, reuse: list[Path] | None = None,
             render: bool = True, command: str = "", progress: Callable[[str], None] = print,
             solved: dict[str, Manifold] | None = None) -> Comparison:
-    """Solve/reuse, verify, measure and report the variants of ``problem`` into ``out``.
+    """Solve/reuse, verify, measure and report the variants of `problem` into `out`.
 
     Args:
         solved: variants already solved by the caller (a sweep), by variant name.
@@ -291,7 +291,7 @@ def _report_text(problem, results, rows, files, highlight, method, reason, comma
 
 # Sweeps ----------------------------------------------------------------------
 def parse_sweep(sets: list[str]) -> tuple[dict[str, Any], tuple[str, list[Any]] | None]:
-    """Split ``--set`` items into fixed overrides and at most one sweep ``key=v1,v2,...``."""
+    """Split `--set` items into fixed overrides and at most one sweep `key=v1,v2,...`."""
     from stsopt.problem.loading import parse_override
 
     fixed: dict[str, Any] = {}
@@ -322,7 +322,7 @@ def _slug(value) -> str:
 
 def run_sweep(problem: Problem, key: str, values: list[Any], out: Path, variants: list[str] | None = None,
               render: bool = False, command: str = "", progress: Callable[[str], None] = print) -> Path:
-    """Compare the variants for each value of ``key``; write the sweep table, plot and report."""
+    """Compare the variants for each value of `key`; write the sweep table, plot and report."""
     from stsopt.solver.solve import raise_for_status
     from stsopt.report.sweep import sweep
 

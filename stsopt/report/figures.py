@@ -1,7 +1,7 @@
 """Comparison figures (Matplotlib, headless), readable at paper size.
 
 Every function takes evaluated manifolds and a path, writes one PNG and
-returns the path. Sizes are in inches at :data:`DPI`.
+returns the path. Sizes are in inches at `DPI`.
 """
 
 from __future__ import annotations

@@ -1,17 +1,17 @@
 """Sweeps over a problem's values: one NLP structure, one (compiled) solver, warm starts.
 
-``sweep(problem, {"zmp.delta": [...], "force.f_max": [...]})`` solves every
+`sweep(problem, {"zmp.delta": [...], "force.f_max": [...]})` solves every
 combination of the values. Values that keep the NLP's structure (see
-:mod:`stsopt.nlp.parameters`) reuse the built NLP through
-:meth:`~stsopt.nlp.builder.ManifoldNLP.with_values`, so one compiled library
+`stsopt.nlp.parameters`) reuse the built NLP through
+`with_values`, so one compiled library
 serves the whole grid. The grid is walked in serpentine order, and each
 solve starts from its neighbour's solution (primal point). Every manifold is
 verified densely (symbolic kinematics mapped over s, checked against numeric
 Pinocchio in the tests) and its mean tolerated force computed.
 
-The result is a table (:meth:`SweepResult.write_csv`) and, for one or two
+The result is a table (`SweepResult.write_csv`) and, for one or two
 swept settings, a heat map of objective, mean tolerated force and solve time
-(:meth:`SweepResult.plot`).
+(`SweepResult.plot`).
 """
 
 from __future__ import annotations
@@ -42,11 +42,12 @@ class SweepPoint:
     """One combination of values and its solve.
 
     Attributes:
-        values: ``{"section.key": value}`` of this point.
+        values: `{"section.key": value}` of this point.
         solution: the solver's result.
         manifold: the solved manifold.
         verified: dense check passed (own-force ZMP and hand excess <= 1 mm, limits).
-        zmp_excess, hand_excess: worst dense excess [m].
+        zmp_excess: worst dense excess [m].
+        hand_excess: worst dense excess [m].
         mean_tolerated_force: mean over s of the force range the posture
             tolerates inside the band [N] (see docs/metrics.md).
     """
@@ -100,7 +101,7 @@ class SweepResult:
         return path
 
     def grid(self, column: str) -> np.ndarray:
-        """``column`` as an array shaped by the swept values (first key = rows)."""
+        """`column` as an array shaped by the swept values (first key = rows)."""
         shape = [len(self.values[k]) for k in self.keys]
         return np.array([float(p.row()[column]) for p in self.points]).reshape(shape)
 
@@ -140,18 +141,18 @@ def _check_grid(problem: Problem, grid: dict[str, list[Any]]) -> dict[str, list[
 
 def sweep(problem: Problem, grid: dict[str, list[Any]], verify_samples: int = 2001,
           progress: Callable[[str], None] | None = None, warm_start: bool = True) -> SweepResult:
-    """Solve ``problem`` for every combination of the values in ``grid``.
+    """Solve `problem` for every combination of the values in `grid`.
 
     Args:
-        problem: the base problem; its ``solver.compile`` policy applies
-            (``"auto"``: the first solves run uncompiled while the library is
+        problem: the base problem; its `solver.compile` policy applies
+            (`"auto"`: the first solves run uncompiled while the library is
             compiled in the background, later ones use it).
-        grid: ``{"section.key": [v1, v2, ...]}``; NumPy arrays are fine.
+        grid: `{"section.key": [v1, v2, ...]}`; NumPy arrays are fine.
         verify_samples: values of s of each dense check.
         warm_start: start each solve from its grid neighbour's solution.
 
     Returns:
-        the :class:`SweepResult` (table, heat map).
+        the `SweepResult` (table, heat map).
 
     Raises:
         ProblemError: a bad key or value (every combination is validated

@@ -1,7 +1,7 @@
 """NLP solvers by name, each with its accuracy settings translated to its own options.
 
-Every adapter solves the same :class:`~stsopt.nlp.builder.ManifoldNLP` and
-returns a :class:`SolverRun`; the benchmark checks the result independently.
+Every adapter solves the same `ManifoldNLP` and
+returns a `SolverRun`; the benchmark checks the result independently.
 CasADi plugins run on the lifted NLP as built; SciPy methods run on the
 compact (non-lifted) NLP of the same problem, whose 77 variables are the
 control points themselves (the paper's set-up).
@@ -44,7 +44,7 @@ class SolverRun:
         iterations: iterations (-1 when unknown).
         build_time: set-up time (solver construction, compilation) [s].
         solve_time: wall time of the solve call [s].
-        function_time: part of ``solve_time`` spent evaluating NLP functions [s].
+        function_time: part of `solve_time` spent evaluating NLP functions [s].
     """
 
     weights: np.ndarray
@@ -75,7 +75,7 @@ class Solver:
 
 # CasADi plugins ----------------------------------------------------------------
 def _casadi_run(plugin: str, options: Callable[[dict, float], dict], compiled: bool = False):
-    """A CasADi plugin; ``compiled``: on the NLP functions compiled once per problem (stsopt.compiled)."""
+    """A CasADi plugin; `compiled`: on the NLP functions compiled once per problem (stsopt.compiled)."""
     def run(nlp: ManifoldNLP, st: dict, x0, time_limit: float, reuse: dict) -> SolverRun:
         key = ("casadi", plugin, compiled, id(nlp), st["tol"])
         t0 = time.perf_counter()

@@ -1,28 +1,28 @@
 """Compiled evaluation of the NLP functions, cached by the NLP's structure.
 
-CasADi's ``nlpsol`` derives the functions IPOPT calls (``nlp_f``, ``nlp_g``,
-``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l``, ``nlp_grad``) from the NLP.
+CasADi's `nlpsol` derives the functions IPOPT calls (`nlp_f`, `nlp_g`,
+`nlp_grad_f`, `nlp_jac_g`, `nlp_hess_l`, `nlp_grad`) from the NLP.
 They keep the builder's structure: one kinematics function called through
-``map`` over the samples, with its derivatives, not the expanded NLP (which
+`map` over the samples, with its derivatives, not the expanded NLP (which
 does not compile in reasonable time, facts.md). We generate C for them,
 compile it with the system compiler into a shared library and hand the
-compiled functions back to ``nlpsol``.
+compiled functions back to `nlpsol`.
 
 **Cache key.** The library is named by a hash of the serialized NLP function
-(x, p) -> (f, g) (:meth:`ManifoldNLP.function`), the CasADi version and the
+(x, p) -> (f, g) (`ManifoldNLP.function`), the CasADi version and the
 compiler flags: the NLP's structure itself, user terms included. The
-problem's numbers are parameters ``p`` and bounds (:mod:`stsopt.nlp.parameters`),
+problem's numbers are parameters `p` and bounds (`stsopt.nlp.parameters`),
 so changing a value reuses the library; any change of structure gets its own.
-After every compiled solve, :func:`check_compiled` evaluates the library at
+After every compiled solve, `check_compiled` evaluates the library at
 the returned point against the uncompiled NLP and raises
-:class:`CompiledMismatchError` when they disagree, so a stale or foreign
+`CompiledMismatchError` when they disagree, so a stale or foreign
 library can never report success.
 
-**Policy** (``solver.compile``): ``true`` compiles now (blocking, bounded by
-``$STSOPT_COMPILE_TIMEOUT``, default 600 s) and solves compiled; ``"auto"``
+**Policy** (`solver.compile`): `true` compiles now (blocking, bounded by
+`$STSOPT_COMPILE_TIMEOUT`, default 600 s) and solves compiled; `"auto"`
 (default) uses the library when it is in the cache and otherwise solves
 uncompiled while a detached background process builds the library for the
-next solve; ``false`` never compiles. An unwritable cache or a missing
+next solve; `false` never compiles. An unwritable cache or a missing
 compiler falls back to the uncompiled solve with one line of progress.
 """
 
@@ -60,13 +60,13 @@ class CompiledMismatchError(StsoptError):
 
 
 def cache_dir() -> Path:
-    """``$STSOPT_CACHE`` or ``~/.cache/stsopt``."""
+    """`$STSOPT_CACHE` or `~/.cache/stsopt`."""
     root = os.environ.get("STSOPT_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "stsopt")
     return Path(root)
 
 
 def compile_timeout() -> float:
-    """Largest time one compilation may take [s] (``$STSOPT_COMPILE_TIMEOUT``, default 600)."""
+    """Largest time one compilation may take [s] (`$STSOPT_COMPILE_TIMEOUT`, default 600)."""
     try:
         value = float(os.environ.get("STSOPT_COMPILE_TIMEOUT", "600"))
     except ValueError:
@@ -75,7 +75,7 @@ def compile_timeout() -> float:
 
 
 def find_compiler(candidates: tuple[str, ...] = ("gcc", "cc")) -> str:
-    """Path of the system C compiler (``$CC``, then ``candidates`` on PATH), or a clear error."""
+    """Path of the system C compiler (`$CC`, then `candidates` on PATH), or a clear error."""
     for name in (os.environ.get("CC"), *candidates):
         if name and shutil.which(name):
             return shutil.which(name)
@@ -97,13 +97,13 @@ def library_path(digest: str, cache: Path | None = None) -> Path:
 
 @dataclass
 class CompiledNLP:
-    """Compiled NLP functions, ready for ``nlpsol``.
+    """Compiled NLP functions, ready for `nlpsol`.
 
     Attributes:
         library: path of the shared library.
         compiled: True if this call compiled it, False if it came from the cache.
         compile_time: seconds spent generating and compiling (0 when cached).
-        functions: the library's functions by name (``casadi.external``).
+        functions: the library's functions by name (`casadi.external`).
     """
 
     library: Path
@@ -124,17 +124,17 @@ class CompiledNLP:
         return ca.Function("nlp", [x, p], [f, g], ["x", "p"], ["f", "g"])
 
     def solver_options(self) -> dict:
-        """``nlpsol`` options that make it call the compiled functions."""
+        """`nlpsol` options that make it call the compiled functions."""
         return {"grad_f": self.functions["nlp_grad_f"], "jac_g": self.functions["nlp_jac_g"],
                 "hess_lag": self.functions["nlp_hess_l"], "cache": {"nlp_grad": self.functions["nlp_grad"]}}
 
 
 def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] = DEFAULT_FLAGS,
                   timeout: float | None = None) -> None:
-    """Generate C for the nlpsol functions of ``function`` and compile it into ``library``.
+    """Generate C for the nlpsol functions of `function` and compile it into `library`.
 
     The library appears atomically (concurrent runs see a whole library or
-    none); the compiler is stopped after ``timeout`` seconds.
+    none); the compiler is stopped after `timeout` seconds.
     """
     compiler = find_compiler()
     timeout = compile_timeout() if timeout is None else timeout
@@ -192,7 +192,7 @@ def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -
 
 
 def _cache_writable(cache: Path) -> str:
-    """Empty string when ``cache`` can hold libraries, else why not."""
+    """Empty string when `cache` can hold libraries, else why not."""
     try:
         cache.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -204,7 +204,7 @@ def _cache_writable(cache: Path) -> str:
 
 def compile_nlp(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS, cache: Path | None = None,
                 progress=None) -> CompiledNLP:
-    """Compile (or load from the cache) the NLP functions of ``nlp``, waiting for the compiler."""
+    """Compile (or load from the cache) the NLP functions of `nlp`, waiting for the compiler."""
     cache = Path(cache) if cache is not None else cache_dir()
     function = nlp.function()
     library = library_path(nlp_hash(nlp, tuple(flags)), cache)
@@ -223,11 +223,11 @@ def compile_nlp(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS, cache:
 
 def background_compile(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS,
                        cache: Path | None = None) -> subprocess.Popen | None:
-    """Start a detached process that builds the library of ``nlp`` for later solves.
+    """Start a detached process that builds the library of `nlp` for later solves.
 
     Returns the process, or None when the library exists, another process
     is already building it, or background compiles are disabled
-    (``$STSOPT_BACKGROUND_COMPILE=0``).
+    (`$STSOPT_BACKGROUND_COMPILE=0`).
     """
     if os.environ.get("STSOPT_BACKGROUND_COMPILE", "1") == "0":
         return None
@@ -256,8 +256,8 @@ def background_compile(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS,
 
 
 def check_compiled(nlp: ManifoldNLP, compiled: CompiledNLP, x: np.ndarray, rtol: float = CHECK_RTOL) -> None:
-    """Raise :class:`CompiledMismatchError` unless the library's f and g at ``x``
-    equal the uncompiled NLP's (to ``rtol``, relative to the values' scale)."""
+    """Raise `CompiledMismatchError` unless the library's f and g at `x`
+    equal the uncompiled NLP's (to `rtol`, relative to the values' scale)."""
     x = np.asarray(x, dtype=float)
     f_c = float(compiled.functions["nlp_f"](x, nlp.p_value))
     g_c = np.array(compiled.functions["nlp_g"](x, nlp.p_value)).ravel()
@@ -274,11 +274,11 @@ def check_compiled(nlp: ManifoldNLP, compiled: CompiledNLP, x: np.ndarray, rtol:
 
 def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | str, name: str = "stsopt",
                 progress=None) -> tuple[ca.Function, dict, CompiledNLP | None]:
-    """A ``casadi.nlpsol`` for ``nlp`` under the compile policy ``compiled`` (True, False or "auto").
+    """A `casadi.nlpsol` for `nlp` under the compile policy `compiled` (True, False or "auto").
 
     Returns:
-        the solver, a dict describing the compilation (``compile_policy``,
-        ``compiled``, ``compile_time``, ``library``, ``compiled_now``) and the
+        the solver, a dict describing the compilation (`compile_policy`,
+        `compiled`, `compile_time`, `library`, `compiled_now`) and the
         compiled functions used (None when the solve is uncompiled).
     """
     info: dict = {"compile_policy": str(compiled).lower(), "compiled": False}
@@ -328,7 +328,7 @@ def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | s
 
 
 def nlp_hash(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS) -> str:
-    """:func:`structure_hash` of ``nlp``'s function, remembered with the NLP."""
+    """`structure_hash` of `nlp`'s function, remembered with the NLP."""
     store = nlp._functions.setdefault("hash", {})
     if flags not in store:
         store[flags] = structure_hash(nlp.function(), flags)

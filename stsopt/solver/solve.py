@@ -1,7 +1,7 @@
-"""Solve a :class:`~stsopt.nlp.builder.ManifoldNLP` with CasADi's ``nlpsol``.
+"""Solve a `ManifoldNLP` with CasADi's `nlpsol`.
 
-Solver options pass through to ``casadi.nlpsol`` untouched; stsopt only adds
-defaults the user did not set (:data:`DEFAULT_OPTIONS`).
+Solver options pass through to `casadi.nlpsol` untouched; stsopt only adds
+defaults the user did not set (`DEFAULT_OPTIONS`).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def single_thread_solver_blas() -> None:
     With two threads on a two-core machine that has other work, each solve
     waits for BLAS threads (measured: 376 ms against 193 ms with one thread
     when one core is busy); on an idle machine both are equally fast. The
-    user's ``$OPENBLAS_NUM_THREADS`` wins; NumPy's own BLAS is not touched.
+    user's `$OPENBLAS_NUM_THREADS` wins; NumPy's own BLAS is not touched.
     """
     global _BLAS_SET
     if _BLAS_SET or os.environ.get("OPENBLAS_NUM_THREADS"):
@@ -90,15 +90,16 @@ class Solution:
         solver_success: the solver's own success flag.
         feasible: independently computed max violation <= problem tolerance.
         iterations: solver iterations.
-        objective: the problem's cost at ``x`` (paper's standard or robust cost,
+        objective: the problem's cost at `x` (paper's standard or robust cost,
             without the regularization) [m^2].
         nlp_objective: the NLP objective the solver minimised (with regularization).
-        max_violation: largest constraint/bound violation at ``x``, computed
+        max_violation: largest constraint/bound violation at `x`, computed
             from the NLP functions, not from the solver's report [m, m^2 or rad].
-        build_time, solve_time: wall times [s] (build includes ``nlpsol`` set-up).
+        build_time: wall times [s] (build includes `nlpsol` set-up).
+        solve_time: wall times [s] (build includes `nlpsol` set-up).
         stats: the solver's stats dict (JSON-friendly subset) and how it was
-            compiled (``compiled``, ``compile_policy``, ``library``, ...).
-        multipliers: ``lam_x`` and ``lam_g`` at the solver's return (for warm starts).
+            compiled (`compiled`, `compile_policy`, `library`, ...).
+        multipliers: `lam_x` and `lam_g` at the solver's return (for warm starts).
     """
 
     x: np.ndarray
@@ -131,7 +132,7 @@ class Solution:
 
 
 def solver_options(name: str, user: dict[str, Any]) -> dict[str, Any]:
-    """The user's options on top of stsopt's defaults for solver ``name``."""
+    """The user's options on top of stsopt's defaults for solver `name`."""
     options = dict(DEFAULT_OPTIONS.get(name, {}))
     options.update(user)
     return options
@@ -159,20 +160,20 @@ def _json_stats(stats: dict) -> dict:
 
 def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, progress=None,
           warm_start: "Solution | None" = None) -> Solution:
-    """Solve ``nlp`` with the problem's solver and options.
+    """Solve `nlp` with the problem's solver and options.
 
-    Compiled functions are used according to ``solver.compile`` (see
-    :mod:`stsopt.solver.compiled`); a compiled result is always checked against the
+    Compiled functions are used according to `solver.compile` (see
+    `stsopt.solver.compiled`); a compiled result is always checked against the
     uncompiled NLP before it is returned.
 
     Args:
         nlp: the built problem.
         x0: initial guess (default: the default posture at every control point).
-        options: extra solver options, on top of the problem's ``solver.options``.
+        options: extra solver options, on top of the problem's `solver.options`.
         progress: callable taking one line of text (compilation notices).
         warm_start: a solution of a neighbouring problem of the same
             structure: its x and multipliers start the solver (with
-            :data:`WARM_START_OPTIONS` for IPOPT, under the user's options).
+            `WARM_START_OPTIONS` for IPOPT, under the user's options).
 
     Raises:
         CompiledMismatchError: the compiled library disagrees with the NLP.
@@ -225,9 +226,9 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
 
 
 def table_entry(single: ManifoldNLP, s: float) -> ManifoldNLP:
-    """A one-posture pointwise NLP moved to the table entry at ``s``.
+    """A one-posture pointwise NLP moved to the table entry at `s`.
 
-    Only the parameter ``samples.s`` (the entry's own force s f_max) and the
+    Only the parameter `samples.s` (the entry's own force s f_max) and the
     labels change, so every entry shares one NLP structure (and one compiled
     library).
     """
@@ -244,9 +245,9 @@ def table_entry(single: ManifoldNLP, s: float) -> ManifoldNLP:
 
 def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
                   progress=None) -> tuple[ManifoldNLP, Solution]:
-    """Build and solve ``problem``; the pointwise table as the paper does it when asked.
+    """Build and solve `problem`; the pointwise table as the paper does it when asked.
 
-    With ``variant = "pointwise"`` and ``solver.pointwise = "independent"``
+    With `variant = "pointwise"` and `solver.pointwise = "independent"`
     (default) every table entry is its own NLP (one posture, the force of its
     sample), solved from the default posture, as a lookup table is built; the
     entries differ only in a parameter, so they share one NLP structure. The
@@ -290,7 +291,7 @@ def raise_for_status(problem: Problem, solution: Solution) -> None:
 
     Raises:
         ProblemError: the solver rejected the options or met invalid numbers (user input).
-        InfeasibleError: the returned point violates the constraints beyond ``solver.tolerance``.
+        InfeasibleError: the returned point violates the constraints beyond `solver.tolerance`.
         SolverError: feasible but the solver did not report convergence.
     """
     label = f"{problem.name} [{problem.variant}]"
