@@ -84,6 +84,9 @@ def prepare_output_dir(out: str | Path, option: str = "--out") -> Path:
         raise StsoptError(f"{option} {out}: is a file; expected a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StsoptError(f"{option} {out}: cannot create the folder ({exc.strerror or exc})") from None
+    try:
         with tempfile.TemporaryFile(dir=out):
             pass
     except OSError as exc:

@@ -194,7 +194,7 @@ def test_missing_path_is_not_looked_up_among_bundled(tmp_path, monkeypatch):
 
 
 def test_cli_default_problem_is_the_bundled_one(tmp_path, monkeypatch):
-    from stsopt.cli import _default_problem_path
+    from stsopt.cli.common import default_problem_path
 
     monkeypatch.chdir(tmp_path)
-    assert stsopt.load_problem(_default_problem_path()).name == "talos_sts"
+    assert stsopt.load_problem(default_problem_path()).name == "talos_sts"

@@ -3,6 +3,4 @@
 from stsopt.cli.common import default_problem_path
 from stsopt.cli.main import main
 
-_default_problem_path = default_problem_path  # the name tests/test_problem.py imports
-
 __all__ = ["default_problem_path", "main"]

@@ -65,7 +65,7 @@ from stsopt.export.format import (EXPORT_FORMAT, EXPORT_FORMAT_VERSION, METADATA
 from stsopt.export.library import ExportedManifold
 from stsopt.export.symbolic import SymbolicExport, build_functions
 from stsopt.files import write_atomic
-from stsopt.manifold.manifold import Manifold, _canonical, load_manifold
+from stsopt.manifold.manifold import Manifold, canonical_json, load_manifold
 from stsopt.version import __version__
 
 #: Largest deviation of the compiled functions from the toolkit that export accepts.
@@ -184,7 +184,7 @@ def _export_info(manifold: Manifold, sym: SymbolicExport, prefix: str, base: str
 
 
 def _artifact_digest(manifold: Manifold) -> str:
-    return hashlib.sha256(_canonical(manifold.payload).encode()).hexdigest()
+    return hashlib.sha256(canonical_json(manifold.payload).encode()).hexdigest()
 
 
 def _metadata(info: dict, specs: list[dict], self_check: dict, report, library: str, cmd, compile_time) -> dict:

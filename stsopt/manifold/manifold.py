@@ -189,7 +189,7 @@ class Manifold:
     def save(self, path: str | Path) -> Path:
         """Write the artifact atomically (temporary file, then rename)."""
         path = Path(path)
-        body = _canonical(self.payload)
+        body = canonical_json(self.payload)
         document = {"format": FORMAT, "format_version": FORMAT_VERSION,
                     "sha256": hashlib.sha256(body.encode()).hexdigest(), "payload": self.payload}
         text = json.dumps(document, indent=1, allow_nan=False)
@@ -215,7 +215,8 @@ def _check_types(payload: dict) -> None:
             raise ArtifactError(f"manifold field robot.{key} is missing or not a list")
 
 
-def _canonical(payload: dict) -> str:
+def canonical_json(payload: dict) -> str:
+    """The payload as canonical JSON (sorted keys, no spaces, no NaN): what the checksum covers."""
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
@@ -245,7 +246,7 @@ def load_manifold(path: str | Path) -> Manifold:
     payload = document.get("payload")
     if not isinstance(payload, dict):
         raise ArtifactError(f"{path}: artifact has no payload")
-    if hashlib.sha256(_canonical(payload).encode()).hexdigest() != document.get("sha256"):
+    if hashlib.sha256(canonical_json(payload).encode()).hexdigest() != document.get("sha256"):
         raise ArtifactError(f"{path}: corrupt manifold artifact (checksum mismatch)")
     try:
         return Manifold(payload)
