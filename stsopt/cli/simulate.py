@@ -18,6 +18,11 @@ import numpy as np
 from stsopt.errors import StsoptError
 
 DEFAULT_GRID = "M=100:200:11,h=1:4:7"
+# names for --help (the lists live in stsopt.sim; kept light so that building the parser imports no MuJoCo)
+INTEGRATOR_NAMES = ("implicitfast", "implicit", "euler", "rk4")
+CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
+                   "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)"}
+ENSEMBLE_NAMES = {"standard": range(15), "quick": range(6), "servo": range(4)}
 GRID_KEYS = {"M": "peak force [N]", "h": "rise time [s]"}
 
 
@@ -140,6 +145,21 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--noise", type=float, default=0.0, metavar="N",
                    help="std of the measured-force noise [N] (default 0)")
     p.add_argument("--seed", type=int, default=0, help="seed of the force noise (default 0)")
+    p.add_argument("--gains", "--servo", dest="gains", action="append", default=[], metavar="CLASS=KP/KV,...",
+                   help="servo gains per joint class (leg, torso, arm, other; legs = leg and torso), e.g. "
+                        "--gains leg=20000/400,torso=20000/400,arm=500/10 (repeatable; default leg and torso "
+                        "5000/100, arm 500/10, other 100/2)")
+    p.add_argument("--timestep", type=float, default=0.002, metavar="S", help="physics step [s] (default 0.002)")
+    p.add_argument("--integrator", default="implicitfast", choices=list(INTEGRATOR_NAMES),
+                   help="MuJoCo integrator (default implicitfast)")
+    p.add_argument("--controller", default="paper", choices=list(CONTROLLER_HELP), metavar="NAME",
+                   help="online controller: " + "; ".join(f"{k}: {v}" for k, v in CONTROLLER_HELP.items())
+                        + " (default paper)")
+    p.add_argument("--ensemble", metavar="NAME|FILE",
+                   help="run the grid for every member of an ensemble: " + ", ".join(
+                       f"{k} ({len(v)} members)" for k, v in ENSEMBLE_NAMES.items())
+                        + ", one member's name, or a TOML file of [[member]] tables (docs/simulation.md); "
+                          "writes DIR/ensemble.csv, ensemble.md, ensemble.png and results.csv with a member column")
     p.set_defaults(func=cmd_simulate)
     return p
 
@@ -154,7 +174,7 @@ def cmd_simulate(args) -> int:
 
     from stsopt.files import write_atomic
     from stsopt.manifold.manifold import load_manifold
-    from stsopt.sim.sim import SimSettings, exported_posture, frozen_default, rollout, run_grid
+    from stsopt.sim import SimSettings, exported_posture, frozen_default, parse_gains, rollout, run_grid
     from stsopt.sim.report import (
         grid_figure,
         render_strip,
@@ -176,8 +196,16 @@ def cmd_simulate(args) -> int:
             raise StsoptError(f"{flag} {value:g}: expected {expected}")
     if args.seed < 0:
         raise StsoptError(f"--seed {args.seed}: expected an integer >= 0")
+    if not (math.isfinite(args.timestep) and 0 < args.timestep <= 0.01):
+        raise StsoptError(f"--timestep {args.timestep:g}: expected a step in (0, 0.01] [s]")
     settings = SimSettings(settle=args.settle, control_rate=args.rate, vertical_ratio=args.vertical_ratio,
-                           noise_std=args.noise, seed=args.seed)
+                           noise_std=args.noise, seed=args.seed, gains=parse_gains(args.gains),
+                           timestep=args.timestep, integrator=args.integrator)
+    members = None
+    if args.ensemble:
+        from stsopt.sim.ensemble import load_ensemble
+
+        members = load_ensemble(args.ensemble)
     manifolds, exports = [], []
     for p in args.artifacts:
         if Path(p).is_dir():  # an export folder: simulate its compiled C functions
@@ -205,11 +233,13 @@ def cmd_simulate(args) -> int:
             variants[label] = "frozen"
             artifacts[label] = ""
 
+    if members is not None:
+        return _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings, out)
     total = len(manifolds) * len(grid["M"]) * len(grid["h"])
     _progress(f"[simulate] {len(manifolds)} manifold(s) x {len(grid['M'])} M x {len(grid['h'])} h = {total} "
               f"rollouts on {args.jobs} process(es)")
     result = run_grid(manifolds, grid["M"], grid["h"], settings, jobs=args.jobs, labels=labels, progress=True,
-                      exports=exports)
+                      exports=exports, controller=args.controller)
     files = [write_results_csv(result, out / "results.csv", variants, artifacts).name,
              grid_figure(result, out / "grid.png").name]
 
@@ -218,7 +248,7 @@ def cmd_simulate(args) -> int:
     _progress(f"[simulate] time series at M = {cell[0]:g} N, h = {cell[1]:g} s")
     series_settings = replace(settings, after_failure=1.0)
     items = [(m, rollout(m, cell[0], cell[1], series_settings, record=True, label=label,
-                         posture=exported_posture(e, m) if e else None))
+                         posture=exported_posture(e, m) if e else None, controller=args.controller))
              for m, label, e in zip(manifolds, labels, exports)]
     edges = manifolds[0].payload.get("problem", {}).get("zmp", {}).get("foot_edges")
     if edges is None:
@@ -232,7 +262,7 @@ def cmd_simulate(args) -> int:
         else:
             files.append(path.name)
     write_atomic(out / "summary.md", summary_markdown(result, settings, artifacts, files + ["summary.md"],
-                                                      getattr(args, "command_line", "")))
+                                                      getattr(args, "command_line", ""), args.controller))
     files.append("summary.md")
 
     counts, upright = result.counts(), result.upright_counts()
@@ -243,4 +273,42 @@ def cmd_simulate(args) -> int:
         print(f"{label:<{width}}  {counts[label]:>3}/{cells:<3}  {upright[label]:>3}/{cells}")
     print(f"\n{total} rollouts in {result.wall_time:.1f} s on {args.jobs} process(es); "
           f"results in {out}/ ({', '.join(files)})")
+    return 0
+
+
+def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings, out) -> int:
+    """`--ensemble`: every member x manifold x cell; ensemble.csv/.md/.png, results.csv, summary.md."""
+    from stsopt.files import write_atomic
+    from stsopt.sim.ensemble import run_ensemble
+    from stsopt.sim.report import (
+        ensemble_figure,
+        ensemble_markdown,
+        ensemble_results_csv,
+        ensemble_table_csv,
+        summary_markdown,
+    )
+
+    cells = len(grid["M"]) * len(grid["h"])
+    total = len(members) * len(manifolds) * cells
+    _progress(f"[simulate] ensemble of {len(members)} member(s) x {len(manifolds)} manifold(s) x {cells} cells = "
+              f"{total} rollouts on {args.jobs} process(es)")
+    result = run_ensemble(manifolds, grid["M"], grid["h"], members, settings, jobs=args.jobs, labels=labels,
+                          progress=True, exports=exports, controller=args.controller)
+    write_atomic(out / "results.csv", ensemble_results_csv(result, variants, artifacts))
+    write_atomic(out / "ensemble.csv", ensemble_table_csv(result))
+    compare = ("conditional", "functional") if {"conditional", "functional"} <= set(labels) else None
+    table = ensemble_markdown(result, compare)
+    write_atomic(out / "ensemble.md", table)
+    files = ["results.csv", "ensemble.csv", "ensemble.md", ensemble_figure(result, out / "ensemble.png").name,
+             "summary.md"]
+    first = result.grids[members[0].name]
+    summary = summary_markdown(first, settings, artifacts, files, getattr(args, "command_line", ""), args.controller)
+    head, _, rest = summary.partition("| manifold |")
+    summary = (head + f"Ensemble `{args.ensemble}`: {len(members)} members, {total} rollouts, wall time "
+               f"{result.wall_time:.1f} s on {args.jobs} process(es) (the settings below are the base; each member "
+               f"changes the fields named in ensemble.csv).\n\n" + table + "\nFirst member:\n\n| manifold |" + rest)
+    write_atomic(out / "summary.md", summary)
+    print(table)
+    print(f"{total} rollouts in {result.wall_time:.1f} s on {args.jobs} process(es); results in {out}/ "
+          f"({', '.join(files)})")
     return 0

@@ -61,7 +61,7 @@ class GridResult:
 _WORKER: dict = {}
 
 
-def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: SimSettings,
+def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: SimSettings | list[SimSettings],
                  controller="paper", hook=None) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     refs = []
@@ -69,15 +69,17 @@ def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: 
         manifold = reference_of(kind, payload)
         refs.append((label, manifold, exported_posture(export, manifold) if export else None))
     _WORKER["refs"] = refs
-    _WORKER["settings"] = settings
+    _WORKER["settings"] = settings if isinstance(settings, list) else [settings]
     _WORKER["controller"] = controller
     _WORKER["hook"] = hook
 
 
-def _run_task(task: tuple[int, int, float, float]) -> tuple[int, RolloutResult]:
-    index, ref_index, peak, rise = task
+def _run_task(task: tuple) -> tuple[int, RolloutResult]:
+    """(index, manifold index, M, h[, settings index]) -> (index, result)."""
+    index, ref_index, peak, rise = task[:4]
+    settings = _WORKER["settings"][task[4] if len(task) > 4 else 0]
     label, manifold, posture = _WORKER["refs"][ref_index]
-    result = rollout(manifold, peak, rise, _WORKER["settings"], posture=posture, record=False, label=label,
+    result = rollout(manifold, peak, rise, settings, posture=posture, record=False, label=label,
                      controller=_WORKER["controller"], hook=_WORKER["hook"])
     return index, result
 
@@ -133,8 +135,6 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
             `(manifold, posture, settings) -> Controller` (one controller per rollout).
         hook: per-step hook of every rollout (see `rollout`); with `jobs` > 1 it runs in the workers.
     """
-    import multiprocessing
-
     settings = settings or SimSettings()
     controller_factory(controller)  # refuse an unknown name before any work
     if not isinstance(jobs, int) or jobs < 1:
@@ -149,11 +149,33 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
         for peak in peaks:
             for rise in rise_times:
                 tasks.append((len(tasks), r, float(peak), float(rise)))
+    references = references_of(manifolds, labels, exports)
+    out, wall = run_tasks(tasks, references, settings, jobs, controller, hook, progress, stream)
+    results = {label: [] for label in labels}
+    for task, result in zip(tasks, out):
+        results[labels[task[1]]].append(result)
+    return GridResult(labels=labels, peaks=peaks, rise_times=rise_times, results=results,
+                      wall_time=wall, jobs=jobs)
+
+
+def references_of(manifolds: Sequence[Manifold], labels: Sequence[str],
+                  exports: Sequence[str | None] | None) -> list[tuple[str, str, dict, str | None]]:
+    """What a worker needs to rebuild each manifold: (label, kind, payload, export folder)."""
     exports = list(exports) if exports is not None else [None] * len(manifolds)
     if len(exports) != len(manifolds):
         raise SimulationError(f"exports: {len(exports)} entries for {len(manifolds)} manifolds")
-    references = [(label, kind_of(m), m.payload, None if e is None else str(e))
-                  for label, m, e in zip(labels, manifolds, exports)]
+    return [(label, kind_of(m), m.payload, None if e is None else str(e))
+            for label, m, e in zip(labels, manifolds, exports)]
+
+
+def run_tasks(tasks: list[tuple], references: list, settings: SimSettings | list[SimSettings], jobs: int,
+              controller="paper", hook=None, progress: bool = True, stream=None) -> tuple[list[RolloutResult], float]:
+    """Run rollout tasks `(index, manifold index, M, h[, settings index])` over `jobs` processes.
+
+    Returns the results in task order (independent of `jobs`) and the wall time [s].
+    """
+    import multiprocessing
+
     bar = _Progress(len(tasks), stream) if progress else None
     out: list[RolloutResult | None] = [None] * len(tasks)
     t0 = time.perf_counter()
@@ -170,13 +192,10 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
         # fork (Linux): workers inherit the loaded modules and need no __main__ guard
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        with ctx.Pool(processes=jobs, initializer=_worker_init, initargs=(references, settings, controller, hook)) as pool:
+        initargs = (references, settings, controller, hook)
+        with ctx.Pool(processes=jobs, initializer=_worker_init, initargs=initargs) as pool:
             for index, result in pool.imap_unordered(_run_task, order, chunksize=1):
                 out[index] = result
                 if bar:
                     bar.update(result.success)
-    results = {label: [] for label in labels}
-    for task, result in zip(tasks, out):
-        results[labels[task[1]]].append(result)
-    return GridResult(labels=labels, peaks=peaks, rise_times=rise_times, results=results,
-                      wall_time=time.perf_counter() - t0, jobs=jobs)
+    return out, time.perf_counter() - t0

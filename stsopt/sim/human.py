@@ -15,6 +15,14 @@ share. Two options, both off by default:
 - `noise_std`: zero-mean Gaussian noise [N] on the *measured* horizontal
   force (what the controller reads), drawn from a generator seeded with
   `seed`; the applied force stays noise-free.
+
+Profiles beyond the sinusoid (for the ensemble, `stsopt.sim.ensemble`), all
+off by default: a `fall_time` other than h (asymmetric rise and fall: the
+force falls as M cos(pi (t - h - P) / (2 fall_time))), a `plateau` P [s] at
+M between rise and fall, a human `tremor` (a sum of six seeded sinusoids of
+0.5-3 Hz, std `tremor` [N] at the peak, scaled by f(t) / M so it starts and
+ends with the pull) on the *applied* force, and a sensor `latency` [s] (the
+controller reads the force of t - latency).
 """
 
 from __future__ import annotations
@@ -44,6 +52,10 @@ class HumanForce:
         noise_std: standard deviation of the measured-force noise [N] (>= 0).
         seed: seed of the noise generator.
         n_hands: number of hands sharing the force equally.
+        fall_time: time from the peak (or the plateau's end) back to zero [s] (None: = rise_time).
+        plateau: time at the peak between rise and fall [s].
+        tremor: std of the human tremor on the applied force at the peak [N].
+        latency: delay of the force sensor [s].
     """
 
     peak: float
@@ -53,6 +65,10 @@ class HumanForce:
     noise_std: float = 0.0
     seed: int = 0
     n_hands: int = 2
+    fall_time: float | None = None
+    plateau: float = 0.0
+    tremor: float = 0.0
+    latency: float = 0.0
 
     def __post_init__(self):
         _check("M (force peak) [N]", self.peak, self.peak >= 0, "a finite number >= 0")
@@ -60,18 +76,68 @@ class HumanForce:
         _check("settle [s]", self.settle, self.settle >= 0, "a finite number >= 0")
         _check("vertical_ratio", self.vertical_ratio, True, "a finite number")
         _check("noise_std [N]", self.noise_std, self.noise_std >= 0, "a finite number >= 0")
+        if self.fall_time is not None:
+            _check("fall_time [s]", self.fall_time, self.fall_time > 0, "a finite number > 0 (or None)")
+        _check("plateau [s]", self.plateau, self.plateau >= 0, "a finite number >= 0")
+        _check("tremor [N]", self.tremor, self.tremor >= 0, "a finite number >= 0")
+        _check("latency [s]", self.latency, self.latency >= 0, "a finite number >= 0")
         if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise SimulationError(f"seed = {self.seed!r}: expected an integer >= 0")
         if not isinstance(self.n_hands, int) or self.n_hands < 1:
             raise SimulationError(f"n_hands = {self.n_hands!r}: expected an integer >= 1")
 
     @property
+    def fall(self) -> float:
+        """Fall time [s] (the rise time unless `fall_time` is set)."""
+        return self.rise_time if self.fall_time is None else float(self.fall_time)
+
+    @property
+    def sinusoid(self) -> bool:
+        """The paper's profile: M sin(pi t / 2h) on [0, 2h], no plateau, no tremor."""
+        return self.fall == self.rise_time and self.plateau == 0.0 and self.tremor == 0.0
+
+    @property
+    def pull_time(self) -> float:
+        """Length of the pull: h + plateau + fall [s] (2 h for the sinusoid)."""
+        return 2.0 * self.rise_time if self.sinusoid else self.rise_time + self.plateau + self.fall
+
+    @property
     def duration(self) -> float:
-        """Length of the rollout after the force starts: 2 h + settle [s]."""
-        return 2.0 * self.rise_time + self.settle
+        """Length of the rollout after the force starts: the pull + settle [s]."""
+        return self.pull_time + self.settle
+
+    def _tremor_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        terms = getattr(self, "_terms", None)
+        if terms is None:
+            rng = np.random.default_rng([self.seed, 7919])
+            terms = (rng.uniform(0.5, 3.0, 6), rng.uniform(0.0, 2.0 * math.pi, 6))
+            object.__setattr__(self, "_terms", terms)
+        return terms
+
+    def _general(self, t: float) -> float:
+        h, p, fall = self.rise_time, self.plateau, self.fall
+        if t < 0.0 or t > h + p + fall:
+            return 0.0
+        if t <= h:
+            f = self.peak * math.sin(math.pi * t / (2.0 * h))
+        elif t <= h + p:
+            f = self.peak
+        else:
+            f = self.peak * math.cos(math.pi * (t - h - p) / (2.0 * fall))
+        if self.tremor > 0.0 and self.peak > 0.0:
+            freq, phase = self._tremor_terms()
+            z = math.sqrt(2.0 / len(freq)) * float(np.sum(np.sin(2.0 * math.pi * freq * t + phase)))
+            f += self.tremor * (f / self.peak) * z
+        return max(f, 0.0)
 
     def horizontal(self, t):
         """Total horizontal force f(t) [N]; scalar or array `t` [s]."""
+        if not self.sinusoid:
+            if isinstance(t, (float, int)):
+                return self._general(float(t))
+            t = np.asarray(t, dtype=float)
+            f = np.array([self._general(float(v)) for v in t.ravel()]).reshape(t.shape)
+            return float(f) if f.ndim == 0 else f
         if isinstance(t, (float, int)):  # fast path: called at every physics step
             if t < 0.0 or t > 2.0 * self.rise_time:
                 return 0.0
@@ -109,7 +175,7 @@ class ForceSensor:
 
     def read(self, t: float) -> float:
         """Measured total horizontal force [N] at time `t` [s]."""
-        f = float(self.human.horizontal(t))
+        f = float(self.human.horizontal(t - self.human.latency if self.human.latency else t))
         if self.human.noise_std > 0.0:
             f += float(self._rng.normal(0.0, self.human.noise_std))
         return f

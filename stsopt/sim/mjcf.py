@@ -159,6 +159,18 @@ def _add_servos(spec, robot: Robot, classes: dict[str, str], joints_in_spec, set
     return actuated
 
 
+def _perturb_mass(model, root_body: int, settings: SimSettings, mujoco) -> None:
+    """`SimSettings.mass_scale` and `com_shift` on the compiled model (nothing at the defaults)."""
+    if settings.mass_scale == 1.0 and settings.com_shift == 0.0:
+        return
+    model.body_mass[1:] *= settings.mass_scale
+    model.body_inertia[1:] *= settings.mass_scale
+    if settings.com_shift:
+        total = float(model.body_mass[1:].sum())
+        model.body_ipos[root_body][0] += settings.com_shift * total / float(model.body_mass[root_body])
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+
+
 def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | None = None,
                     visual: bool = False) -> SimModel:
     """Compile the physics model of `robot` (see the module docstring for its settings).
@@ -198,6 +210,7 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
 
     compiled = compile_scene(robot, spec, root)
     model = compiled.model
+    _perturb_mass(model, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root), settings, mujoco)
 
     def name2id(kind, name):
         return mujoco.mj_name2id(model, kind, name)

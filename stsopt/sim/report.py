@@ -284,7 +284,7 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
 
 
 def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[str, str], files: list[str],
-                     command: str = "") -> str:
+                     command: str = "", controller: str = "paper") -> str:
     """summary.md: counts per manifold, settings, files, wall time."""
     total = len(grid.peaks) * len(grid.rise_times)
     counts, upright = grid.counts(), grid.upright_counts()
@@ -309,9 +309,83 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
                  f"{c.cop_margin_min * 1e3:g} mm inside the support polygon.")
     model = (f"Model: timestep {settings.timestep:g} s ({settings.integrator}), servos kp/kv "
              f"{gains_text(settings.gains)}{', URDF effort limits' if settings.effort_limits else ''}, control {settings.control_rate:g} Hz "
-             f"(setpoints: {settings.setpoint}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
+             f"(setpoints: {settings.setpoint}, controller {controller}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
              f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "
              f"{' x '.join(f'{v:g}' for v in settings.sole_size)} m.")
     lines += ["", criterion, "", model, "", "Files:", ""]
     lines += [f"- [{f}]({f})" for f in files]
     return "\n".join(lines) + "\n"
+
+
+# --- the ensemble ----------------------------------------------------------
+
+def ensemble_results_csv(ensemble, variants: dict[str, str], artifacts: dict[str, str]) -> str:
+    """results.csv of an ensemble: the grid's columns after a `member` column, members in order."""
+    lines = ["member," + ",".join(name for name, _ in CSV_COLUMNS)]
+    for m in ensemble.members:
+        body = results_csv(ensemble.grids[m.name], variants, artifacts).splitlines()[1:]
+        lines += [f"{_fmt(m.name)},{line}" for line in body]
+    return "\n".join(lines) + "\n"
+
+
+def ensemble_table_csv(ensemble) -> str:
+    """ensemble.csv: member, description, manifold, success, did_not_fall, cells."""
+    desc = {m.name: m.description for m in ensemble.members}
+    lines = ["member,description,manifold,success,did_not_fall,cells"]
+    lines += [",".join(_fmt(v) for v in (r["member"], desc[r["member"]], r["manifold"], r["success"],
+                                         r["did_not_fall"], r["cells"])) for r in ensemble.table()]
+    return "\n".join(lines) + "\n"
+
+
+def ensemble_markdown(ensemble, compare: tuple[str, str] | None = None) -> str:
+    """The ensemble table: one row per member, success / did-not-fall per manifold.
+
+    With `compare = (a, b)` (e.g. conditional, functional) a last column says whether a >= b in success.
+    """
+    labels = ensemble.grids[ensemble.members[0].name].labels
+    head = ["member", "what"] + [f"{label} success / upright" for label in labels]
+    if compare:
+        head.append(f"{compare[0]} >= {compare[1]}")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m in ensemble.members:
+        grid = ensemble.grids[m.name]
+        cells = len(grid.peaks) * len(grid.rise_times)
+        counts, upright = grid.counts(), grid.upright_counts()
+        row = [m.name, m.description or "-"] + [f"{counts[label]}/{cells} / {upright[label]}/{cells}"
+                                               for label in labels]
+        if compare:
+            a, b = compare
+            row.append("yes" if counts[a] >= counts[b] else f"**no** ({counts[a]} < {counts[b]})")
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def ensemble_figure(ensemble, path: str | Path) -> Path:
+    """Success (solid) and did-not-fall (light) counts per member, one bar per manifold."""
+    plt = _pyplot()
+    members = [m.name for m in ensemble.members]
+    labels = ensemble.grids[members[0]].labels
+    first = ensemble.grids[members[0]]
+    cells = len(first.peaks) * len(first.rise_times)
+    width = 0.8 / max(len(labels), 1)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(members) * max(len(labels), 1) ** 0.5 + 2.0), 4.4))
+    x = np.arange(len(members))
+    for k, label in enumerate(labels):
+        ok = [ensemble.grids[n].counts()[label] for n in members]
+        up = [ensemble.grids[n].upright_counts()[label] for n in members]
+        pos = x - 0.4 + width * (k + 0.5)
+        ax.bar(pos, up, width, color=colors[k % len(colors)], alpha=0.3)
+        ax.bar(pos, ok, width, color=colors[k % len(colors)], label=label)
+    ax.set_xticks(x)
+    ax.set_xticklabels(members, rotation=30, ha="right", fontsize=8)
+    ax.set_ylim(0, cells * 1.05)
+    ax.axhline(cells, color="k", lw=0.8, ls="--")
+    ax.set_ylabel(f"cells out of {cells} (solid: success, light: did not fall)")
+    ax.set_title(f"Ensemble: {len(members)} members x {len(labels)} manifolds x {cells} cells", fontsize=10)
+    ax.legend(fontsize=8, ncol=len(labels))
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    out = _save_figure(fig, Path(path))
+    plt.close(fig)
+    return out

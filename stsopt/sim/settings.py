@@ -98,7 +98,14 @@ class SimSettings:
             one period of delay), `"hold"` steps them (zero-order hold).
         vertical_ratio: vertical human force fz = vertical_ratio * fx (off by default).
         noise_std: std of the noise on the measured force [N] (off by default).
-        seed: seed of that noise.
+        seed: seed of that noise (and of the tremor).
+        latency: delay of the force sensor [s] (the controller reads f(t - latency)).
+        fall_ratio: fall time of the pull / rise time (1: the paper's sinusoid; asymmetric otherwise).
+        plateau: time the pull holds its peak between rise and fall [s].
+        tremor: std of a human tremor on the applied force at the peak [N].
+        mass_scale: every body's mass and inertia times this (the controller keeps the nominal model).
+        com_shift: the whole-body CoM moved forward by this [m] (the root link's CoM moved by
+            com_shift * total mass / root mass along the base x axis).
         after_failure: keep simulating this long after a fall [s] (for figures).
         criterion: success thresholds.
     """
@@ -122,19 +129,28 @@ class SimSettings:
     vertical_ratio: float = 0.0
     noise_std: float = 0.0
     seed: int = 0
+    latency: float = 0.0
+    fall_ratio: float = 1.0
+    plateau: float = 0.0
+    tremor: float = 0.0
+    mass_scale: float = 1.0
+    com_shift: float = 0.0
     after_failure: float = 0.0
     criterion: Criterion = field(default_factory=Criterion)
 
     def __post_init__(self):
         positive = {"timestep": self.timestep, "control_rate": self.control_rate,
-                    "monitor_rate": self.monitor_rate, "friction": self.friction, "impratio": self.impratio}
+                    "monitor_rate": self.monitor_rate, "friction": self.friction, "impratio": self.impratio,
+                    "fall_ratio": self.fall_ratio, "mass_scale": self.mass_scale}
         for key, value in positive.items():
             if not (math.isfinite(value) and value > 0):
                 raise SimulationError(f"simulation setting {key} = {value!r}: expected a finite number > 0")
         if not (math.isfinite(self.approach) and 0 <= self.approach <= self.pre_roll):
             raise SimulationError(f"simulation setting approach = {self.approach!r}: expected a time "
                                   f"between 0 and pre_roll = {self.pre_roll!r} [s]")
-        for key in ("pre_roll", "settle", "after_failure"):
+        if not math.isfinite(self.com_shift):
+            raise SimulationError(f"simulation setting com_shift = {self.com_shift!r}: expected a finite number [m]")
+        for key in ("pre_roll", "settle", "after_failure", "latency", "plateau", "tremor", "noise_std"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0):
                 raise SimulationError(f"simulation setting {key} = {value!r}: expected a finite number >= 0")
@@ -151,9 +167,11 @@ class SimSettings:
     def human(self, peak: float, rise_time: float, n_hands: int = 2) -> HumanForce:
         """The human force of one grid cell with these settings' options."""
         return HumanForce(peak=peak, rise_time=rise_time, settle=self.settle, vertical_ratio=self.vertical_ratio,
-                          noise_std=self.noise_std, seed=self.seed, n_hands=n_hands)
+                          noise_std=self.noise_std, seed=self.seed, n_hands=n_hands,
+                          fall_time=None if self.fall_ratio == 1.0 else self.fall_ratio * rise_time,
+                          plateau=self.plateau, tremor=self.tremor, latency=self.latency)
 
     def model_key(self) -> tuple:
         """The settings the compiled model depends on (for caching)."""
         return (self.timestep, self.integrator, self.sole_size, self.friction, self.impratio, self.gains, self.gain_overrides,
-                self.effort_limits)
+                self.effort_limits, self.mass_scale, self.com_shift)
