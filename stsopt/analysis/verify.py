@@ -9,7 +9,7 @@ at the own force, hand-displacement excess and joint-limit violation.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -18,7 +18,7 @@ from stsopt.analysis.evaluate import default_positions, evaluate_dense, evaluate
 
 #: Default tolerances: ZMP and hand excess [m], joint-limit violation [rad]
 #: (zero up to floating-point rounding).
-DEFAULT_TOLERANCES = {"zmp": 1e-3, "hand": 1e-3, "limits": 1e-12, "sole": 1e-3}
+DEFAULT_TOLERANCES = {"zmp": 1e-3, "hand": 1e-3, "limits": 1e-12, "sole": 1e-3, "user": 1e-3}
 
 
 @dataclass
@@ -42,6 +42,9 @@ class VerifyReport:
         zmp_max: range of the own-force ZMP over s [m].
         zmp_start: own-force ZMP at s = 0 and s = 1 [m].
         zmp_end: own-force ZMP at s = 0 and s = 1 [m].
+        user_excess: worst violation of each user constraint along s
+            (`ManifoldNLP.add_constraint_along_s`), by name [its own unit];
+            tolerance `user`.
         tolerances: the thresholds used; `passed` is True when all hold.
     """
 
@@ -59,6 +62,7 @@ class VerifyReport:
     zmp_end: float
     tolerances: dict
     passed: bool
+    user_excess: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -75,6 +79,8 @@ class VerifyReport:
             f"  ({self.limit_violation_joint or 'none'}; tolerance {t['limits']:g} rad)",
             f"{mark(self.sole_drift <= t['sole'])} sole drift (non-anchor sole)  {self.sole_drift * 1e3:9.4f} mm"
             f"  (tolerance {t['sole'] * 1e3:g} mm)",
+            *[f"{mark(v <= t.get('user', 1e-3))} user constraint {name:<14s} {v:9.2e}"
+              f"  (tolerance {t.get('user', 1e-3):g})" for name, v in self.user_excess.items()],
             f"     own-force ZMP range           [{self.zmp_min:+.4f}, {self.zmp_max:+.4f}] m; "
             f"s=0: {self.zmp_start:+.4f} m, s=1: {self.zmp_end:+.4f} m",
         ]
@@ -126,6 +132,22 @@ def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = No
         limit_violation_joint=manifold.joint_names[worst_joint] if lim.max() > 0 else "",
         sole_drift=float(drift), zmp_min=float(zmp.min()), zmp_max=float(zmp.max()),
         zmp_start=float(zmp[0]), zmp_end=float(zmp[-1]), tolerances=tol, passed=False)
+    report.user_excess = user_constraint_excess(manifold, s, dense["active"])
     report.passed = (report.zmp_excess <= tol["zmp"] and report.hand_excess <= tol["hand"]
-                     and report.limit_violation <= tol["limits"] and report.sole_drift <= tol["sole"])
+                     and report.limit_violation <= tol["limits"] and report.sole_drift <= tol["sole"]
+                     and all(v <= tol["user"] for v in report.user_excess.values()))
     return report
+
+
+def user_constraint_excess(manifold: Manifold, s: np.ndarray, active: np.ndarray) -> dict[str, float]:
+    """Worst violation along `s` of each constraint stored with the manifold (0 when it holds)."""
+    import casadi as ca
+
+    out = {}
+    for item in manifold.user_constraints:
+        fn = ca.Function.deserialize(item["function"])
+        values = np.array(fn.map(len(s))(active.T, s.reshape(1, -1))).T  # N x rows
+        lo = np.array([-np.inf if v is None else v for v in item["lower"]], dtype=float)  # null: no bound
+        hi = np.array([np.inf if v is None else v for v in item["upper"]], dtype=float)
+        out[item["name"]] = float(np.maximum(np.maximum(lo - values, values - hi), 0.0).max(initial=0.0))
+    return out

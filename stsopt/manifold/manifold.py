@@ -87,6 +87,17 @@ class Manifold:
         return list(self.payload["hand_frames"])
 
     @property
+    def label(self) -> str:
+        """The name of this manifold's variant as its maker gave it (`ManifoldNLP.label`), else the variant."""
+        return str(self.payload.get("label") or self.variant)
+
+    @property
+    def user_constraints(self) -> list[dict]:
+        """Constraints added with `ManifoldNLP.add_constraint_along_s`: name, bounds and the
+        serialized CasADi function (q, s) -> value that `verify` evaluates densely."""
+        return list(self.payload.get("user_constraints", []))
+
+    @property
     def variant(self) -> str:
         return self.payload["variant"]
 
@@ -181,6 +192,8 @@ class Manifold:
             "hand_frames": list(problem.robot.hands),
             "hand_defaults": np.asarray(nlp.hand_defaults).tolist(),
             "solver": {**solution.summary(), "stats": solution.stats},
+            "label": getattr(nlp, "label", "") or problem.variant,
+            "user_constraints": list(getattr(nlp, "user_constraints", [])),
             "stsopt_version": __version__,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         }

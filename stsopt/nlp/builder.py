@@ -67,6 +67,9 @@ class ManifoldNLP:
             (forces [N]); sample_s: every manifold sample of the NLP.
         hand_defaults: default hand positions (3 x n_hands) [m].
         structure: the settings that shape the NLP (`stsopt.nlp.parameters.structure_key`).
+        label: a name for a user-made variant (stored in the artifact; default: the variant).
+        user_variables: variables added with `add_variable` (name, size, bounds, x0, offset).
+        user_constraints: constraints added with `add_constraint_along_s` (serialized functions).
         build_time: wall time to build [s].
     """
 
@@ -103,6 +106,9 @@ class ManifoldNLP:
     w_sym: ca.MX | None = None
     build_time: float = 0.0
     extra_terms: list[str] = field(default_factory=list)
+    label: str = ""
+    user_variables: list = field(default_factory=list)
+    user_constraints: list = field(default_factory=list)
     _user_terms: object = 0
     _functions: dict = field(default_factory=dict, repr=False)
 
@@ -116,14 +122,27 @@ class ManifoldNLP:
         r, n = self.shape
         return np.asarray(x, dtype=float)[: r * n].reshape((n, r)).T
 
-    def complete(self, weights: np.ndarray) -> np.ndarray:
-        """Decision vector for control points W (r x n), lifted part made consistent."""
+    def complete(self, weights: np.ndarray, user=None) -> np.ndarray:
+        """Decision vector for control points W (r x n), lifted part made consistent.
+
+        Args:
+            user: values of the variables added with `add_variable`, either a
+                decision vector of this NLP (their values are taken from its
+                tail) or None (their initial guesses).
+        """
         weights = np.asarray(weights, dtype=float)
         x = weights.T.ravel()
         if self.lift_basis is not None:
             x = np.concatenate([x, (weights @ self.lift_basis.T).T.ravel()])
         if self.lift_extra is not None:  # the conditional cost's lifted derivatives
             x = np.concatenate([x, np.array(self.lift_extra(weights.T.ravel())).ravel()])
+        n_user = sum(v["size"] for v in self.user_variables)
+        if n_user:
+            if user is not None and len(user) == self.x.numel():
+                tail = np.asarray(user, dtype=float)[-n_user:]
+            else:
+                tail = np.concatenate([v["x0"] for v in self.user_variables])
+            x = np.concatenate([x, tail])
         return x
 
     def nlp_dict(self) -> dict:
@@ -221,15 +240,18 @@ class ManifoldNLP:
                 lbg[self.rows[name]], ubg[self.rows[name]] = bounds[name]
         lbx, ubx = bounds["x"]
         x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra)
-        n_lift = self.x.numel() - r * n
-        lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
-        ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
+        n_user = sum(v["size"] for v in self.user_variables)
+        n_lift = self.x.numel() - r * n - n_user
+        lbx = np.concatenate([lbx, np.full(n_lift, -np.inf), *[v["lower"] for v in self.user_variables]])
+        ubx = np.concatenate([ubx, np.full(n_lift, np.inf), *[v["upper"] for v in self.user_variables]])
+        x0 = np.concatenate([x0, *[v["x0"] for v in self.user_variables]])
         values = params.parameter_values(problem, self.sample_s)
         return dataclasses.replace(
             self, problem=problem, p_value=self.layout.vector(values), lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx,
             x0=x0, force_samples=np.linspace(0.0, problem.force.f_max, len(self.force_samples)),
             force_weights=values["cost.force_weights"], rows=dict(self.rows), labels=list(self.labels),
-            extra_terms=list(self.extra_terms), build_time=0.0, _functions=self._functions)
+            extra_terms=list(self.extra_terms), user_variables=list(self.user_variables),
+            user_constraints=list(self.user_constraints), build_time=0.0, _functions=self._functions)
 
     def value_of(self, name: str, x) -> np.ndarray:
         """Value at `x` of a named expression of the NLP (see `expressions`), e.g. the
@@ -241,13 +263,111 @@ class ManifoldNLP:
             self._functions[key] = ca.Function(name, [self.x, self.p], [self.expressions[name]])
         return np.array(self._functions[key](np.asarray(x, dtype=float), self.p_value)).ravel()
 
-    # Symbolic helpers for user terms --------------------------------------
-    def active_at(self, s: float) -> ca.MX:
-        """Active joint values q(s) as an MX expression of the control points."""
+    # Symbolic helpers for research terms ----------------------------------
+    def active_at(self, s: float, derivative: int = 0) -> ca.MX:
+        """Active joint values q(s), or their derivative along s, as an MX expression.
+
+        Args:
+            s: where on the manifold, in [0, 1].
+            derivative: 0 for q(s) [rad], 1 for q'(s), 2 for q''(s) [rad per unit
+                s, squared]; exact (linear in the control points) for every basis
+                but the table's second derivative, which is 0 between its nodes.
+        """
         r, n = self.shape
         w = ca.reshape(self.w_sym, r, n)
-        phi = self.basis(np.array([s]))
-        return ca.mtimes(ca.mtimes(ca.DM(self.coordination.matrix), w), ca.DM(phi.T))
+        phi = basis_derivative(self.basis, float(s), derivative)
+        return ca.mtimes(ca.mtimes(ca.DM(self.coordination.matrix), w), ca.DM(phi.reshape(-1, 1)))
+
+    def com_at(self, s: float) -> ca.MX:
+        """World CoM position at s (3 x 1 MX) [m], from the symbolic kinematics."""
+        return self.kinematics.function(self.active_at(s))[0]
+
+    def hands_at(self, s: float) -> ca.MX:
+        """World hand positions at s (3 x n_hands MX) [m]."""
+        return self.kinematics.function(self.active_at(s))[1]
+
+    def add_variable(self, size: int, lower=-np.inf, upper=np.inf, x0=0.0, name: str = "slack") -> ca.MX:
+        """Add decision variables (e.g. slacks) to the NLP and return their MX symbol.
+
+        They are appended to `x` with their bounds and initial guess, survive
+        `complete` (and so every solve), and their values are in
+        `Solution.x[nlp.variable_slice(name)]`.
+        """
+        if not (isinstance(size, (int, np.integer)) and size > 0):
+            raise ProblemError(f"add_variable size = {size!r}: expected an integer > 0")
+        if any(v["name"] == name for v in self.user_variables):
+            raise ProblemError(f"add_variable name = {name!r}: already used; give each variable its own name")
+        sym = ca.MX.sym(name, int(size))
+        lower = np.broadcast_to(np.asarray(lower, dtype=float), (size,)).copy()
+        upper = np.broadcast_to(np.asarray(upper, dtype=float), (size,)).copy()
+        start = np.clip(np.broadcast_to(np.asarray(x0, dtype=float), (size,)), lower, upper)
+        self.user_variables.append({"name": name, "size": int(size), "x0": start, "lower": lower, "upper": upper,
+                                    "offset": self.x.numel()})
+        self.x = ca.vertcat(self.x, sym)
+        self.lbx = np.concatenate([self.lbx, lower])
+        self.ubx = np.concatenate([self.ubx, upper])
+        self.x0 = np.concatenate([self.x0, start])
+        self.extra_terms.append(f"variable:{name}")
+        self._functions = {}
+        return sym
+
+    def variable_slice(self, name: str) -> slice:
+        """Where the variables `name` (from `add_variable`) sit in the decision vector."""
+        for v in self.user_variables:
+            if v["name"] == name:
+                return slice(v["offset"], v["offset"] + v["size"])
+        raise KeyError(f"no variable {name!r} (variables: {', '.join(v['name'] for v in self.user_variables)})")
+
+    def add_constraint_along_s(self, term, lower, upper, name: str = "user_along_s") -> None:
+        """Add a constraint that holds along the manifold, checked densely by `verify`.
+
+        `term(q, com, hands, s)` gets CasADi symbols of the active joints q [rad],
+        the world CoM (3 x 1) [m], the hand positions (3 x n_hands) [m] and s, and
+        returns an expression (any shape). It is imposed at the constraint
+        samples; the artifact stores it (as a serialized CasADi function) with
+        its bounds, so `stsopt verify` evaluates it at every s of the dense grid.
+        """
+        d = len(self.coordination.joints)
+        q, s_sym = ca.MX.sym("q", d), ca.MX.sym("s")
+        com, hands = self.kinematics.function(q)
+        fn = ca.Function(f"user_{name}", [q, s_sym], [ca.vec(term(q, com, hands, s_sym))], ["q", "s"], [name])
+        if fn.sparsity_out(0).nnz() == 0:
+            raise ProblemError(f"add_constraint_along_s {name!r}: the term has no entries")
+        rows = [fn(self.active_at(float(si)), float(si)) for si in self.constraint_samples]
+        n = fn.size1_out(0)
+        lo = np.broadcast_to(np.asarray(lower, dtype=float), (n,)).copy()
+        hi = np.broadcast_to(np.asarray(upper, dtype=float), (n,)).copy()
+        self.add_constraint(ca.vertcat(*rows), np.tile(lo, len(rows)), np.tile(hi, len(rows)), name=name)
+        def finite_or_none(values):  # JSON has no infinity: an open bound is stored as null
+            return [float(v) if np.isfinite(v) else None for v in values]
+
+        self.user_constraints.append({"name": name, "function": fn.serialize(), "lower": finite_or_none(lo),
+                                      "upper": finite_or_none(hi)})
+
+
+def basis_derivative(basis, s: float, order: int) -> np.ndarray:
+    """phi(s), phi'(s) or phi''(s) as a vector of length n (the basis functions at one s)."""
+    if order == 0:
+        return basis(np.array([s]))[0]
+    if order == 1:
+        return basis.derivative(np.array([s]))[0]
+    if order != 2:
+        raise ValueError(f"derivative = {order}: expected 0, 1 or 2")
+    n = basis.n
+    if basis.kind == "bernstein":  # exact: B''_{k,m} = m (m - 1) (B_{k-2,m-2} - 2 B_{k-1,m-2} + B_{k,m-2})
+        m = n - 1
+        out = np.zeros(n)
+        if m >= 2:
+            lower = Basis("bernstein", m - 1)(np.array([s]))[0] if m - 1 >= 2 else np.ones(1)
+            for k in range(m - 1):
+                out[k] += lower[k]
+                out[k + 1] -= 2 * lower[k]
+                out[k + 2] += lower[k]
+            out *= m * (m - 1)
+        return out
+    h = 1e-4  # central difference of the exact first derivative (RBF; the table is piecewise linear)
+    lo, hi = max(s - h, 0.0), min(s + h, 1.0)
+    return (basis.derivative(np.array([hi]))[0] - basis.derivative(np.array([lo]))[0]) / (hi - lo)
 
 
 def _bounds(problem: Problem, coordination: Coordination, n: int, n_con: int) -> dict[str, tuple]:

@@ -210,7 +210,7 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     # points onto the box so the convex-hull argument gives joint limits that
     # hold exactly, and recompute the lifted part from them.
     x = np.clip(x_solver, nlp.lbx, nlp.ubx)
-    x = nlp.complete(nlp.weights(x))
+    x = nlp.complete(nlp.weights(x), user=x)
     nlp_objective, _ = nlp.evaluate(x)
     objective = nlp.cost(x)
     violation = nlp.max_violation(x)
