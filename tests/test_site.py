@@ -22,8 +22,8 @@ ROOT = Path(__file__).resolve().parent.parent
 #: pages the site must have; every other docs/*.md must be built too (mkdocs.yml warns on pages left out of nav)
 NAV_PAGES = ["index", "method", "problem", "scripting", "tutorial", "metrics", "bench", "export", "cli",
              "reproduction"]
-API_MODULES = ["stsopt", "problem", "builder", "solve", "manifold", "verify", "compare", "metrics", "bench",
-               "export"]
+API_MODULES = ["stsopt", "problem", "model", "manifold", "nlp", "solver", "analysis", "report", "bench", "export",
+               "sim", "errors"]
 
 
 class _Links(HTMLParser):
@@ -78,7 +78,7 @@ def test_site_builds_strict_without_warnings(site):
 def test_api_reference_is_generated_from_the_docstrings(site):
     out, result = site
     assert result.returncode == 0
-    text = (out / "api" / "solve.html").read_text(encoding="utf-8")
+    text = (out / "api" / "solver.html").read_text(encoding="utf-8")
     assert "solve_problem" in text and "Build and solve" in text  # the docstring of stsopt.solver.solve.solve_problem
     text = (out / "api" / "manifold.html").read_text(encoding="utf-8")
     assert "s_of_force" in text and "clamped to [0, 1]" in text
