@@ -73,7 +73,7 @@ def joint_angles(evals: dict[str, ManifoldEvaluation], joint_names: list[str], f
 def zmp_own_force(evals: dict[str, ManifoldEvaluation], band, foot_edges, f_max: float, path: Path) -> Path:
     """Static ZMP at the own force vs force, with the band and the foot edges (paper Fig. 3b)."""
     with plt.rc_context(RC):
-        fig, ax = plt.subplots(figsize=(3.5, 2.6))
+        fig, ax = plt.subplots(figsize=(3.5, 3.3))
         ax.axhspan(band[0], band[1], color="#2ca02c", alpha=0.12, label=f"band [{band[0]:+.3f}, {band[1]:+.3f}] m")
         for edge in foot_edges:
             ax.axhline(edge, color="k", linestyle="--", linewidth=0.8)
@@ -89,8 +89,10 @@ def zmp_own_force(evals: dict[str, ManifoldEvaluation], band, foot_edges, f_max:
         hi = max(foot_edges[1], band[1]) + 0.01
         ax.set_ylim(lo, hi)
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower right")
-        fig.tight_layout()
+        # below the axes: inside, it covers the curves of four variants
+        handles, labels = ax.get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=2, frameon=False, fontsize=6)
+        fig.tight_layout(rect=(0, 0.2, 1, 1))
         return _save(fig, path)
 
 
