@@ -102,8 +102,8 @@ def stability_maps(evals: dict[str, ManifoldEvaluation], band, f_max: float, pat
     vmax = max(np.abs(e.zmp_grid).max() for e in evals.values())
     norm = TwoSlopeNorm(vmin=-vmax, vcenter=0.0, vmax=vmax)
     with plt.rc_context(RC):
-        fig, axes = plt.subplots(1, len(names), figsize=(7.0, 2.9), sharey=True, squeeze=False)
-        fig.subplots_adjust(left=0.08, right=0.86, bottom=0.24, top=0.84, wspace=0.08)
+        fig, axes = plt.subplots(1, len(names), figsize=(max(7.0, 2.05 * len(names) + 1.2), 2.9), sharey=True, squeeze=False)
+        fig.subplots_adjust(left=0.08, right=0.86, bottom=0.24, top=0.84, wspace=0.14)
         for ax, name in zip(axes[0], names):
             e = evals[name]
             mesh = ax.pcolormesh(e.s_dense, e.forces, e.zmp_grid.T, cmap="RdBu_r", norm=norm, shading="auto")
@@ -112,6 +112,7 @@ def stability_maps(evals: dict[str, ManifoldEvaluation], band, f_max: float, pat
             inside = ((e.zmp_grid >= band[0]) & (e.zmp_grid <= band[1])).mean()
             ax.set_title(f"{_style(name)['label']}\n{100 * inside:.0f}% of (s, p) in band")
             ax.set_xlabel("manifold position s")
+            ax.set_xticks([0.0, 0.5, 1.0], ["0", "0.5", "1"])
         axes[0][0].set_ylabel("applied force p [N]")
         cbar = fig.colorbar(mesh, cax=fig.add_axes((0.88, 0.24, 0.015, 0.6)))
         cbar.set_label("static ZMP x [m]")
