@@ -160,6 +160,9 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
                        f"{k} ({len(v)} members)" for k, v in ENSEMBLE_NAMES.items())
                         + ", one member's name, or a TOML file of [[member]] tables (docs/simulation.md); "
                           "writes DIR/ensemble.csv, ensemble.md, ensemble.png and results.csv with a member column")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the rollouts on a Dask distributed cluster at ADDRESS (e.g. tcp://127.0.0.1:8786; "
+                        "needs pip install 'stsopt[dask]') instead of --jobs local processes; same results")
     p.set_defaults(func=cmd_simulate)
     return p
 
@@ -174,7 +177,14 @@ def cmd_simulate(args) -> int:
 
     from stsopt.files import write_atomic
     from stsopt.manifold.manifold import load_manifold
-    from stsopt.sim import SimSettings, exported_posture, frozen_default, parse_gains, rollout, run_grid
+    from stsopt.sim import (
+        SimSettings,
+        exported_posture,
+        frozen_default,
+        parse_gains,
+        rollout,
+        run_grid,
+    )
     from stsopt.sim.report import (
         grid_figure,
         render_strip,
@@ -206,6 +216,11 @@ def cmd_simulate(args) -> int:
         from stsopt.sim.ensemble import load_ensemble
 
         members = load_ensemble(args.ensemble)
+    if args.scheduler:
+        try:
+            import distributed  # noqa: F401 - refuse before any work
+        except ImportError:
+            raise StsoptError("--scheduler needs the Dask distributed package: pip install 'stsopt[dask]'") from None
     manifolds, exports = [], []
     for p in args.artifacts:
         if Path(p).is_dir():  # an export folder: simulate its compiled C functions
@@ -236,10 +251,11 @@ def cmd_simulate(args) -> int:
     if members is not None:
         return _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings, out)
     total = len(manifolds) * len(grid["M"]) * len(grid["h"])
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.jobs} process(es)"
     _progress(f"[simulate] {len(manifolds)} manifold(s) x {len(grid['M'])} M x {len(grid['h'])} h = {total} "
-              f"rollouts on {args.jobs} process(es)")
+              f"rollouts on {where}")
     result = run_grid(manifolds, grid["M"], grid["h"], settings, jobs=args.jobs, labels=labels, progress=True,
-                      exports=exports, controller=args.controller)
+                      exports=exports, controller=args.controller, scheduler=args.scheduler)
     files = [write_results_csv(result, out / "results.csv", variants, artifacts).name,
              grid_figure(result, out / "grid.png").name]
 
@@ -293,7 +309,7 @@ def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts
     _progress(f"[simulate] ensemble of {len(members)} member(s) x {len(manifolds)} manifold(s) x {cells} cells = "
               f"{total} rollouts on {args.jobs} process(es)")
     result = run_ensemble(manifolds, grid["M"], grid["h"], members, settings, jobs=args.jobs, labels=labels,
-                          progress=True, exports=exports, controller=args.controller)
+                          progress=True, exports=exports, controller=args.controller, scheduler=args.scheduler)
     write_atomic(out / "results.csv", ensemble_results_csv(result, variants, artifacts))
     write_atomic(out / "ensemble.csv", ensemble_table_csv(result))
     compare = ("conditional", "functional") if {"conditional", "functional"} <= set(labels) else None

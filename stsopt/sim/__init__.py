@@ -12,11 +12,18 @@ Modules, in the order of the data flow:
 - `verdict`: the success criterion applied to the measurements;
 - `rollout`: one rollout (`rollout`, `RolloutResult`);
 - `grid`: the grid over (M, h) and manifolds (`run_grid`, `GridResult`);
+- `ensemble`: the simulation ensemble (`load_ensemble`, `run_ensemble`, named `MEMBERS`);
 - `report`: results.csv, figures and summary.md of `stsopt simulate`.
 """
 
-from stsopt.sim.control import CONTROLLERS, Command, Controller, CopFeedbackController, ManifoldController, \
-    Observation
+from stsopt.sim.control import (
+    CONTROLLERS,
+    Command,
+    Controller,
+    CopFeedbackController,
+    ManifoldController,
+    Observation,
+)
 from stsopt.sim.grid import GridResult, run_grid
 from stsopt.sim.human import HumanForce, SimulationError
 from stsopt.sim.measure import contact_cop, polygon_margin, sole_corners
@@ -25,7 +32,8 @@ from stsopt.sim.reference import FrozenManifold, exported_posture, frozen_defaul
 from stsopt.sim.rollout import RolloutResult, rollout
 from stsopt.sim.settings import DEFAULT_GAINS, INTEGRATORS, Criterion, SimSettings, parse_gains
 
-__all__ = ["CONTROLLERS", "Command", "Controller", "CopFeedbackController", "ManifoldController", "Observation",
-           "Criterion", "DEFAULT_GAINS", "FrozenManifold", "GridResult", "HumanForce", "INTEGRATORS", "RolloutResult", "SimModel",
-           "SimSettings", "SimulationError", "build_sim_model", "contact_cop", "exported_posture", "frozen_default",
-           "parse_gains", "polygon_margin", "rollout", "run_grid", "sim_model_for", "sole_corners"]
+__all__ = ["CONTROLLERS", "DEFAULT_GAINS", "INTEGRATORS", "Command", "Controller", "CopFeedbackController",
+           "Criterion", "FrozenManifold", "GridResult", "HumanForce", "ManifoldController", "Observation",
+           "RolloutResult", "SimModel", "SimSettings", "SimulationError", "build_sim_model", "contact_cop",
+           "exported_posture", "frozen_default", "parse_gains", "polygon_margin", "rollout", "run_grid",
+           "sim_model_for", "sole_corners"]

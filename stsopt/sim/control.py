@@ -51,7 +51,6 @@ import numpy as np
 from stsopt.errors import StsoptError
 from stsopt.sim.human import SimulationError
 
-
 #: controller flags counted per rollout (the n_* columns of results.csv)
 FLAG_KEYS = ("invalid_input", "saturated", "invalid_posture", "clipped")
 

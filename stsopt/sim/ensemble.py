@@ -199,7 +199,8 @@ class EnsembleResult:
 def run_ensemble(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: Sequence[float],
                  members: Sequence[Member], settings: SimSettings | None = None, jobs: int = 1,
                  labels: Sequence[str] | None = None, progress: bool = True, stream=None,
-                 exports: Sequence[str | None] | None = None, controller="paper", hook=None) -> EnsembleResult:
+                 exports: Sequence[str | None] | None = None, controller="paper", hook=None,
+                 scheduler=None) -> EnsembleResult:
     """Every member x manifold x (M, h) cell, in one pool of `jobs` processes (arguments as `run_grid`)."""
     base = settings or SimSettings()
     controller_factory(controller)
@@ -221,7 +222,7 @@ def run_ensemble(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_tim
                 for rise in rise_times:
                     tasks.append((len(tasks), r, float(peak), float(rise), k))
     references = references_of(manifolds, labels, exports)
-    out, wall = run_tasks(tasks, references, settings_list, jobs, controller, hook, progress, stream)
+    out, wall = run_tasks(tasks, references, settings_list, jobs, controller, hook, progress, stream, scheduler)
     grids = {}
     for k, m in enumerate(members):
         results = {label: [] for label in labels}

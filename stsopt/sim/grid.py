@@ -115,7 +115,7 @@ class _Progress:
 def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: Sequence[float],
              settings: SimSettings | None = None, jobs: int = 1, labels: Sequence[str] | None = None,
              progress: bool = True, stream=None, exports: Sequence[str | None] | None = None,
-             controller="paper", hook=None) -> GridResult:
+             controller="paper", hook=None, scheduler=None) -> GridResult:
     """Run every (M, h) cell for every manifold, over `jobs` processes.
 
     Results do not depend on `jobs` (every rollout starts from a fresh state).
@@ -134,6 +134,8 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
         controller: a name in `stsopt.sim.control.CONTROLLERS` or a factory
             `(manifold, posture, settings) -> Controller` (one controller per rollout).
         hook: per-step hook of every rollout (see `rollout`); with `jobs` > 1 it runs in the workers.
+        scheduler: a Dask distributed scheduler address (or `distributed.Client`): run the rollouts
+            on that cluster instead of `jobs` local processes (same results).
     """
     settings = settings or SimSettings()
     controller_factory(controller)  # refuse an unknown name before any work
@@ -150,7 +152,7 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
             for rise in rise_times:
                 tasks.append((len(tasks), r, float(peak), float(rise)))
     references = references_of(manifolds, labels, exports)
-    out, wall = run_tasks(tasks, references, settings, jobs, controller, hook, progress, stream)
+    out, wall = run_tasks(tasks, references, settings, jobs, controller, hook, progress, stream, scheduler)
     results = {label: [] for label in labels}
     for task, result in zip(tasks, out):
         results[labels[task[1]]].append(result)
@@ -168,11 +170,54 @@ def references_of(manifolds: Sequence[Manifold], labels: Sequence[str],
             for label, m, e in zip(labels, manifolds, exports)]
 
 
+#: how long to try to reach a Dask scheduler [s]
+SCHEDULER_TIMEOUT = 30.0
+
+
+def _dask_task(task: tuple, key: str, init: tuple) -> tuple[int, RolloutResult]:
+    """A task on a Dask worker: set the worker up for this run (once per worker and run), then roll out."""
+    if _WORKER.get("key") != key:
+        _worker_init(*init)
+        _WORKER["key"] = key
+    return _run_task(task)
+
+
+def _run_dask(order: list[tuple], init: tuple, scheduler, out: list, bar) -> None:
+    """The tasks on a Dask distributed cluster: `scheduler` is an address or a `distributed.Client`."""
+    import uuid
+
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise SimulationError("--scheduler needs the Dask distributed package: pip install 'stsopt[dask]'") from None
+    own = not isinstance(scheduler, Client)
+    try:
+        client = Client(scheduler, timeout=SCHEDULER_TIMEOUT) if own else scheduler
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SimulationError(f"scheduler {scheduler!r}: cannot connect ({exc})") from None
+    try:
+        key = uuid.uuid4().hex
+        [shared] = client.scatter([init], broadcast=True)
+        futures = [client.submit(_dask_task, task, key, shared, key=f"stsopt-rollout-{key}-{task[0]}", pure=False)
+                   for task in order]
+        for future in as_completed(futures):
+            index, result = future.result()
+            out[index] = result
+            if bar:
+                bar.update(result.success)
+    finally:
+        if own:
+            client.close()
+
+
 def run_tasks(tasks: list[tuple], references: list, settings: SimSettings | list[SimSettings], jobs: int,
-              controller="paper", hook=None, progress: bool = True, stream=None) -> tuple[list[RolloutResult], float]:
+              controller="paper", hook=None, progress: bool = True, stream=None,
+              scheduler=None) -> tuple[list[RolloutResult], float]:
     """Run rollout tasks `(index, manifold index, M, h[, settings index])` over `jobs` processes.
 
-    Returns the results in task order (independent of `jobs`) and the wall time [s].
+    With `scheduler` (a Dask distributed scheduler address such as `tcp://host:8786`, or a
+    `distributed.Client`) the tasks run on that cluster instead and `jobs` is ignored.
+    Returns the results in task order (independent of `jobs` and of the cluster) and the wall time [s].
     """
     import multiprocessing
 
@@ -181,7 +226,9 @@ def run_tasks(tasks: list[tuple], references: list, settings: SimSettings | list
     t0 = time.perf_counter()
     # longest rollouts first: better load balance, same results
     order = sorted(tasks, key=lambda task: -task[3])
-    if jobs == 1:
+    if scheduler is not None:
+        _run_dask(order, (references, settings, controller, hook), scheduler, out, bar)
+    elif jobs == 1:
         _worker_init(references, settings, controller, hook)
         for task in order:
             index, result = _run_task(task)

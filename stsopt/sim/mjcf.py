@@ -29,8 +29,15 @@ import numpy as np
 
 from stsopt.errors import RobotError
 from stsopt.manifold.manifold import Manifold
-from stsopt.model.mujoco import FLOOR_FRICTION, FLOOR_NAME, compile_scene, import_mujoco, pin_from_qpos, \
-    qpos_from_pin, scene_spec
+from stsopt.model.mujoco import (
+    FLOOR_FRICTION,
+    FLOOR_NAME,
+    compile_scene,
+    import_mujoco,
+    pin_from_qpos,
+    qpos_from_pin,
+    scene_spec,
+)
 from stsopt.model.robot import Robot
 from stsopt.sim.human import SimulationError
 from stsopt.sim.settings import INTEGRATORS, SimSettings

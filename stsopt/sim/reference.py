@@ -27,8 +27,13 @@ class FrozenManifold(Manifold):
 
     The reference of the grid (the paper's premise: without moving, a pull of
     about 100 N tips Talos). Same robot, joints, f_max and band as the
-    manifold it is made from.
+    manifold it is made from. Its payload keeps that manifold's variant (a valid
+    artifact); `variant` says `"frozen"`.
     """
+
+    @property
+    def variant(self) -> str:
+        return "frozen"
 
     def _default_active(self) -> np.ndarray:
         robot = self.load_robot()
@@ -46,7 +51,6 @@ class FrozenManifold(Manifold):
 def frozen_default(manifold: Manifold) -> FrozenManifold:
     """The frozen default-posture reference for `manifold`'s robot and problem."""
     payload = dict(manifold.payload)
-    payload["variant"] = "frozen"
     payload["solver"] = {}
     return FrozenManifold(payload)
 

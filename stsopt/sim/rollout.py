@@ -25,7 +25,13 @@ import numpy as np
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.mujoco import import_mujoco
 from stsopt.model.zmp import zmp_full
-from stsopt.sim.control import FLAG_KEYS, Command, Controller, Observation, make_controller
+from stsopt.sim.control import (
+    FLAG_KEYS,
+    Command,
+    Controller,
+    Observation,
+    make_controller,
+)
 from stsopt.sim.human import HumanForce
 from stsopt.sim.measure import Measurement, hand_point, measure, sole_positions
 from stsopt.sim.mjcf import SimModel, sim_model_for
