@@ -287,7 +287,7 @@ def cmd_simulate(args) -> int:
     print(f"{'manifold':<{width}}  success  did not fall")
     for label in labels:
         print(f"{label:<{width}}  {counts[label]:>3}/{cells:<3}  {upright[label]:>3}/{cells}")
-    print(f"\n{total} rollouts in {result.wall_time:.1f} s on {args.jobs} process(es); "
+    print(f"\n{total} rollouts in {result.wall_time:.1f} s on {where}; "
           f"results in {out}/ ({', '.join(files)})")
     return 0
 
@@ -325,6 +325,7 @@ def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts
                f"changes the fields named in ensemble.csv).\n\n" + table + "\nFirst member:\n\n| manifold |" + rest)
     write_atomic(out / "summary.md", summary)
     print(table)
-    print(f"{total} rollouts in {result.wall_time:.1f} s on {args.jobs} process(es); results in {out}/ "
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.jobs} process(es)"
+    print(f"{total} rollouts in {result.wall_time:.1f} s on {where}; results in {out}/ "
           f"({', '.join(files)})")
     return 0
