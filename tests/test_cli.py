@@ -51,10 +51,10 @@ def test_verify_fails_with_exit_1_beyond_tolerance(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv,message", [
-    (["solve", "--set", "zmp.delta=0"], "zmp.delta = 0.0: expected a band half-width > 0"),
-    (["solve", "--set", "force.f_max=-1"], "force.f_max = -1.0: expected a finite force > 0"),
+    (["solve", "--set", "zmp.delta=0"], "zmp.delta = 0.0: expected a band half-width [m] in (0, 1]"),
+    (["solve", "--set", "force.f_max=-1"], "force.f_max = -1.0: expected a force [N] in (0, 10000]"),
     (["solve", "--set", "basis.n=1"], "basis.n = 1: expected an integer in [2, 100]"),
-    (["solve", "--set", "hands.radius=-0.1"], "hands.radius = -0.1: expected a distance >= 0"),
+    (["solve", "--set", "hands.radius=-0.1"], "hands.radius = -0.1: expected a distance [m] in [0, 2]"),
     (["solve", "--set", "zmp.width=0.1"], "zmp.width: unknown setting"),
     (["solve", "--set", "robot.hands=['gripper_left_jnt']"], "close matches: gripper_left_joint"),
     (["solve", "missing.toml"], "cannot read problem file"),
@@ -97,7 +97,7 @@ def test_console_script_help_lists_commands():
     (["solve", "--set", "basis.n=100000000"], "basis.n = 100000000: expected an integer in [2, 100]"),
     (["solve", "--set", "joints.pairs=[['leg_left_4_joint','leg_rihgt_4_joint']]"], "close matches: leg_right_4_joint"),
     (["solve", "--set", "name=a/b"], "name = 'a/b': expected letters"),
-    (["solve", "--samples", "0"], "--samples 0: expected an integer >= 2"),
+    (["solve", "--samples", "0"], "--samples 0: expected an integer in [2, 200001]"),
     (["solve", "--no-compile", "--option", "ipopt.linear_solver=ma57", "--set", "basis.n=4"],
      "returned Invalid_Option"),
     (["solve", "--option", "ipopt.no_such_option=1", *SMALL], "casadi refused them"),

@@ -26,11 +26,11 @@ def test_default_problem_has_the_papers_settings(problem):
 
 
 @pytest.mark.parametrize("key,value,message", [
-    ("zmp.delta", 0.0, r"zmp.delta = 0.0: expected a band half-width > 0"),
+    ("zmp.delta", 0.0, r"zmp.delta = 0.0: expected a band half-width \[m\] in \(0, 1\]"),
     ("zmp.delta", -0.01, r"zmp.delta = -0.01: expected"),
-    ("force.f_max", 0, r"force.f_max = 0.0: expected a finite force > 0"),
+    ("force.f_max", 0, r"force.f_max = 0.0: expected a force \[N\] in \(0, 10000\]"),
     ("basis.n", 1, r"basis.n = 1: expected an integer in \[2, 100\]"),
-    ("hands.radius", -0.1, r"hands.radius = -0.1: expected a distance >= 0"),
+    ("hands.radius", -0.1, r"hands.radius = -0.1: expected a distance \[m\] in \[0, 2\]"),
     ("basis.n", "eleven", r"basis.n = 'eleven': expected an integer"),
     ("zmp.delta", "wide", r"zmp.delta = 'wide': expected a number"),
     ("variant", "fancy", r"variant = 'fancy': expected one of \['pointwise', 'functional', 'robust', 'conditional'\]"),

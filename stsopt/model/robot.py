@@ -84,7 +84,12 @@ class Robot:
             jid = self.joint_id(jname, key=f"robot.posture.{jname}")
             if self.model.joints[jid].nq != 1:
                 raise RobotError(f"robot.posture.{jname}: only one-dof joints can be set")
-            q0[self.model.joints[jid].idx_q] = float(value)
+            idx = self.model.joints[jid].idx_q
+            lo, hi = float(self.model.lowerPositionLimit[idx]), float(self.model.upperPositionLimit[idx])
+            if not lo - 1e-9 <= float(value) <= hi + 1e-9:
+                raise RobotError(f"robot.posture.{jname} = {float(value)!r}: outside the joint's limits "
+                                 f"[{lo:.6g}, {hi:.6g}] of robot {settings.name!r}")
+            q0[idx] = float(value)
         del joint_names
         self.q_default = q0
         self.hand_frames = [self.frame_id(n, "robot.hands") for n in settings.hands]

@@ -25,6 +25,26 @@ def _fail(key: str, value: Any, expected: str) -> None:
     raise ProblemError(f"{key} = {value!r}: expected {expected}")
 
 
+def _in_range(key: str, value: Any, lo: float, hi: float, what: str, lo_open: bool = False) -> None:
+    """Refuse `value` outside [lo, hi] (or (lo, hi] with `lo_open`); NaN is outside every range."""
+    ok = (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        _fail(key, value, f"{what} in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
+
+
+#: Upper bounds of the sample counts: beyond them one NLP takes tens of minutes to build and solve,
+#: or does not fit in memory (see docs/errors.md).
+MAX_MANIFOLD_SAMPLES = 1001
+MAX_CONSTRAINT_SAMPLES = 2001
+MAX_FORCE_SAMPLES = 1001
+#: Largest number of (s, force) cost terms of the robust and conditional costs
+#: (manifold samples x force samples; the default robust problem has 21 x 21 = 441;
+#: measured: 201 x 201 = 40 401 terms take 45 s, so the bound is several minutes).
+MAX_COST_TERMS = 250_000
+#: Largest f_max [N]: the person pulls 100-200 N; 10 kN is far beyond any humanoid's weight.
+MAX_FORCE = 10_000.0
+
+
 @dataclass
 class RobotSettings:
     """Which robot, which frames, and the default posture.
@@ -56,7 +76,7 @@ class RobotSettings:
             _fail(f"{p}.soles", self.soles, "exactly two different sole frame names")
         if len(set(self.hands)) != len(self.hands):
             _fail(f"{p}.hands", self.hands, "each hand frame listed once")
-        if not (0 < self.sole_tolerance < 0.1):
+        if not (0 < self.sole_tolerance < 0.1):  # NaN fails too
             _fail(f"{p}.sole_tolerance", self.sole_tolerance, "a tolerance in (0, 0.1) [m and rad]")
         if not self.anchor_sole:
             self.anchor_sole = self.soles[0]
@@ -79,6 +99,11 @@ class JointSettings:
     pairs: list[list[str]] = field(default_factory=list)
     single: list[str] = field(default_factory=list)
     highlight: str = ""
+
+    @property
+    def active(self) -> list[str]:
+        """The active joint names, pairs first (the order of the manifold's `joint_names`)."""
+        return [n for pair in self.pairs for n in pair] + list(self.single)
 
     def validate(self, p: str) -> None:
         for i, pair in enumerate(self.pairs):
@@ -108,10 +133,8 @@ class ForceSettings:
     vertical_ratio: float = 0.0
 
     def validate(self, p: str) -> None:
-        if not (self.f_max > 0 and math.isfinite(self.f_max)):
-            _fail(f"{p}.f_max", self.f_max, "a finite force > 0 [N]")
-        if not (-1.0 <= self.vertical_ratio <= 1.0):
-            _fail(f"{p}.vertical_ratio", self.vertical_ratio, "a ratio in [-1, 1]")
+        _in_range(f"{p}.f_max", self.f_max, 0.0, MAX_FORCE, "a force [N]", lo_open=True)
+        _in_range(f"{p}.vertical_ratio", self.vertical_ratio, -1.0, 1.0, "a ratio")
 
 
 @dataclass
@@ -133,12 +156,11 @@ class ZmpSettings:
     def validate(self, p: str) -> None:
         if self.model not in ZMP_MODELS:
             _fail(f"{p}.model", self.model, f"one of {list(ZMP_MODELS)}")
-        if not (self.delta > 0 and math.isfinite(self.delta)):
-            _fail(f"{p}.delta", self.delta, "a band half-width > 0 [m]")
-        if not math.isfinite(self.center):
-            _fail(f"{p}.center", self.center, "a finite position [m]")
-        if len(self.foot_edges) != 2 or not self.foot_edges[0] < self.foot_edges[1]:
-            _fail(f"{p}.foot_edges", self.foot_edges, "[back, front] with back < front [m]")
+        _in_range(f"{p}.delta", self.delta, 0.0, 1.0, "a band half-width [m]", lo_open=True)
+        _in_range(f"{p}.center", self.center, -1.0, 1.0, "a position [m]")
+        if len(self.foot_edges) != 2 or not self.foot_edges[0] < self.foot_edges[1] or \
+                not all(-1.0 <= e <= 1.0 for e in self.foot_edges):
+            _fail(f"{p}.foot_edges", self.foot_edges, "[back, front] with -1 <= back < front <= 1 [m]")
 
     @property
     def band(self) -> tuple[float, float]:
@@ -156,8 +178,7 @@ class HandSettings:
     radius: float = 0.10
 
     def validate(self, p: str) -> None:
-        if not (self.radius >= 0 and math.isfinite(self.radius)):
-            _fail(f"{p}.radius", self.radius, "a distance >= 0 [m]")
+        _in_range(f"{p}.radius", self.radius, 0.0, 2.0, "a distance [m]")
 
 
 @dataclass
@@ -180,8 +201,7 @@ class BasisSettings:
             _fail(f"{p}.kind", self.kind, f"one of {list(BASIS_KINDS)}")
         if not 2 <= self.n <= 100:
             _fail(f"{p}.n", self.n, "an integer in [2, 100]")
-        if self.rbf_width < 0:
-            _fail(f"{p}.rbf_width", self.rbf_width, "a width >= 0 (0 = automatic)")
+        _in_range(f"{p}.rbf_width", self.rbf_width, 0.0, 10.0, "a width (0 = automatic)")
 
 
 @dataclass
@@ -201,10 +221,11 @@ class SamplingSettings:
     force_samples: int = 21
 
     def validate(self, p: str) -> None:
-        for key in ("manifold_samples", "constraint_samples", "force_samples"):
+        for key, hi in (("manifold_samples", MAX_MANIFOLD_SAMPLES), ("constraint_samples", MAX_CONSTRAINT_SAMPLES),
+                        ("force_samples", MAX_FORCE_SAMPLES)):
             v = getattr(self, key)
-            if not 2 <= v <= 10001:
-                _fail(f"{p}.{key}", v, "an integer in [2, 10001]")
+            if not 2 <= v <= hi:
+                _fail(f"{p}.{key}", v, f"an integer in [2, {hi}] (more makes the NLP too large to solve in minutes)")
 
 
 @dataclass
@@ -240,14 +261,12 @@ class CostSettings:
     def validate(self, p: str) -> None:
         if self.kind and self.kind not in COST_KINDS:
             _fail(f"{p}.kind", self.kind, f"one of {list(COST_KINDS)} or '' (variant default)")
-        if self.smoothing < 0:
-            _fail(f"{p}.smoothing", self.smoothing, "a width >= 0 [m]")
+        _in_range(f"{p}.smoothing", self.smoothing, 0.0, 1.0, "a width [m]")
         if any((w < 0 or not math.isfinite(w)) for w in self.force_weights):
             _fail(f"{p}.force_weights", self.force_weights, "finite weights >= 0")
         if self.force_weights and sum(self.force_weights) <= 0:
             _fail(f"{p}.force_weights", self.force_weights, "at least one weight > 0")
-        if self.regularization < 0:
-            _fail(f"{p}.regularization", self.regularization, "a weight >= 0")
+        _in_range(f"{p}.regularization", self.regularization, 0.0, 1e6, "a weight [1/rad^2]")
         if self.integration not in ("samples", "exact"):
             _fail(f"{p}.integration", self.integration, "'samples' or 'exact'")
         if self.integration == "exact" and (self.smoothing > 0 or self.force_weights):
@@ -291,16 +310,14 @@ class ConditionalSettings:
     com_derivative: str = "differences"
 
     def validate(self, p: str) -> None:
-        if not (self.force_sigma > 0 and math.isfinite(self.force_sigma)):
-            _fail(f"{p}.force_sigma", self.force_sigma, "a finite force width > 0 [N]")
-        for key in ("manifold_samples", "force_samples"):
+        _in_range(f"{p}.force_sigma", self.force_sigma, 0.0, 10 * MAX_FORCE, "a force width [N]", lo_open=True)
+        for key, hi in (("manifold_samples", MAX_MANIFOLD_SAMPLES), ("force_samples", MAX_FORCE_SAMPLES)):
             v = getattr(self, key)
-            if not 4 <= v <= 10001:
-                _fail(f"{p}.{key}", v, "an integer in [4, 10001] (the differences along s need 4 samples)")
+            if not 4 <= v <= hi:
+                _fail(f"{p}.{key}", v, f"an integer in [4, {hi}] (the differences along s need 4 samples; "
+                                       f"more makes the NLP too large to solve in minutes)")
         for key in ("com_velocity", "com_acceleration", "joint_velocity"):
-            v = getattr(self, key)
-            if not (v >= 0 and math.isfinite(v)):
-                _fail(f"{p}.{key}", v, "a finite weight >= 0")
+            _in_range(f"{p}.{key}", getattr(self, key), 0.0, 1e6, "a weight")
         if self.com_derivative not in COM_DERIVATIVES:
             _fail(f"{p}.com_derivative", self.com_derivative, f"one of {list(COM_DERIVATIVES)}")
 
@@ -322,8 +339,7 @@ class LimitSettings:
     def validate(self, p: str) -> None:
         if self.mode not in LIMIT_MODES:
             _fail(f"{p}.mode", self.mode, f"one of {list(LIMIT_MODES)}")
-        if self.margin < 0:
-            _fail(f"{p}.margin", self.margin, "a margin >= 0 [rad]")
+        _in_range(f"{p}.margin", self.margin, 0.0, 1.0, "a margin [rad]")
 
 
 @dataclass
@@ -358,8 +374,7 @@ class SolverSettings:
     def validate(self, p: str) -> None:
         if not self.name:
             _fail(f"{p}.name", self.name, "a casadi nlpsol plugin name such as 'ipopt'")
-        if not self.tolerance > 0:
-            _fail(f"{p}.tolerance", self.tolerance, "a tolerance > 0")
+        _in_range(f"{p}.tolerance", self.tolerance, 0.0, 0.01, "a tolerance [m or rad]", lo_open=True)
         if self.compile not in (True, False, "auto") or isinstance(self.compile, (int, float)) and \
                 not isinstance(self.compile, bool):
             _fail(f"{p}.compile", self.compile, 'true, false or "auto"')

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from stsopt.errors import ProblemError, close_matches
-from stsopt.problem.sections import _fail, SECTIONS, TOP_LEVEL, VARIANTS, RobotSettings, JointSettings, ForceSettings, ZmpSettings, HandSettings, BasisSettings, SamplingSettings, CostSettings, ConditionalSettings, LimitSettings, SolverSettings
+from stsopt.problem.sections import _fail, MAX_COST_TERMS, SECTIONS, TOP_LEVEL, VARIANTS, RobotSettings, JointSettings, ForceSettings, ZmpSettings, HandSettings, BasisSettings, SamplingSettings, CostSettings, ConditionalSettings, LimitSettings, SolverSettings
 
 
 @dataclass
@@ -68,6 +68,12 @@ class Problem:
         if fw and len(fw) != self.force_samples:
             _fail("cost.force_weights", f"{len(fw)} weights",
                   f"one weight per force sample ({self.force_samples})")
+        terms = self.manifold_samples * self.force_samples
+        if self.variant != "pointwise" and self.cost_kind in ("robust", "conditional") and terms > MAX_COST_TERMS:
+            prefix = "conditional" if self.cost_kind == "conditional" else "sampling"
+            raise ProblemError(f"{prefix}.manifold_samples x {prefix}.force_samples = {self.manifold_samples} x "
+                               f"{self.force_samples} = {terms} cost terms: expected at most {MAX_COST_TERMS} "
+                               f"(a larger {self.cost_kind} cost takes hours to solve)")
         return self
 
     # Variant-resolved settings -------------------------------------------
