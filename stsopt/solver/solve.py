@@ -6,8 +6,11 @@ defaults the user did not set (`DEFAULT_OPTIONS`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -16,7 +19,7 @@ import numpy as np
 
 from stsopt.nlp.builder import ManifoldNLP, build
 from stsopt.solver.compiled import check_compiled, make_nlpsol
-from stsopt.errors import InfeasibleError, ProblemError, SolverError
+from stsopt.errors import InfeasibleError, ProblemError, SolverError, close_matches
 from stsopt.problem.settings import Problem
 
 #: Defaults added under the user's options, per solver plugin.
@@ -72,6 +75,70 @@ def single_thread_solver_blas() -> None:
 
 
 _BLAS_SET = False
+
+
+#: CasADi nlpsol plugins stsopt knows of (those loadable here are listed when a name is refused).
+NLPSOL_PLUGINS = ("ipopt", "sqpmethod", "feasiblesqpmethod", "blocksqp", "scpgen", "qrsqp", "bonmin", "fatrop",
+                  "alpaqa", "knitro", "snopt", "worhp", "madnlp", "ampl")
+
+
+def available_solvers() -> list[str]:
+    """The names of `NLPSOL_PLUGINS` that CasADi can load on this machine."""
+    import casadi
+
+    return [name for name in NLPSOL_PLUGINS if casadi.has_nlpsol(name)]
+
+
+def check_solver_name(name: str) -> None:
+    """Refuse a `solver.name` CasADi has no nlpsol plugin for, before any NLP is built.
+
+    Raises:
+        ProblemError: naming the value and the plugins available here.
+    """
+    import casadi
+
+    if not isinstance(name, str) or not name or not casadi.has_nlpsol(name):
+        available = available_solvers()
+        raise ProblemError(f"solver.name = {name!r}: not a CasADi nlpsol plugin available here (available: "
+                           f"{', '.join(available)}; {close_matches(str(name), available)})")
+
+
+@contextlib.contextmanager
+def casadi_chatter():
+    """Capture what CasADi writes to stderr (plugin search paths, NaN warnings) into a list of lines.
+
+    CasADi's Python binding writes its warnings through `sys.stderr`; they are noise for the user
+    (the error stsopt raises names the setting), so they are kept in the yielded list (and in
+    `Solution.stats["casadi_warnings"]`) instead of the terminal.
+    """
+    lines: list[str] = []
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(buf):
+            yield lines
+    finally:
+        lines.extend(line.strip() for line in buf.getvalue().splitlines() if line.strip())
+
+
+def _to_terminal(progress):
+    """`progress` writing to the stderr of the caller, also when called inside `casadi_chatter`."""
+    if progress is None:
+        return None
+    terminal = sys.stderr
+
+    def call(message: str) -> None:
+        with contextlib.redirect_stderr(terminal):
+            progress(message)
+
+    return call
+
+
+def _first_warning(lines: list[str]) -> str:
+    for line in lines:
+        if "WARNING" in line:
+            text = line.split("WARNING", 1)[1].strip(" (\"")
+            return text.split('")')[0][:200]
+    return ""
 
 
 #: Solver statuses that mean the input (options, numbers), not the problem, is at fault.
@@ -185,13 +252,18 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     if warm and settings.name == "ipopt":
         user = {**WARM_START_OPTIONS, **user}
     opts = solver_options(settings.name, user)
+    check_solver_name(settings.name)
     single_thread_solver_blas()
     t0 = time.perf_counter()
+    report = _to_terminal(progress)
     try:
-        solver, compile_info, library = make_nlpsol(nlp, settings.name, opts, settings.compile, progress=progress)
+        with casadi_chatter():
+            solver, compile_info, library = make_nlpsol(nlp, settings.name, opts, settings.compile, progress=report)
     except RuntimeError as exc:
         msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
-        raise ProblemError(f"solver.name = {settings.name!r} / solver.options: casadi refused them ({msg})") from None
+        msg = msg.split("] ")[-1] if "] " in msg else msg
+        raise ProblemError(f"solver.options = {user!r}: casadi refused them for solver {settings.name!r} "
+                           f"({msg[:300]})") from None
     setup = time.perf_counter() - t0
     args = {"x0": nlp.x0 if x0 is None else x0, "p": nlp.p_value,
             "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
@@ -200,9 +272,12 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
         args["lam_x0"] = warm_start.multipliers["lam_x"]
         args["lam_g0"] = warm_start.multipliers["lam_g"]
     t1 = time.perf_counter()
-    out = solver(**args)
+    with casadi_chatter() as chatter:
+        out = solver(**args)
     solve_time = time.perf_counter() - t1
     stats = solver.stats()
+    if chatter:
+        compile_info = {**compile_info, "casadi_warnings": chatter[:20]}
     x_solver = np.array(out["x"]).ravel()
     if library is not None:
         check_compiled(nlp, library, x_solver)
@@ -253,6 +328,7 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
     entries differ only in a parameter, so they share one NLP structure. The
     returned NLP is the joint table problem, used to evaluate the result.
     """
+    check_solver_name(problem.solver.name)
     nlp = build(problem)
     if problem.variant != "pointwise" or problem.solver.pointwise == "joint":
         return nlp, solve(nlp, options=options, progress=progress)
@@ -261,6 +337,7 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
     single = build(problem, samples=nlp.cost_samples[:1])
     build_time += single.build_time
     compiled = []
+    warnings: list[str] = []
     for s in nlp.cost_samples:
         sol = solve(table_entry(single, float(s)), options=options, progress=progress)
         columns.append(sol.weights[:, 0])
@@ -269,6 +346,7 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
         solve_time += sol.solve_time
         statuses.append((s, sol.status, sol.success))
         compiled.append(bool(sol.stats.get("compiled")))
+        warnings += sol.stats.get("casadi_warnings", [])[: max(0, 20 - len(warnings))]
     weights = np.column_stack(columns)
     x = nlp.complete(weights)
     objective = nlp.cost(x)
@@ -283,7 +361,26 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
         max_violation=violation, build_time=build_time, solve_time=solve_time,
         solver=f"{settings.name} x {len(columns)} (independent)",
         options=solver_options(settings.name, {**settings.options, **(options or {})}),
-        stats={"samples": len(columns), "compiled_entries": sum(compiled)}, worst=nlp.worst_constraints(x))
+        stats={"samples": len(columns), "compiled_entries": sum(compiled),
+               **({"casadi_warnings": warnings} if warnings else {})}, worst=nlp.worst_constraints(x))
+
+
+def _force_hint(problem: Problem, solution: Solution) -> str:
+    """`force.f_max = ...` first when the constraints the force drives (ZMP band, hand radius) fail."""
+    driven = [lbl for lbl, _ in solution.worst if lbl.startswith(("zmp_band", "hand_radius"))]
+    if not driven:
+        return ""
+    weight = ""
+    try:
+        from stsopt.model.robot import load_robot
+
+        w = load_robot(problem.robot).mass * 9.81
+        weight = f" ({problem.force.f_max / w:.2g} x the robot's weight of {w:.0f} N)"
+    except Exception:  # the hint must never hide the infeasibility itself
+        pass
+    return (f"force.f_max = {problem.force.f_max:g} N{weight} cannot be held with zmp.delta = "
+            f"{problem.zmp.delta:g} m and hands.radius = {problem.hands.radius:g} m (lower force.f_max or "
+            f"widen the band or the radius); ")
 
 
 def raise_for_status(problem: Problem, solution: Solution) -> None:
@@ -295,15 +392,22 @@ def raise_for_status(problem: Problem, solution: Solution) -> None:
         SolverError: feasible but the solver did not report convergence.
     """
     label = f"{problem.name} [{problem.variant}]"
-    if solution.status in INVALID_INPUT_STATUSES:
-        raise ProblemError(f"solver.options / problem values: {problem.solver.name} returned {solution.status} "
-                           f"for {label}; check the option names and values (--option, solver.options)")
+    status = solution.status.split(" (at s")[0]
+    if status in ("Invalid_Number_Detected",):
+        said = _first_warning(solution.stats.get("casadi_warnings", []))
+        raise ProblemError(f"problem values: {problem.solver.name} met NaN or inf in the NLP functions of {label} "
+                           f"(status {status}" + (f"; casadi: {said}" if said else "") + "); check the values, "
+                           f"e.g. force.f_max = {problem.force.f_max:g} N, zmp.delta = {problem.zmp.delta:g} m, and "
+                           f"the numeric solver.options")
+    if status in INVALID_INPUT_STATUSES:
+        raise ProblemError(f"solver.options = {problem.solver.options!r}: {problem.solver.name} returned {status} "
+                           f"for {label}; check the option names and values")
     if solution.success:
         return
     worst = "; ".join(f"{lbl} by {v:.3g}" for lbl, v in solution.worst) or "none"
     if not solution.feasible:
         raise InfeasibleError(
-            f"{label} is infeasible: solver status {solution.status}, max violation "
+            f"{label} is infeasible: {_force_hint(problem, solution)}solver status {solution.status}, max violation "
             f"{solution.max_violation:.3g} > tolerance {problem.solver.tolerance:g}; worst constraints: {worst}",
             solution=solution, worst=solution.worst)
     raise SolverError(f"{label}: the solver did not converge (status {solution.status} after "
