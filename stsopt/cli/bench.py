@@ -5,8 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stsopt.cli.common import DEFAULT_PROBLEM, load, log
+from stsopt.cli.common import DEFAULT_PROBLEM, check_number, load, log
 from stsopt.errors import StsoptError
+
+
+#: Largest `--repeats`: each repeat runs every (problem, solver, setting) again.
+MAX_REPEATS = 100
+#: Largest `--time-limit` per solve [s] (one hour; the default is 120 s).
+MAX_TIME_LIMIT = 3600.0
 
 
 def add_bench_parser(subparsers) -> argparse.ArgumentParser:
@@ -28,9 +34,11 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
                    help="problem names (default: all but talos_robust_tiny)")
     p.add_argument("--solvers", nargs="+", metavar="NAME", help="solver names (default: all)")
     p.add_argument("--settings", nargs="+", metavar="NAME", help="accuracy settings (default: all)")
-    p.add_argument("--repeats", type=int, default=None, help="repeats of each run (default 1)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help=f"repeats of each run, 1 to {MAX_REPEATS} (default 1)")
     p.add_argument("--time-limit", type=float, default=None,
-                   help="seconds per solve; a run with a warm start solves twice (default 120)")
+                   help=f"seconds per solve, at most {MAX_TIME_LIMIT:g}; a run with a warm start solves twice "
+                        f"(default 120)")
     p.add_argument("--out", metavar="DIR", help="output folder")
     p.set_defaults(func=cmd_bench)
     return p
@@ -51,10 +59,8 @@ def cmd_bench(args) -> int:
                                             "settings": None, "repeats": 1, "time_limit": 120.0}
     repeats = quick["repeats"] if args.repeats is None else args.repeats
     time_limit = quick["time_limit"] if args.time_limit is None else args.time_limit
-    if repeats < 1:
-        raise StsoptError(f"--repeats {repeats}: expected an integer >= 1")
-    if not time_limit > 0:
-        raise StsoptError(f"--time-limit {time_limit}: expected seconds > 0")
+    check_number("--repeats", repeats, 1, MAX_REPEATS, "an integer")
+    check_number("--time-limit", time_limit, 0.0, MAX_TIME_LIMIT, "seconds", lo_open=True)
     problems = bench.select(args.problems or quick["problems"], bench.PROBLEMS, "problems")
     solvers = bench.select(args.solvers or quick["solvers"], SOLVERS, "solvers")
     settings = bench.select(args.settings or quick["settings"], SETTINGS, "settings")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from stsopt.errors import StsoptError
@@ -11,6 +12,8 @@ from stsopt.errors import StsoptError
 DEFAULT_PROBLEM = "talos_sts"
 #: Exit code of a manifold that fails verification (2 and 3 come from `StsoptError.exit_code`).
 EXIT_VERIFY_FAILED = 1
+#: Largest `--samples` of a dense check: 200 001 values of s take about a minute to evaluate.
+MAX_SAMPLES = 200_001
 
 
 def default_problem_path() -> str:
@@ -38,17 +41,28 @@ def load(problem_arg: str | None, sets: list[str] = (), variant: str | None = No
     """The problem of PROBLEM (default: the bundled one) with the `--set` overrides and the variant."""
     from stsopt.problem.loading import load_problem, parse_override
 
+    from stsopt.solver.solve import check_solver_name
+
     problem = load_problem(problem_arg or default_problem_path())
     overrides = dict(parse_override(s) for s in sets)
     if variant:
         overrides["variant"] = variant
-    return problem.with_overrides(overrides) if overrides else problem
+    problem = problem.with_overrides(overrides) if overrides else problem
+    check_solver_name(problem.solver.name)  # before any NLP is built
+    return problem
 
 
 def check_samples(samples: int) -> None:
-    """Refuse a `--samples` value below 2 (the dense check needs both ends of s)."""
-    if samples < 2:
-        raise StsoptError(f"--samples {samples}: expected an integer >= 2 (default 2001)")
+    """Refuse a `--samples` value outside [2, MAX_SAMPLES] (the dense check needs both ends of s)."""
+    if not 2 <= samples <= MAX_SAMPLES:
+        raise StsoptError(f"--samples {samples}: expected an integer in [2, {MAX_SAMPLES}] (default 2001)")
+
+
+def check_number(option: str, value: float, lo: float, hi: float, what: str, lo_open: bool = False) -> None:
+    """Refuse a numeric option outside [lo, hi] (or (lo, hi] with `lo_open`); NaN and inf included."""
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        raise StsoptError(f"{option} {value:g}: expected {what} in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
 
 
 def log(msg: str) -> None:

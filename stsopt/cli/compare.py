@@ -16,13 +16,21 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
         description="Solve (or reuse with --from) the variants of a problem, verify each "
                     "densely and write DIR/report.md with metrics.csv, figures and artifacts. "
                     "A --set value given as a comma-separated list (e.g. basis.n=5,7,11) "
-                    "sweeps that setting: one comparison per value plus a sweep table and plot.")
+                    "sweeps that setting: one comparison per value plus a sweep table and plot "
+                    "(distinct values, no empty item, at most 50). "
+                    "--variants and --from combine: the report holds the --variants (default: all three) "
+                    "plus the variant of each --from artifact; a variant with an artifact is reused, the "
+                    "others are solved. Each --from artifact must have been solved with the problem's "
+                    "settings (PROBLEM and --set; the solver and figure-only settings may differ), or it "
+                    "is refused before anything is solved.")
     add_problem_args(p)
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if needed)")
     p.add_argument("--from", dest="reuse", nargs="+", default=[], metavar="ARTIFACT",
-                   help="reuse these manifold artifacts instead of solving their variants")
+                   help="reuse these manifold artifacts instead of solving their variants (one per "
+                        "variant; their variants are added to --variants; same settings as the problem)")
     p.add_argument("--variants", metavar="LIST", help="comma-separated subset of pointwise,functional,robust "
-                                                      "(default: all three)")
+                                                      "to report (default: all three); those without a --from "
+                                                      "artifact are solved")
     p.add_argument("--no-render", action="store_true", help="skip the posture strip (MuJoCo rendering)")
     p.set_defaults(func=cmd_compare)
     return p

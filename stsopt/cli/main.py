@@ -29,11 +29,22 @@ from stsopt.version import __version__
 COMMANDS = [add_solve_parser, add_verify_parser, add_compare_parser, add_bench_parser, add_export_parser,
             add_simulate_parser, add_sweep_parser, add_run_parser]
 EXIT_INTERRUPTED = 130
+EXIT_BAD_INPUT = 2
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line, `stsopt: error: ...` (exit 2), like every
+    other bad input; `--help` shows the usage."""
+
+    def error(self, message: str):
+        prog = self.prog if self.prog != "stsopt" else ""
+        print(f"stsopt: error: {prog + ': ' if prog else ''}{message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The `stsopt` parser with every command of `COMMANDS`."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="stsopt",
         description="Formulate, solve and verify joint-space reference manifolds q(s) for "
                     "humanoids that assist people (sit-to-stand).",
@@ -49,14 +60,23 @@ def _command_line(argv: list[str] | None) -> str:
     return "stsopt " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
 
 
+def _one_line(exc: BaseException) -> str:
+    """The message of `exc` on one line (a TOML parser's or CasADi's message may span several)."""
+    return " ".join(str(exc).split())
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run `stsopt` with `argv` (default: the process's arguments) and return the exit code.
 
-    Errors of the toolkit (`StsoptError` and its subclasses) are printed as one line on stderr,
-    without a traceback, and give their exit code.
+    Errors of the toolkit (`StsoptError` and its subclasses), usage errors and file-system errors
+    (`OSError`: permission denied, disk full) are printed as one line on stderr, without a
+    traceback, and give their exit code (2 for bad input). `--help` and `--version` return 0.
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version (0) or a usage error (2, already printed)
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     args.command_line = _command_line(argv)
     if not getattr(args, "command", None):
         parser.print_help()
@@ -64,14 +84,21 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except InfeasibleError as exc:
-        print(f"stsopt: infeasible: {exc}", file=sys.stderr)
+        print(f"stsopt: infeasible: {_one_line(exc)}", file=sys.stderr)
         return exc.exit_code
     except SolverError as exc:
-        print(f"stsopt: not converged: {exc}", file=sys.stderr)
+        print(f"stsopt: not converged: {_one_line(exc)}", file=sys.stderr)
         return exc.exit_code
     except StsoptError as exc:
-        print(f"stsopt: error: {exc}", file=sys.stderr)
+        print(f"stsopt: error: {_one_line(exc)}", file=sys.stderr)
         return exc.exit_code
+    except OSError as exc:
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"stsopt: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        print("stsopt: error: out of memory (lower the sample counts or basis.n)", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("stsopt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

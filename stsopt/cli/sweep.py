@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 from pathlib import Path
 
 from stsopt.cli.common import EXIT_VERIFY_FAILED, add_problem_args, check_samples, load, log
 from stsopt.errors import StsoptError
+
+
+#: Largest number of grid points of `stsopt sweep`.
+MAX_SWEEP_POINTS = 400
 
 
 def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
@@ -15,7 +20,9 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
         "sweep", help="solve a grid of problem values (one NLP, one compiled solver, warm starts)",
         description="Solve every combination of the swept values (--set key=v1,v2,... for one "
                     "or two keys), verify each manifold densely and write sweep.csv and "
-                    "sweep.png (heat maps of objective, mean tolerated force and solve time).")
+                    "sweep.png (heat maps of objective, mean tolerated force and solve time). "
+                    "Values of one key are distinct, without empty items (a=1,1 and a=5, are refused); "
+                    "at most 400 problems; every value is checked before the first solve.")
     add_problem_args(p)
     p.add_argument("--variant", choices=["functional", "robust"], help="variant to sweep (default: the problem's)")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder (sweep.csv, sweep.png)")
@@ -23,7 +30,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                    help="compile the NLP functions first and wait (default: the problem's solver.compile, "
                         "\"auto\": solve uncompiled until the background compile is done)")
     p.add_argument("--no-compile", dest="compile", action="store_false", help="never compile")
-    p.add_argument("--samples", type=int, default=2001, help="s values of each dense check (default 2001)")
+    p.add_argument("--samples", type=int, default=2001,
+                   help="s values of each dense check, 2 to 200001 (default 2001)")
     p.set_defaults(func=cmd_sweep)
     return p
 
@@ -46,6 +54,12 @@ def _grid(sets: list[str]) -> tuple[dict, list[str]]:
         raise StsoptError("stsopt sweep: give at least one swept value list, e.g. --set zmp.delta=0.03,0.04,0.05")
     if len(grid) > 2:
         raise StsoptError(f"stsopt sweep: {len(grid)} swept settings ({', '.join(grid)}); expected one or two")
+    count = 1
+    for values in grid.values():
+        count *= len(values)
+    if count > MAX_SWEEP_POINTS:
+        raise StsoptError(f"stsopt sweep: {' x '.join(str(len(v)) for v in grid.values())} = {count} problems; "
+                          f"expected at most {MAX_SWEEP_POINTS} (each is a solve and a dense check)")
     return grid, fixed
 
 
@@ -59,9 +73,8 @@ def cmd_sweep(args) -> int:
     problem = load(args.problem, fixed, args.variant)
     if args.compile is not None:
         problem = problem.with_overrides({"solver.compile": args.compile})
-    for key, values in grid.items():  # every value checked before any solve
-        for v in values:
-            problem.with_overrides({key: v})
+    for combination in itertools.product(*grid.values()):  # every point checked before any solve
+        problem.with_overrides(dict(zip(grid, combination)))
     out = prepare_output_dir(Path(args.out))
     count = 1
     for values in grid.values():

@@ -81,14 +81,66 @@ def parse_variants(text: str | list[str] | None) -> list[str]:
     return [v for v in VARIANTS if v in items]
 
 
+def check_highlight(problem: Problem, names: list[str] | None = None) -> None:
+    """Refuse a `joints.highlight` that is not an active joint (before anything is solved)."""
+    wanted = problem.joints.highlight
+    names = problem.joints.active if names is None else names
+    if wanted and wanted not in names:
+        raise StsoptError(f"joints.highlight = {wanted!r}: not an active joint ({close_matches(wanted, names)}); "
+                          f"expected one of joints.pairs or joints.single, or '' (the largest jump)")
+
+
 def _highlight(problem: Problem, results: dict[str, VariantResult], names: list[str]) -> str:
     wanted = problem.joints.highlight
     if wanted:
-        if wanted not in names:
-            raise StsoptError(f"joints.highlight = {wanted!r}: not an active joint ({close_matches(wanted, names)})")
+        check_highlight(problem, names)
         return wanted
     first = results.get("pointwise") or next(iter(results.values()))
     return first.metrics.max_jump_joint
+
+
+#: Settings that may differ between a `--from` artifact and the problem: how it was solved, its
+#: name and variant, and what only the figures use.
+IGNORED_SETTINGS = ("name", "variant", "solver.compile", "solver.options", "solver.name", "solver.lifted",
+                    "solver.pointwise", "joints.highlight", "zmp.foot_edges")
+
+
+def _flat(data: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and name != "robot.posture" and name != "solver.options":
+            out.update(_flat(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def settings_differences(problem: Problem, manifold: Manifold) -> list[str]:
+    """`key: artifact value vs problem value` for each setting where a manifold's problem and `problem` differ.
+
+    The manifold's variant, name, solver and figure-only settings (`IGNORED_SETTINGS`) are not compared;
+    the cost kind is compared as the variant resolves it.
+    """
+    from stsopt.problem.settings import problem_from_dict
+
+    stored = manifold.payload.get("problem")
+    if not isinstance(stored, dict):
+        return ["the artifact holds no problem settings"]
+    try:
+        theirs = problem_from_dict(stored, source="artifact")
+    except StsoptError as exc:
+        return [f"its settings are invalid here ({exc})"]
+    try:
+        mine = problem.with_variant(theirs.variant)
+    except StsoptError as exc:
+        return [f"the problem has no {theirs.variant} variant ({exc})"]
+    a, b = _flat(theirs.to_dict()), _flat(mine.to_dict())
+    diffs = [f"{k} = {a.get(k)!r} in the artifact, {b.get(k)!r} in the problem" for k in sorted(set(a) | set(b))
+             if k not in IGNORED_SETTINGS and k != "cost.kind" and a.get(k) != b.get(k)]
+    if theirs.cost_kind != mine.cost_kind:
+        diffs.append(f"cost {theirs.cost_kind} in the artifact, {mine.cost_kind} in the problem")
+    return diffs
 
 
 def solve_variants(problem: Problem, variants: list[str], out: Path, reuse: dict[str, Manifold] | None = None,
@@ -192,16 +244,22 @@ def compare(problem: Problem, out: Path, variants: list[str] | None = None, reus
     Args:
         solved: variants already solved by the caller (a sweep), by variant name.
     """
-    out = prepare_output_dir(Path(out))
     variants = parse_variants(variants)
+    check_highlight(problem)
     given: dict[str, Manifold] = {}
     for path in reuse or []:
         m = load_manifold(path)
         if m.variant in given:
             raise StsoptError(f"--from {path}: a {m.variant} artifact was already given")
+        differences = settings_differences(problem, m)
+        if differences:
+            raise StsoptError(f"--from {path}: solved with other settings than the problem's "
+                              f"({'; '.join(differences)}); give the same PROBLEM and --set values, or solve "
+                              f"that variant again (leave the artifact out)")
         given[m.variant] = m
         if m.variant not in variants:
             variants = [v for v in VARIANTS if v in variants or v == m.variant]
+    out = prepare_output_dir(Path(out))
     results = solve_variants(problem, variants, out, given, progress, solved=solved)
     names = next(iter(results.values())).manifold.joint_names
     highlight = _highlight(problem, results, names)
@@ -290,6 +348,16 @@ def _report_text(problem, results, rows, files, highlight, method, reason, comma
 
 
 # Sweeps ----------------------------------------------------------------------
+#: Largest number of values of one swept setting (compare --set k=v1,v2,... and each key of stsopt sweep).
+MAX_SWEEP_VALUES = 50
+
+
+def _same(a, b) -> bool:
+    """Equal sweep values (`1` and `1.0` too; `true` and `1` are different settings)."""
+    return type(a) is type(b) and a == b or (isinstance(a, (int, float)) and isinstance(b, (int, float))
+                                               and not isinstance(a, bool) and not isinstance(b, bool) and a == b)
+
+
 def parse_sweep(sets: list[str]) -> tuple[dict[str, Any], tuple[str, list[Any]] | None]:
     """Split `--set` items into fixed overrides and at most one sweep `key=v1,v2,...`."""
     from stsopt.problem.loading import parse_override
@@ -307,7 +375,17 @@ def parse_sweep(sets: list[str]) -> tuple[dict[str, Any], tuple[str, list[Any]] 
         if is_list:
             if sweep is not None:
                 raise StsoptError(f"--set {item!r}: only one setting can be swept (already sweeping {sweep[0]})")
-            values = [parse_override(f"{key}={t.strip()}")[1] for t in raw.split(",") if t.strip()]
+            tokens = [t.strip() for t in raw.split(",")]
+            if "" in tokens:
+                raise StsoptError(f"--set {item!r}: empty value in the sweep list (a stray comma?); expected "
+                                  f"key=v1,v2,...")
+            values = [parse_override(f"{key}={t}")[1] for t in tokens]
+            for i, v in enumerate(values):
+                if any(_same(v, w) for w in values[:i]):
+                    raise StsoptError(f"--set {item!r}: {tokens[i]} is swept twice; expected distinct values")
+            if len(values) > MAX_SWEEP_VALUES:
+                raise StsoptError(f"--set {item!r}: {len(values)} values; expected at most {MAX_SWEEP_VALUES} "
+                                  f"(each value is a full solve)")
             sweep = (key.strip(), values)
         else:
             k, v = parse_override(item)
@@ -326,8 +404,11 @@ def run_sweep(problem: Problem, key: str, values: list[Any], out: Path, variants
     from stsopt.solver.solve import raise_for_status
     from stsopt.report.sweep import sweep
 
-    out = prepare_output_dir(Path(out))
     problems = [problem.with_overrides({key: v}) for v in values]  # validate every value first
+    parse_variants(variants)
+    for p in problems:
+        check_highlight(p)
+    out = prepare_output_dir(Path(out))
     # the functional and robust variants go through the sweep engine: one NLP
     # structure and one compiled solver per variant when only values change,
     # each solve warm-started from its neighbour's (the pointwise table is
