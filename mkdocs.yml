@@ -52,6 +52,7 @@ nav:
   - Export to C: export.md
   - Physics check in MuJoCo: simulation.md
   - Command line: cli.md
+  - Bad input and errors: errors.md
   - Reproducing the paper: reproduction.md
   - API reference:
       - stsopt: api/stsopt.md
