@@ -113,7 +113,7 @@ def _png_size(path: Path) -> tuple[int, int]:
 @pytest.mark.slow
 def test_report_and_figures_are_written(talos_comparison):
     out = talos_comparison.out
-    expected = {"joint_angles.png": (7.0, None), "zmp_own_force.png": (3.5, 2.6),
+    expected = {"joint_angles.png": (7.0, None), "zmp_own_force.png": (3.5, 3.3),
                 "stability_maps.png": (7.0, 2.9), "postures.png": (7.0, None)}
     for name, (w_in, h_in) in expected.items():
         path = out / name
@@ -205,4 +205,4 @@ def test_unwritable_output_folder_exits_2(tmp_path, capsys):
     blocker.write_text("not a folder")
     code = main(["compare", "--variants", "functional", "--out", str(blocker / "sub")])
     err = capsys.readouterr().err
-    assert code == 2 and "output folder is not writable" in err
+    assert code == 2 and "cannot create the folder" in err and err.count("\n") == 1

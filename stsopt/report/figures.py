@@ -102,7 +102,7 @@ def stability_maps(evals: dict[str, ManifoldEvaluation], band, f_max: float, pat
     vmax = max(np.abs(e.zmp_grid).max() for e in evals.values())
     norm = TwoSlopeNorm(vmin=-vmax, vcenter=0.0, vmax=vmax)
     with plt.rc_context(RC):
-        fig, axes = plt.subplots(1, len(names), figsize=(max(7.0, 2.05 * len(names) + 1.2), 2.9), sharey=True, squeeze=False)
+        fig, axes = plt.subplots(1, len(names), figsize=(7.0, 2.9), sharey=True, squeeze=False)
         fig.subplots_adjust(left=0.08, right=0.86, bottom=0.24, top=0.84, wspace=0.14)
         for ax, name in zip(axes[0], names):
             e = evals[name]
@@ -110,7 +110,8 @@ def stability_maps(evals: dict[str, ManifoldEvaluation], band, f_max: float, pat
             ax.contour(e.s_dense, e.forces, e.zmp_grid.T, levels=list(band), colors="k", linewidths=1.0)
             ax.plot([0, 1], [0, f_max], color="k", linestyle=":", linewidth=0.9)
             inside = ((e.zmp_grid >= band[0]) & (e.zmp_grid <= band[1])).mean()
-            ax.set_title(f"{_style(name)['label']}\n{100 * inside:.0f}% of (s, p) in band")
+            title = _style(name)["label"] if len(names) <= 3 else name  # four long labels overlap at 7 in
+            ax.set_title(f"{title}\n{100 * inside:.0f}% of (s, p) in band")
             ax.set_xlabel("manifold position s")
             ax.set_xticks([0.0, 0.5, 1.0], ["0", "0.5", "1"])
         axes[0][0].set_ylabel("applied force p [N]")
