@@ -4,7 +4,12 @@ A `Manifold` carries everything needed to evaluate q(s) = C W phi(s)^T:
 control points, basis, coordination matrix, joint names, default posture,
 robot id, the problem settings and the solver's statistics. It is saved as a
 JSON file with a SHA-256 checksum of its payload, written atomically; loading
-refuses corrupt, truncated and foreign files with `ArtifactError`.
+refuses unreadable, binary, corrupt, truncated and foreign files, and every
+payload field that does not fit the schema (`stsopt.manifold.schema`: NaN or
+infinity anywhere, empty lists, wrong sizes, an unknown variant, problem
+settings out of range), with an `ArtifactError` that names the field. The
+methods refuse strings, booleans, complex numbers, NaN and infinity for s and
+the force (`InputError`, also a `ValueError`).
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -19,14 +25,43 @@ import numpy as np
 
 from stsopt.version import __version__
 from stsopt.manifold.basis import Basis
-from stsopt.errors import ArtifactError, StsoptError
-from stsopt.files import write_atomic
+from stsopt.manifold.schema import REQUIRED, check_against_robot, check_payload, find_nonfinite, fingerprint_parts
+from stsopt.errors import ArtifactError, RobotError, StsoptError
+from stsopt.files import read_text, write_atomic
 
 FORMAT = "stsopt-manifold"
 FORMAT_VERSION = 1
-REQUIRED = ("robot", "joint_names", "coordinates", "coordination", "basis", "weights",
-            "default_posture", "nq", "problem", "variant", "f_max", "band", "hand_frames",
-            "stsopt_version")
+__all__ = ["FORMAT", "FORMAT_VERSION", "InputError", "Manifold", "REQUIRED", "canonical_json", "load_manifold"]
+
+
+class InputError(StsoptError, ValueError):
+    """A value passed to a `Manifold` method is not a finite real number (string, boolean, complex, NaN)."""
+
+
+def real_values(value, name: str) -> np.ndarray | float:
+    """`value` as a float or a float array; refuse strings, booleans, complex numbers, NaN and infinity.
+
+    Raises:
+        InputError: (also a `ValueError`) naming `name` and what was given.
+    """
+    if type(value) is float or (type(value) is int):
+        if not math.isfinite(value):
+            raise InputError(f"{name} = {value!r}: expected a finite real number")
+        return float(value)
+    if isinstance(value, (str, bytes)):
+        raise InputError(f"{name} = {value!r}: expected a real number or an array of them, got a string")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a real number or an array of them ({exc})") from None
+    if arr.dtype.kind not in "iuf":
+        what = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}.get(
+            arr.dtype.kind, f"{type(value).__name__} values")
+        raise InputError(f"{name} = {value!r}: expected a real number or an array of them, got {what}"[:300])
+    arr = arr.astype(float)
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: expected finite real numbers, got NaN or infinity")
+    return float(arr) if arr.ndim == 0 else arr
 
 
 class Manifold:
@@ -37,25 +72,14 @@ class Manifold:
     """
 
     def __init__(self, payload: dict[str, Any]):
-        missing = [k for k in REQUIRED if k not in payload]
-        if missing:
-            raise ArtifactError(f"manifold payload lacks {', '.join(missing)}")
-        _check_types(payload)
+        check_payload(payload)
         self.payload = payload
         self.weights = np.array(payload["weights"], dtype=float)
         self.coordination = np.array(payload["coordination"], dtype=float)
         b = payload["basis"]
-        try:
-            self.basis = Basis(b["kind"], int(b["n"]), float(b.get("width", 0.0)))
-        except StsoptError as exc:
-            raise ArtifactError(f"manifold basis: {exc}") from None
+        self.basis = Basis(b["kind"], int(b["n"]), float(b.get("width", 0.0)))
         self.joint_names: list[str] = list(payload["joint_names"])
         self.default_posture = np.array(payload["default_posture"], dtype=float)
-        if self.weights.shape != (self.coordination.shape[1], self.basis.n):
-            raise ArtifactError(f"weights have shape {self.weights.shape}, expected "
-                                f"{(self.coordination.shape[1], self.basis.n)}")
-        if self.coordination.shape[0] != len(self.joint_names):
-            raise ArtifactError("coordination matrix rows do not match the joint names")
         self._robot = None
 
     # Public, stable API ---------------------------------------------------
@@ -106,23 +130,31 @@ class Manifold:
         return dict(self.payload.get("solver", {}))
 
     def s_of_force(self, force) -> np.ndarray | float:
-        """Manifold position s = f / f_max, clamped to [0, 1] (force [N])."""
-        s = np.clip(np.asarray(force, dtype=float) / self.f_max, 0.0, 1.0)
+        """Manifold position s = f / f_max, clamped to [0, 1] (force [N]).
+
+        Raises:
+            InputError: (a `ValueError`) a NaN or infinite force, a string, boolean or complex
+                number: the exported C function returns status 1 for these.
+        """
+        s = np.clip(np.asarray(real_values(force, "force"), dtype=float) / self.f_max, 0.0, 1.0)
         return float(s) if s.ndim == 0 else s
 
     def coordinates(self, s) -> np.ndarray:
         """Coordinated values v(s) = W phi(s)^T; shape (r,) or (len(s), r)."""
+        s = real_values(s, "s")
         phi = self.basis(s)
         out = phi @ self.weights.T
         return out[0] if np.ndim(s) == 0 else out
 
     def active(self, s) -> np.ndarray:
         """Active joint values q_active(s) [rad]; shape (d,) or (len(s), d)."""
+        s = real_values(s, "s")
         out = self.basis(s) @ self.weights.T @ self.coordination.T
         return out[0] if np.ndim(s) == 0 else out
 
     def active_derivative(self, s) -> np.ndarray:
         """d q_active / ds [rad per unit s]; shape (d,) or (len(s), d)."""
+        s = real_values(s, "s")
         out = self.basis.derivative(s) @ self.weights.T @ self.coordination.T
         return out[0] if np.ndim(s) == 0 else out
 
@@ -132,7 +164,11 @@ class Manifold:
         The non-active joints stay at the default posture; the free-flyer root
         is placed so the anchor sole is flat on the ground (origin at the soles'
         midpoint). Shape (nq,) for a scalar s, (len(s), nq) for an array.
+
+        Raises:
+            InputError: (a `ValueError`) s is a string, boolean, complex, NaN or infinite.
         """
+        s = real_values(s, "s")
         robot = self.load_robot()
         active = self.active(np.atleast_1d(s))
         idx = [robot.joint_id(n, "joint_names") for n in self.joint_names]
@@ -151,19 +187,15 @@ class Manifold:
             from stsopt.model.robot import load_robot
 
             r = self.payload["robot"]
-            self._robot = load_robot(RobotSettings(
-                name=r["name"], hands=list(r["hands"]), soles=list(r["soles"]),
-                anchor_sole=r["anchor_sole"], posture=dict(r.get("posture", {})),
-                sole_tolerance=float(r.get("sole_tolerance", RobotSettings.sole_tolerance))))
-            if self._robot.model.nq != int(self.payload["nq"]):
-                raise ArtifactError(f"robot {self.robot} has nq = {self._robot.model.nq}, "
-                                    f"the artifact was made for nq = {self.payload['nq']}")
-            stored = self.payload.get("robot_fingerprint")
-            if stored and stored != self._robot.fingerprint():
-                raise ArtifactError(
-                    f"robot {self.robot}: the installed model (example-robot-data "
-                    f"{self._robot.robot_version}) differs from the one this manifold was solved for "
-                    f"(example-robot-data {self.payload.get('robot_version', '?')}); solve it again")
+            try:
+                robot = load_robot(RobotSettings(
+                    name=r["name"], hands=list(r["hands"]), soles=list(r["soles"]),
+                    anchor_sole=r["anchor_sole"], posture=dict(r.get("posture", {})),
+                    sole_tolerance=float(r.get("sole_tolerance", RobotSettings.sole_tolerance))))
+            except RobotError as exc:
+                raise ArtifactError(f"manifold field robot: {exc}") from None
+            check_against_robot(self.payload, robot)
+            self._robot = robot
         return self._robot
 
     # Construction and files -----------------------------------------------
@@ -184,6 +216,7 @@ class Manifold:
             "default_posture": robot.q_default.tolist(),
             "nq": int(robot.model.nq),
             "robot_fingerprint": robot.fingerprint(),
+            "robot_fingerprint_parts": fingerprint_parts(robot),
             "robot_version": robot.robot_version,
             "problem": problem.to_dict(),
             "variant": problem.variant,
@@ -210,24 +243,6 @@ class Manifold:
         return path
 
 
-def _check_types(payload: dict) -> None:
-    """Refuse payload fields of the wrong type (a checksum-valid but foreign-made file)."""
-    expect = {"robot": dict, "joint_names": list, "coordinates": list, "coordination": list, "basis": dict,
-              "weights": list, "default_posture": list, "problem": dict, "variant": str, "band": list,
-              "hand_frames": list, "f_max": (int, float), "nq": int}
-    for key, tp in expect.items():
-        if not isinstance(payload[key], tp):
-            raise ArtifactError(f"manifold field {key!r} has type {type(payload[key]).__name__}, "
-                                f"expected {tp.__name__ if isinstance(tp, type) else 'number'}")
-    robot = payload["robot"]
-    for key in ("name", "anchor_sole"):
-        if not isinstance(robot.get(key), str):
-            raise ArtifactError(f"manifold field robot.{key} is missing or not a string")
-    for key in ("hands", "soles"):
-        if not isinstance(robot.get(key), list):
-            raise ArtifactError(f"manifold field robot.{key} is missing or not a list")
-
-
 def canonical_json(payload: dict) -> str:
     """The payload as canonical JSON (sorted keys, no spaces, no NaN): what the checksum covers."""
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
@@ -237,20 +252,20 @@ def load_manifold(path: str | Path) -> Manifold:
     """Read a manifold artifact.
 
     Raises:
-        ArtifactError: missing, truncated, corrupt (checksum) or foreign file.
+        ArtifactError: missing, unreadable, binary or not UTF-8, truncated, corrupt (checksum) or
+            foreign file, or a payload field that does not fit the schema (`stsopt.manifold.schema`;
+            the message names the field). Sizes against the robot model and the model fingerprint
+            are checked when the robot is loaded (`Manifold.load_robot`).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ArtifactError(f"{path}: no such manifold file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ArtifactError(f"{path}: cannot read as a manifold artifact ({exc})") from None
+    text = read_text(path, "manifold artifact", error=ArtifactError, missing=f"{path}: no such manifold file")
     try:
         document = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ArtifactError(f"{path}: truncated or corrupt manifold artifact (invalid JSON: {exc.msg} "
                             f"at line {exc.lineno})") from None
+    except RecursionError:
+        raise ArtifactError(f"{path}: not a manifold artifact (JSON nested too deeply)") from None
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         raise ArtifactError(f"{path}: not an stsopt manifold artifact (expected format {FORMAT!r})")
     if document.get("format_version") != FORMAT_VERSION:
@@ -259,11 +274,14 @@ def load_manifold(path: str | Path) -> Manifold:
     payload = document.get("payload")
     if not isinstance(payload, dict):
         raise ArtifactError(f"{path}: artifact has no payload")
+    bad = find_nonfinite(payload, "")
+    if bad is not None:  # before the checksum: canonical JSON has no NaN or infinity
+        raise ArtifactError(f"{path}: manifold field {bad}: expected a finite number")
     if hashlib.sha256(canonical_json(payload).encode()).hexdigest() != document.get("sha256"):
         raise ArtifactError(f"{path}: corrupt manifold artifact (checksum mismatch)")
     try:
         return Manifold(payload)
     except ArtifactError as exc:
         raise ArtifactError(f"{path}: {exc}") from None
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
         raise ArtifactError(f"{path}: malformed manifold payload ({type(exc).__name__}: {exc})") from None
