@@ -23,9 +23,11 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
                     "`stsopt verify` are refused; nothing is written unless everything succeeded.")
     p.add_argument("artifact", metavar="ARTIFACT", help="manifold artifact (JSON) written by stsopt solve")
     p.add_argument("--out", metavar="DIR", required=True,
-                   help="output folder: new, empty, or a previous export (replaced)")
+                   help="output folder: new, empty, or a previous export (only the files it wrote, listed in its "
+                        "export.json, are replaced; your own files there stay)")
     p.add_argument("--prefix", metavar="NAME", default="",
-                   help="C prefix of every symbol, e.g. --prefix talos gives talos_q_of_s (default: none)")
+                   help="C prefix of every symbol, e.g. --prefix talos gives talos_q_of_s (default: none); a letter, "
+                        "then up to 31 letters, digits or single underscores; not casadi... or a C keyword")
     p.add_argument("--cflags", metavar="FLAGS", default=None,
                    help="compiler flags as one string, e.g. --cflags='-O3 -march=native' (default: -O2; "
                         "-fPIC -shared -fvisibility=hidden are always added)")

@@ -1,8 +1,10 @@
 """From CasADi functions to a compiled library: flags and prefix, the staging folder, C generation, the compiler.
 
 Everything is built in a temporary folder next to the output folder and moved
-into place with renames only (`move_into_place`), so an export folder is
-always either the previous export or the new one. The compiler is found and
+into place with renames only (`move_into_place`). A previous export is
+replaced file by file: only the files listed in its `export.json` (with their
+SHA-256) are replaced, the user's own files in the folder stay, and a listed
+file the user changed stops the export before any work (`check_out_dir`). The compiler is found and
 run by the same helpers as the compiled NLP (`stsopt.solver.compiled`:
 `find_compiler`, `run_bounded`, bounded by `$STSOPT_COMPILE_TIMEOUT`).
 """
@@ -24,7 +26,7 @@ import casadi as ca
 
 from stsopt.errors import StsoptError
 from stsopt.export.c_templates import example_source, public_header, wrapper_source
-from stsopt.export.format import EXPORT_FORMAT, FUNCTIONS, METADATA, ExportError
+from stsopt.export.format import EXPORT_FORMAT, FUNCTIONS, METADATA, ExportError, export_files
 from stsopt.export.symbolic import SymbolicExport
 from stsopt.solver.compiled import compile_timeout, find_compiler, run_bounded
 
@@ -32,17 +34,49 @@ from stsopt.solver.compiled import compile_timeout, find_compiler, run_bounded
 DEFAULT_CFLAGS = ("-O2",)
 #: Flags always added to build the shared library (not part of `cflags`).
 LIBRARY_FLAGS = ("-fPIC", "-shared", "-fvisibility=hidden")
-_PREFIX_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+#: Longest `--prefix`: the longest symbol (`<prefix>_active_of_s_unchecked_sparsity_out`) stays
+#: readable and every file name far below the 255-byte limit.
+MAX_PREFIX = 32
+#: C keywords (C89 to C23); as a prefix they would still compile (`int_q_of_s`), but read as code.
+C_KEYWORDS = frozenset("""
+    auto break case char const continue default do double else enum extern float for goto if inline int
+    long register restrict return short signed sizeof static struct switch typedef union unsigned void
+    volatile while alignas alignof bool constexpr false nullptr static_assert thread_local true typeof
+    typeof_unqual""".split())
 
 
 def normalise_prefix(prefix: str | None) -> str:
-    """`talos` -> `talos_`; `""` stays empty; refuse what is no C identifier."""
+    """`talos` -> `talos_`; `""` stays empty; refuse what would not give valid, unreserved C names.
+
+    Refused: not an identifier; a leading underscore or `__` anywhere (reserved in C and C++,
+    and CasADi refuses such function names); `casadi...` (CasADi's own symbols: `casadi_f0`,
+    `casadi_real`, `CASADI_PREFIX`, ...); a C keyword; longer than `MAX_PREFIX`.
+
+    Raises:
+        ExportError: the message says which rule and gives an example.
+    """
+    if prefix is not None and not isinstance(prefix, str):
+        raise ExportError(f"--prefix {prefix!r}: expected a string, e.g. talos")
     prefix = (prefix or "").strip()
     if not prefix:
         return ""
+    hint = "; e.g. --prefix talos"
+    if prefix.startswith("_"):
+        raise ExportError(f"--prefix {prefix!r}: names starting with an underscore are reserved in C{hint}")
     if not _PREFIX_RE.match(prefix):
         raise ExportError(f"--prefix {prefix!r}: expected a C identifier (letters, digits, underscores, "
-                          f"not starting with a digit), e.g. talos")
+                          f"starting with a letter){hint}")
+    if "__" in prefix:
+        raise ExportError(f"--prefix {prefix!r}: two underscores in a row are reserved in C and C++ (and refused "
+                          f"by CasADi's code generator){hint}")
+    if prefix.lower().startswith("casadi"):
+        raise ExportError(f"--prefix {prefix!r}: 'casadi...' names belong to the CasADi-generated code "
+                          f"(casadi_f0, casadi_real, ...){hint}")
+    if prefix.rstrip("_") in C_KEYWORDS:
+        raise ExportError(f"--prefix {prefix!r}: is a C keyword{hint}")
+    if len(prefix) > MAX_PREFIX:
+        raise ExportError(f"--prefix {prefix[:20]!r}...: {len(prefix)} characters, at most {MAX_PREFIX}{hint}")
     return prefix if prefix.endswith("_") else prefix + "_"
 
 
@@ -88,23 +122,85 @@ def compiler_version(cc: str) -> str:
 
 
 # The staging folder -----------------------------------------------------------
-def check_out_dir(out: Path) -> None:
-    """Refuse an output folder that is a file, has no parent, or holds something other than an export."""
+def check_out_dir(out: Path, base: str, inputs=()) -> dict[str, str | None]:
+    """Check the output folder before any work; return what a previous export there wrote.
+
+    `out` may be new, empty, or a previous export. In a previous export only the files it
+    wrote (listed in its `export.json`) are replaced; the user's files stay. Refused: `out`
+    is a file or an input, a part of its path is a file, it is a non-empty folder without an
+    export, a user file has the name of a file the export writes, or a file stsopt wrote was
+    changed since (it would be overwritten).
+
+    Returns:
+        file name -> SHA-256 recorded by the previous export (None when it recorded none);
+        empty for a new or empty folder.
+    """
+    from stsopt.files import check_not_an_input
+
+    try:
+        check_not_an_input(out, inputs, "output folder")
+    except StsoptError as exc:
+        raise ExportError(str(exc)) from None
     if out.exists() and not out.is_dir():
         raise ExportError(f"output folder {out}: is a file; expected a folder (new, empty or a previous export)")
     parent = out.parent
     if not parent.is_dir():
-        raise ExportError(f"output folder {out}: its folder {parent} does not exist")
-    if out.is_dir() and any(out.iterdir()) and not _is_export(out):
+        blocker = next((p for p in reversed(out.parents) if p.exists() and not p.is_dir()), None)
+        raise ExportError(f"output folder {out}: " + (f"{blocker} is a file, not a folder" if blocker
+                                                      else f"its folder {parent} does not exist"))
+    if not out.is_dir() or not any(out.iterdir()):
+        return {}
+    previous = previous_export_files(out)
+    if previous is None:
         raise ExportError(f"output folder {out}: exists, is not empty and holds no stsopt export "
                           f"(no {METADATA}); choose a new or empty folder")
+    for given in inputs:
+        given = Path(given)
+        if given.resolve().parent == out.resolve() and given.name in set(previous) | set(export_files(base)):
+            raise ExportError(f"{given}: the artifact is a file of the export in {out} and would be replaced; "
+                              f"copy it out of the folder first")
+    for name in export_files(base):
+        if (out / name).exists() and name not in previous:
+            raise ExportError(f"output folder {out}: {name} is not a file of the previous export; "
+                              f"exporting would overwrite it (move it away or choose another folder)")
+    for name, digest in previous.items():
+        path = out / name
+        # the library is left out: the README's build line rebuilds it in place from the sources
+        if digest is not None and not name.startswith("lib") and path.is_file() and _sha256(path) != digest:
+            raise ExportError(f"output folder {out}: {name} was changed since stsopt wrote it; exporting would "
+                              f"replace it (move it away, or delete it to re-export)")
+    return previous
 
 
-def _is_export(path: Path) -> bool:
+def previous_export_files(out: Path) -> dict[str, str | None] | None:
+    """Files (name -> SHA-256 or None) a previous export in `out` wrote; None if `out` holds no export."""
     try:
-        return json.loads((path / METADATA).read_text()).get("format") == EXPORT_FORMAT
-    except (OSError, ValueError, AttributeError):
-        return False
+        meta = json.loads((out / METADATA).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT:
+        return None
+    files = meta.get("files")
+    if isinstance(files, dict) and all(isinstance(k, str) and "/" not in k and k not in ("", ".", "..")
+                                       for k in files):
+        listed = {k: (v if isinstance(v, str) else None) for k, v in files.items()}
+    elif isinstance(meta.get("base"), str):  # exports before the listing: the fixed names of their base
+        listed = {name: None for name in export_files(meta["base"])}
+    else:
+        return None
+    listed[METADATA] = None
+    return listed
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def file_digests(folder: Path, names) -> dict[str, str]:
+    """SHA-256 of each file `names` in `folder` (what `export.json` records)."""
+    return {name: _sha256(folder / name) for name in names}
 
 
 def make_temp_dir(out: Path) -> Path:
@@ -120,8 +216,22 @@ def make_temp_dir(out: Path) -> Path:
     return tmp
 
 
-def move_into_place(tmp: Path, out: Path) -> None:
-    """Replace `out` (absent, empty, or a previous export) by `tmp` with renames only."""
+def set_modes(folder: Path, names, library: str) -> None:
+    """Give every written file the permissions of `stsopt.files.write_atomic` (the library also x)."""
+    from stsopt.files import output_mode
+
+    for name in names:
+        os.chmod(folder / name, output_mode(executable=name == library))
+
+
+def move_into_place(tmp: Path, out: Path, files: list[str], previous: dict[str, str | None]) -> None:
+    """Put the export in `tmp` into `out` (absent, empty, or a previous export).
+
+    A new or empty `out` is replaced by `tmp` with one rename. In a previous export, the
+    files it wrote (`previous`) are moved aside, the new `files` moved in (the metadata
+    last), and the old ones deleted; anything else in `out` is left alone. On an error the
+    old files are put back.
+    """
     if not out.exists():
         os.rename(tmp, out)
         return
@@ -129,13 +239,25 @@ def move_into_place(tmp: Path, out: Path) -> None:
         os.replace(tmp, out)  # rename(2) replaces an empty folder
         return
     old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-    os.replace(out, old)  # old was created empty: the previous export takes its place
+    moved_old: list[str] = []
+    moved_new: list[str] = []
     try:
-        os.rename(tmp, out)
+        for name in previous:
+            if (out / name).is_file() or (out / name).is_symlink():
+                os.replace(out / name, old / name)
+                moved_old.append(name)
+        for name in files:
+            os.replace(tmp / name, out / name)
+            moved_new.append(name)
     except BaseException:
-        os.replace(old, out)
+        for name in moved_new:
+            (out / name).unlink(missing_ok=True)
+        for name in moved_old:
+            os.replace(old / name, out / name)
+        shutil.rmtree(old, ignore_errors=True)
         raise
     shutil.rmtree(old, ignore_errors=True)
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 # C sources ----------------------------------------------------------------------

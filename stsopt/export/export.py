@@ -58,10 +58,10 @@ import numpy as np
 from stsopt.analysis.verify import verify
 from stsopt.export.c_templates import readme
 from stsopt.export.codegen import (DEFAULT_CFLAGS, check_out_dir, compile_library, compiler_version,
-                                   generate_sources, library_command, make_temp_dir, move_into_place,
-                                   normalise_prefix, parse_cflags, resolve_compiler)
-from stsopt.export.format import (EXPORT_FORMAT, EXPORT_FORMAT_VERSION, METADATA, STATUS_NONFINITE_INPUT,
-                                  STATUS_NONFINITE_RESULT, STATUS_OK, ExportError)
+                                   file_digests, generate_sources, library_command, make_temp_dir,
+                                   move_into_place, normalise_prefix, parse_cflags, resolve_compiler, set_modes)
+from stsopt.export.format import (ARTIFACT, EXPORT_FORMAT, EXPORT_FORMAT_VERSION, METADATA, STATUS_NONFINITE_INPUT,
+                                  STATUS_NONFINITE_RESULT, STATUS_OK, ExportError, export_files)
 from stsopt.export.library import ExportedManifold
 from stsopt.export.symbolic import SymbolicExport, build_functions
 from stsopt.files import write_atomic
@@ -104,7 +104,9 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
     Everything is built in a temporary folder next to `out_dir` and moved
     into place only when it compiled and matched the toolkit: on any error,
     `out_dir` is left as it was. `out_dir` may be new, empty, or a previous
-    export (replaced).
+    export: then only the files that export wrote (listed with their SHA-256 in
+    its `export.json`) are replaced, and files the user added stay. Every file
+    gets the permissions of `stsopt.files.write_atomic` (the library also +x).
 
     Args:
         manifold_or_path: a `Manifold` or the path of its artifact.
@@ -118,7 +120,8 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
 
     Raises:
         ArtifactError: missing, corrupt or foreign artifact.
-        ExportError: bad prefix or flags, unusable output folder, no compiler,
+        ExportError: bad prefix or flags, unusable output folder (a file, an input,
+            a foreign non-empty folder, a user file in the way, a changed export file), no compiler,
             artifact not verified, compile failure, or the compiled code
             disagrees with the toolkit.
     """
@@ -126,11 +129,13 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
     prefix = normalise_prefix(prefix)
     flags = parse_cflags(cflags)
     manifold = manifold_or_path if isinstance(manifold_or_path, Manifold) else load_manifold(manifold_or_path)
+    manifold.load_robot()  # sizes, names and model fingerprint checked before any work
     out = Path(out_dir)
-    check_out_dir(out)
+    base = f"{prefix}manifold"
+    inputs = [] if isinstance(manifold_or_path, Manifold) else [Path(manifold_or_path)]
+    previous = check_out_dir(out, base, inputs)
     cc = resolve_compiler(compiler)
 
-    base = f"{prefix}manifold"
     tmp = make_temp_dir(out)  # first: an unwritable folder fails before any work
     try:
         log(f"verifying the {manifold.variant} manifold at {verify_samples} values of s ...")
@@ -157,11 +162,17 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
             raise ExportError(f"the compiled {worst} differs from the toolkit by {self_check[worst]:.3g} "
                               f"> {SELF_CHECK_TOLERANCE:g}; not exported (check --cflags, e.g. no -ffast-math)")
         metadata = _metadata(info, specs, self_check, report, library, cmd, compile_time)
+        write_atomic(tmp / "README.md", readme(info, specs, metadata))
+        manifold.save(tmp / ARTIFACT)
+        names = export_files(base)
+        unexpected = sorted({p.name for p in tmp.iterdir()} - set(names))
+        for name in unexpected:  # compiler by-products (none with gcc): not part of the export
+            (tmp / name).unlink()
+        metadata["files"] = file_digests(tmp, names[:-1])  # export.json lists all but itself
         write_atomic(tmp / METADATA, json.dumps(metadata, indent=1))
-        (tmp / "README.md").write_text(readme(info, specs, metadata))
-        manifold.save(tmp / "manifold.json")
-        files = sorted(p.name for p in tmp.iterdir())
-        move_into_place(tmp, out)
+        set_modes(tmp, names, library)
+        files = sorted(names)
+        move_into_place(tmp, out, names, previous)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -23,6 +23,18 @@ EXPORT_FORMAT = "stsopt-export"
 EXPORT_FORMAT_VERSION = 1
 #: The metadata file of an export folder (what `load_exported` reads).
 METADATA = "export.json"
+#: The artifact an export was made from, copied into the export folder.
+ARTIFACT = "manifold.json"
+
+
+def export_files(base: str) -> list[str]:
+    """The files an export with sources `<base>` writes (the metadata file last).
+
+    Only these are replaced when exporting into a previous export; `export.json` lists
+    them with their SHA-256, and anything else in the folder is the user's and stays.
+    """
+    return [f"{base}.h", f"{base}.c", f"{base}_casadi.c", f"{base}_casadi.h", f"lib{base}.so", "main.c",
+            "README.md", ARTIFACT, METADATA]
 
 
 class ExportError(StsoptError):

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from stsopt.errors import ArtifactError
-from stsopt.export.format import EXPORT_FORMAT, EXPORT_FORMAT_VERSION, METADATA, EvaluationError
+from stsopt.export.format import EXPORT_FORMAT, EXPORT_FORMAT_VERSION, FUNCTIONS, METADATA, EvaluationError
 
 _LOADED: dict[str, tuple[str, str]] = {}  # library path -> (content hash, path actually loaded)
 _LOADED_LOCK = threading.Lock()
@@ -234,7 +234,10 @@ class ExportedManifold:
         lib_file = self.path / metadata["library"]
         if not lib_file.is_file():
             raise ArtifactError(f"{self.path}: library {metadata['library']} is missing (export it again)")
-        self.library_path = _load_library_path(lib_file)
+        try:
+            self.library_path = _load_library_path(lib_file)
+        except OSError as exc:
+            raise ArtifactError(f"{lib_file}: cannot read the library ({exc.strerror or exc})") from None
         try:
             self._lib = ctypes.CDLL(self.library_path)
         except OSError as exc:
@@ -278,21 +281,75 @@ def read_metadata(path: Path) -> dict:
     """The checked contents of `path/export.json`.
 
     Raises:
-        ArtifactError: no metadata file, unreadable, or not an export of this format version.
+        ArtifactError: `path` is no folder, no metadata file, unreadable, binary or not UTF-8,
+            not an export of this format version, or a field the loader needs is missing or
+            malformed (the field is named).
     """
+    from stsopt.files import read_text
+
+    path = Path(path)
+    if not path.is_dir():
+        raise ArtifactError(f"{path}: " + ("is a file; expected an export folder" if path.exists()
+                                           else "no such export folder"))
     meta = path / METADATA
+    if not meta.exists():
+        raise ArtifactError(f"{path}: no {METADATA}; not an stsopt export folder")
+    text = read_text(meta, "stsopt export metadata", error=ArtifactError)
     try:
-        data = json.loads(meta.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ArtifactError(f"{path}: no {METADATA}; not an stsopt export folder") from None
-    except (OSError, ValueError) as exc:
+        data = json.loads(text)
+    except (ValueError, RecursionError) as exc:
         raise ArtifactError(f"{meta}: cannot read ({exc})") from None
     if not isinstance(data, dict) or data.get("format") != EXPORT_FORMAT:
         raise ArtifactError(f"{meta}: not an stsopt export (expected format {EXPORT_FORMAT!r})")
     if data.get("format_version") != EXPORT_FORMAT_VERSION:
         raise ArtifactError(f"{meta}: export format version {data.get('format_version')!r}, "
                             f"this stsopt reads version {EXPORT_FORMAT_VERSION}")
+    _check_metadata(data, meta)
     return data
+
+
+def _check_metadata(data: dict, meta: Path) -> None:
+    def fail(field: str, expected: str):
+        raise ArtifactError(f"{meta}: field {field} is missing or malformed (expected {expected}); export again")
+
+    def is_size(v) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 1_000_000
+
+    library = data.get("library")
+    if not isinstance(library, str) or not library or "/" in library or library in (".", ".."):
+        fail("library", "a file name in the folder")
+    for key in ("prefix",):
+        if not isinstance(data.get(key), str):
+            fail(key, "a string")
+    for key in ("q_names", "joint_names"):
+        if not isinstance(data.get(key), list) or not all(isinstance(v, str) for v in data[key]):
+            fail(key, "a list of names")
+    if not is_size(data.get("nq")):
+        fail("nq", "an integer")
+    f_max = data.get("f_max")
+    if not isinstance(f_max, (int, float)) or isinstance(f_max, bool) or not f_max > 0 or f_max == float("inf"):
+        fail("f_max", "a force > 0")
+    functions = data.get("functions")
+    if not isinstance(functions, list) or not functions:
+        fail("functions", "a list of the exported functions")
+    for i, spec in enumerate(functions):
+        where = f"functions[{i}]"
+        if not isinstance(spec, dict):
+            fail(where, "a table")
+        if spec.get("key") not in FUNCTIONS:
+            fail(f"{where}.key", "one of " + ", ".join(FUNCTIONS))
+        if not isinstance(spec.get("c_name"), str) or not spec["c_name"].isidentifier():
+            fail(f"{where}.c_name", "a C name")
+        for io in ("inputs", "outputs"):
+            entries = spec.get(io)
+            if not isinstance(entries, list) or (io == "outputs" and not entries):
+                fail(f"{where}.{io}", "a list of {name, size, shape}")
+            for j, entry in enumerate(entries):
+                shape = entry.get("shape") if isinstance(entry, dict) else None
+                if not (isinstance(entry, dict) and isinstance(entry.get("name"), str) and is_size(entry.get("size"))
+                        and isinstance(shape, list) and len(shape) == 2 and all(is_size(v) for v in shape)
+                        and shape[0] * shape[1] == entry["size"]):
+                    fail(f"{where}.{io}[{j}]", "{name, size, shape} with size = rows x cols")
 
 
 def load_exported(path: str | Path) -> ExportedManifold:
@@ -304,6 +361,7 @@ def load_exported(path: str | Path) -> ExportedManifold:
         compiled library (ctypes); `.casadi(name)` gives `casadi.external`.
 
     Raises:
-        ArtifactError: not an export folder, or its library is missing.
+        ArtifactError: not a folder, not an export folder, malformed `export.json`, or its
+            library is missing, not a shared library, or lacks a listed function.
     """
     return ExportedManifold(path)
