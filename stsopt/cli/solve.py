@@ -25,7 +25,9 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--variant", choices=["pointwise", "functional", "robust"],
                    help="pointwise lookup table, functional (Bernstein + standard cost) or robust "
                         "(Bernstein + robust cost); default: the problem's")
-    p.add_argument("--out", metavar="FILE", help="manifold artifact to write (JSON)")
+    p.add_argument("--out", metavar="FILE",
+                   help="manifold artifact to write (JSON); without it the manifold is solved and verified "
+                        "but not saved (stderr says so)")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                    help="solver option passed to casadi.nlpsol untouched, e.g. "
                         "--option ipopt.max_iter=200 (repeatable)")
@@ -104,10 +106,14 @@ def cmd_solve(args) -> int:
     options = dict(parse_override(o) for o in args.option)
     out = Path(args.out) if args.out else None
     if out is not None:
-        check_output_file(out)
+        check_output_file(out, inputs=[args.problem] if args.problem and Path(args.problem).is_file() else [])
     manifold, solution = _solve_variant(problem, out, args.save_infeasible, options)
     report = verify(manifold, samples=args.samples)
     print(table([_summary_row(problem.variant, solution, report, out)], SUMMARY_COLUMNS))
+    if out is None:
+        log(f"[{problem.variant}] no --out given: the manifold was not saved (pass --out FILE to keep it)")
+    else:
+        log(f"[{problem.variant}] manifold written to {out}")
     if not report.passed:
         print("\n".join(report.lines()))
         return EXIT_VERIFY_FAILED
