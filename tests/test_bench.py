@@ -20,7 +20,7 @@ TINY = "talos_robust_tiny"
 
 @pytest.fixture(scope="module")
 def tiny_rows():
-    ctx = bench.BenchContext(base=stsopt.load_problem(DEFAULT_PROBLEM), time_limit=60.0, nlps={}, reuse={},
+    ctx = bench.BenchContext(base=stsopt.load_problem(DEFAULT_PROBLEM), time_limit=10.0, nlps={}, reuse={},
                              warm_x={})
     rows = [bench.run_one(ctx, TINY, name, "default", 0) for name in SOLVERS]
     return ctx, bench.finalize(rows)
