@@ -160,14 +160,11 @@ def test_a_folder_where_an_artifact_is_expected(tmp_path, capsys):
     one_line_error(["verify", str(tmp_path)], capsys, "is a folder; expected a manifold artifact file")
 
 
-@pytest.mark.xfail(strict=True, reason="stsopt/problem/loading.py (class-4 owner) still reads with "
-                                       "Path.read_text; stsopt.files.read_text gives the one line")
 @pytest.mark.parametrize("content", [b"name = \"caf\xe9\"\n", b"\x89PNG\x00\x00"])
 def test_binary_and_non_utf8_problem_files(tmp_path, capsys, content):
     bad = tmp_path / "bad.toml"
     bad.write_bytes(content)
-    code = cli_main(["solve", str(bad)])
-    assert code == 2 and "stsopt: error:" in capsys.readouterr().err
+    one_line_error(["solve", str(bad)], capsys, "not a text problem file")
 
 
 def test_a_file_in_the_output_path_is_named(tmp_path, manifold, capsys):
