@@ -79,8 +79,9 @@ def main(argv: list[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     args.command_line = _command_line(argv)
     if not getattr(args, "command", None):
-        parser.print_help()
-        return 2
+        commands = ", ".join(parser._subparsers._group_actions[0].choices)
+        print(f"stsopt: error: no command given; expected one of {commands} (see stsopt --help)", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         return args.func(args)
     except InfeasibleError as exc:

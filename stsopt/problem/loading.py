@@ -68,9 +68,16 @@ def load_problem(problem: str | Path) -> Problem:
     if name is None:
         try:
             text = path.read_text(encoding="utf-8")
+        except IsADirectoryError:
+            raise ProblemError(f"{path}: is a folder, not a problem file") from None
         except OSError as exc:
             raise ProblemError(f"{path}: cannot read problem file ({exc.strerror}; bundled problems, "
                                f"loadable by name from any folder: {', '.join(bundled_problems())})") from None
+        except UnicodeDecodeError as exc:
+            raise ProblemError(f"{path}: not a text problem file (not UTF-8 at byte {exc.start}); expected "
+                               f"a TOML file") from None
+        if "\x00" in text:
+            raise ProblemError(f"{path}: not a text problem file (NUL bytes); expected a TOML file")
         source, stem = str(path), path.stem
     else:
         names = bundled_problems()
