@@ -170,7 +170,7 @@ def prepare_output_dir(out: str | Path, option: str = "--out", inputs=()) -> Pat
         raise StsoptError(f"{option} {out}: is a file; expected a folder")
     blocker = _file_in_the_way(out)
     if blocker is not None:
-        raise StsoptError(f"{option} {out}: folder {blocker} is a file, not a folder")
+        raise StsoptError(f"{option} {out}: cannot create the folder: {blocker} is a file, not a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

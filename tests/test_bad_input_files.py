@@ -175,7 +175,7 @@ def test_a_file_in_the_output_path_is_named(tmp_path, manifold, capsys):
         assert "does not exist" not in err
         with pytest.raises(ArtifactError, match=f"folder {blocker} is a file, not a folder"):
             manifold.save(out)
-        with pytest.raises(StsoptError, match=f"folder {blocker} is a file, not a folder"):
+        with pytest.raises(StsoptError, match=f"cannot create the folder: {blocker} is a file, not a folder"):
             prepare_output_dir(out)
     assert blocker.read_text() == "mine"
 
