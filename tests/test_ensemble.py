@@ -14,6 +14,7 @@ import pytest
 
 from stsopt.cli.simulate import add_simulate_parser
 from stsopt.errors import StsoptError
+from stsopt.model.mujoco import import_mujoco
 from stsopt.sim import (
     CONTROLLERS,
     Command,
@@ -61,7 +62,7 @@ def test_parse_gains():
 
 
 def test_integrator_and_gains_reach_the_model(functional):
-    import mujoco
+    mujoco = import_mujoco()
 
     settings = replace(SHORT, integrator="rk4", timestep=0.001, gains=parse_gains("legs=20000/400"))
     sim = sim_model_for(functional, settings)
@@ -75,7 +76,7 @@ def test_integrator_and_gains_reach_the_model(functional):
 
 
 def test_mass_scale_and_com_shift(functional):
-    import mujoco
+    mujoco = import_mujoco()
 
     base = sim_model_for(functional, SHORT)
     heavy = sim_model_for(functional, replace(SHORT, mass_scale=1.1))
@@ -267,23 +268,47 @@ def test_member_dataclass_refuses_bad_overrides():
         Member("x", overrides={"friction": -1.0}).settings(SimSettings())
 
 
-def test_dask_local_cluster_gives_the_same_results_csv(functional, robust):
-    distributed = pytest.importorskip("distributed")
-    args = ([functional, robust], [150.0], [0.5, 1.0])
-    local = run_grid(*args, settings=SHORT, jobs=1, progress=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        remote = run_grid(*args, settings=SHORT, progress=False, scheduler=cluster.scheduler_address)
-        members = [MEMBERS["default"], member("late", latency=0.1)]
-        with distributed.Client(cluster) as client:
-            ens = run_ensemble(*args, members, SHORT, progress=False, scheduler=client)
-    assert results_csv(remote, {}, {}) == results_csv(local, {}, {})
-    assert results_csv(ens.grids["default"], {}, {}) == results_csv(local, {}, {})
+_DASK_SCRIPT = """
+import sys
+from distributed import LocalCluster
+from stsopt.cli import main
+if __name__ == "__main__":
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        sys.exit(main(sys.argv[1:] + ["--scheduler", cluster.scheduler_address]))
+"""
 
 
-def test_unreachable_scheduler_is_refused(functional, monkeypatch):
+def test_dask_local_cluster_gives_the_same_results_csv(tmp_path, functional, robust):
+    """`--scheduler` on a LocalCluster of 2 workers (in a subprocess: the cluster's threads and
+    processes stay out of the test process) gives the results.csv of --jobs 1."""
+    import subprocess
+    import sys
+
     pytest.importorskip("distributed")
-    import stsopt.sim.grid
+    arts = [str(functional.save(tmp_path / "functional.json")), str(robust.save(tmp_path / "robust.json"))]
+    common = ["simulate", *arts, "--grid", "M=150,h=0.5:1:2", "--settle", "0.3", "--no-frozen"]
+    script = tmp_path / "dask_run.py"
+    script.write_text(_DASK_SCRIPT)
+    runs = {}
+    for name, cmd in [("dask", [sys.executable, str(script), *common, "--ensemble", "latency50", "--out"]),
+                      ("local", [sys.executable, "-m", "stsopt.cli", *common, "--ensemble", "latency50", "--jobs", "1",
+                                 "--out"])]:
+        run = subprocess.run([*cmd, str(tmp_path / name)], capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr[-2000:]
+        runs[name] = (tmp_path / name / "results.csv").read_text()
+    assert runs["dask"] == runs["local"]
+    assert len(runs["dask"].splitlines()) == 1 + 2 * 2
 
-    monkeypatch.setattr(stsopt.sim.grid, "SCHEDULER_TIMEOUT", 2.0)
-    with pytest.raises(SimulationError, match="cannot connect"):
-        run_grid([functional], [100.0], [0.4], SHORT, progress=False, scheduler="tcp://127.0.0.1:1")
+
+def test_unreachable_scheduler_is_refused(tmp_path, functional):
+    import subprocess
+    import sys
+
+    pytest.importorskip("distributed")
+    art = functional.save(tmp_path / "functional.json")
+    code = ("import sys, stsopt.sim.grid as g; g.SCHEDULER_TIMEOUT = 2.0; from stsopt.cli import main; "
+            "sys.exit(main(sys.argv[1:]))")
+    run = subprocess.run([sys.executable, "-c", code, "simulate", str(art), "--grid", "M=100,h=0.4", "--no-frozen",
+                          "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and "cannot connect" in run.stderr, run.stderr[-2000:]

@@ -361,19 +361,20 @@ def ensemble_markdown(ensemble, compare: tuple[str, str] | None = None) -> str:
 
 
 def ensemble_figure(ensemble, path: str | Path) -> Path:
-    """Success (solid) and did-not-fall (light) counts per member, one bar per manifold."""
+    """Success (solid) and did-not-fall (light) counts per member, one bar per manifold (from `ensemble.table()`)."""
     plt = _pyplot()
-    members = [m.name for m in ensemble.members]
-    labels = ensemble.grids[members[0]].labels
-    first = ensemble.grids[members[0]]
-    cells = len(first.peaks) * len(first.rise_times)
+    rows = ensemble.table()
+    members = list(dict.fromkeys(r["member"] for r in rows))
+    labels = list(dict.fromkeys(r["manifold"] for r in rows))
+    cells = rows[0]["cells"]
+    by = {(r["member"], r["manifold"]): r for r in rows}
     width = 0.8 / max(len(labels), 1)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(members) * max(len(labels), 1) ** 0.5 + 2.0), 4.4))
+    fig, ax = plt.subplots(figsize=(min(15.0, 3.0 + 0.8 * len(members)), 4.4))
     x = np.arange(len(members))
     for k, label in enumerate(labels):
-        ok = [ensemble.grids[n].counts()[label] for n in members]
-        up = [ensemble.grids[n].upright_counts()[label] for n in members]
+        ok = [by[(n, label)]["success"] for n in members]
+        up = [by[(n, label)]["did_not_fall"] for n in members]
         pos = x - 0.4 + width * (k + 0.5)
         ax.bar(pos, up, width, color=colors[k % len(colors)], alpha=0.3)
         ax.bar(pos, ok, width, color=colors[k % len(colors)], label=label)
@@ -381,7 +382,7 @@ def ensemble_figure(ensemble, path: str | Path) -> Path:
     ax.set_xticklabels(members, rotation=30, ha="right", fontsize=8)
     ax.set_ylim(0, cells * 1.2)
     ax.axhline(cells, color="k", lw=0.8, ls="--")
-    ax.set_ylabel(f"cells out of {cells} (solid: success, light: did not fall)")
+    ax.set_ylabel(f"cells out of {cells} (solid: success, light: did not fall)", fontsize=9)
     ax.set_title(f"Ensemble: {len(members)} members x {len(labels)} manifolds x {cells} cells", fontsize=10)
     ax.legend(fontsize=8, ncol=len(labels), loc="upper center")
     ax.grid(axis="y", alpha=0.3)
