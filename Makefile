@@ -27,8 +27,8 @@ install: $(STAMP_RUN)
 
 run: $(STAMP_RUN)
 	$(VENV)/bin/stsopt run --out $(OUT)
-	$(VENV)/bin/stsopt simulate $(OUT)/talos_sts_robust.json $(OUT)/talos_sts_functional.json \
-		--grid M=100:200:3,h=1:4:3 --out $(OUT)/sim
+	$(VENV)/bin/stsopt simulate $(OUT)/talos_sts_conditional.json $(OUT)/talos_sts_robust.json \
+		$(OUT)/talos_sts_functional.json --grid M=100:200:3,h=1:4:3 --out $(OUT)/sim
 
 test: $(STAMP_TEST)
 	$(PY) -m pytest -q

@@ -27,7 +27,7 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=10, help="values per axis (default 10)")
     parser.add_argument("--out", type=Path, default=None, help="write sweep.csv and sweep.png of the first run here")
     args = parser.parse_args()
-    base = stsopt.load_problem("talos_sts")
+    base = stsopt.load_problem("talos_sts").with_overrides({"variant": "robust"})  # the paper's robust problem
     grid = {"zmp.delta": np.linspace(0.03, 0.07, args.size), "force.f_max": np.linspace(120.0, 240.0, args.size)}
     t0 = time.perf_counter()
     lib = compile_nlp(stsopt.build(base))

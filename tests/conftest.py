@@ -39,7 +39,9 @@ def compile_cache(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def problem():
-    return stsopt.load_problem(DEFAULT_PROBLEM)
+    """The paper's problem: the bundled Talos settings with the paper's robust variant (the
+    file's default variant is `conditional`; tests choose their variant explicitly)."""
+    return stsopt.load_problem(DEFAULT_PROBLEM).with_overrides({"variant": "robust"})
 
 
 @pytest.fixture(scope="session")

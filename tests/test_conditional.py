@@ -142,3 +142,10 @@ def test_conditional_starts_slowly(conditional_solved, functional_solved):
     v_cond = _com_velocity_at_zero(conditional_solved[2])
     v_func = _com_velocity_at_zero(functional_solved[2])
     assert abs(v_cond) < 0.5 * abs(v_func), (v_cond, v_func)
+
+
+def test_the_bundled_talos_problem_defaults_to_the_conditional_variant():
+    """It won the MuJoCo ensemble (docs/simulation.md); the paper's variants stay for reproduction."""
+    default = stsopt.load_problem("talos_sts")
+    assert default.variant == "conditional"
+    assert default.with_variant("robust").cost_kind == "robust"

@@ -42,8 +42,7 @@ MAX_EXAMPLES = int(os.environ.get("STSOPT_FUZZ_EXAMPLES", "300"))
 FUZZ = settings(max_examples=MAX_EXAMPLES, deadline=None, database=None, derandomize=not os.environ.get("STSOPT_FUZZ_RANDOM"),
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
                                        HealthCheck.data_too_large])
-_START = time.monotonic()
-RAN = {"examples": 0, "skipped": 0}
+RAN = {"examples": 0, "skipped": 0, "start": None}  # the clock starts at the first fuzz example
 #: Set once an example failed: Hypothesis then replays and shrinks it, which must draw the same data,
 #: so the budget no longer skips examples.
 FAILING = {"any": False}
@@ -51,7 +50,9 @@ FAILING = {"any": False}
 
 def over_budget() -> bool:
     """True when the module's time is spent (never while a failure is being shrunk)."""
-    if FAILING["any"] or time.monotonic() - _START <= BUDGET:
+    if RAN["start"] is None:
+        RAN["start"] = time.monotonic()
+    if FAILING["any"] or time.monotonic() - RAN["start"] <= BUDGET:
         return False
     RAN["skipped"] += 1
     return True
@@ -317,5 +318,5 @@ def test_fuzz_command_line(artifact, data, capsys):
 def test_fuzz_budget_report(capsys):
     """Not a check: prints how many fuzz examples ran and how long the module took."""
     with capsys.disabled():
-        print(f"\nfuzz: {RAN['examples']} examples in {time.monotonic() - _START:.1f} s "
+        print(f"\nfuzz: {RAN['examples']} examples in {time.monotonic() - (RAN['start'] or time.monotonic()):.1f} s "
               f"(budget {BUDGET:g} s, {RAN['skipped']} skipped past it; at most {MAX_EXAMPLES} per test)")

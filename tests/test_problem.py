@@ -163,7 +163,7 @@ def test_load_bundled_problem_by_name_from_any_folder(tmp_path, monkeypatch, pro
     monkeypatch.chdir(tmp_path)
     loaded = stsopt.load_problem(name)
     assert loaded.name == "talos_sts"
-    assert loaded == problem  # the same settings as problems/talos_sts.toml
+    assert loaded == stsopt.load_problem(DEFAULT_PROBLEM)  # the same settings as problems/talos_sts.toml
 
 
 def test_existing_file_wins_over_bundled_name(tmp_path, monkeypatch):

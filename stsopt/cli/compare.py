@@ -12,13 +12,13 @@ from stsopt.errors import StsoptError
 def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     """Add the `compare` command to the `stsopt` sub-commands."""
     p = subparsers.add_parser(
-        "compare", help="solve, verify and compare the pointwise, functional and robust variants",
+        "compare", help="solve, verify and compare the variants (pointwise, functional, robust, conditional)",
         description="Solve (or reuse with --from) the variants of a problem, verify each "
                     "densely and write DIR/report.md with metrics.csv, figures and artifacts. "
                     "A --set value given as a comma-separated list (e.g. basis.n=5,7,11) "
                     "sweeps that setting: one comparison per value plus a sweep table and plot "
                     "(distinct values, no empty item, at most 50). "
-                    "--variants and --from combine: the report holds the --variants (default: all three) "
+                    "--variants and --from combine: the report holds the --variants (default: all four) "
                     "plus the variant of each --from artifact; a variant with an artifact is reused, the "
                     "others are solved. Each --from artifact must have been solved with the problem's "
                     "settings (PROBLEM and --set; the solver and figure-only settings may differ), or it "
@@ -28,9 +28,9 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--from", dest="reuse", nargs="+", default=[], metavar="ARTIFACT",
                    help="reuse these manifold artifacts instead of solving their variants (one per "
                         "variant; their variants are added to --variants; same settings as the problem)")
-    p.add_argument("--variants", metavar="LIST", help="comma-separated subset of pointwise,functional,robust "
-                                                      "to report (default: all three); those without a --from "
-                                                      "artifact are solved")
+    p.add_argument("--variants", metavar="LIST", help="comma-separated subset of pointwise,functional,robust,"
+                                                      "conditional to report (default: all four); those without "
+                                                      "a --from artifact are solved")
     p.add_argument("--no-render", action="store_true", help="skip the posture strip (MuJoCo rendering)")
     p.set_defaults(func=cmd_compare)
     return p

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from stsopt.cli.common import EXIT_VERIFY_FAILED, add_problem_args, check_samples, load, log, table
 from stsopt.files import check_output_file
+from stsopt.problem.sections import VARIANTS
 
 SUMMARY_COLUMNS = [
     ("variant", "variant"), ("status", "status"), ("iter", "iter"), ("build", "build [s]"),
@@ -22,9 +23,10 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                               description="Build and solve one variant of a problem, verify it densely "
                                           "and write the manifold artifact.")
     add_problem_args(p)
-    p.add_argument("--variant", choices=["pointwise", "functional", "robust"],
-                   help="pointwise lookup table, functional (Bernstein + standard cost) or robust "
-                        "(Bernstein + robust cost); default: the problem's")
+    p.add_argument("--variant", choices=list(VARIANTS),
+                   help="pointwise lookup table, functional (Bernstein + standard cost), robust "
+                        "(Bernstein + the paper's robust cost) or conditional (Bernstein + force weights "
+                        "conditioned on s + motion terms along s; the default problem's); default: the problem's")
     p.add_argument("--out", metavar="FILE",
                    help="manifold artifact to write (JSON); without it the manifold is solved and verified "
                         "but not saved (stderr says so)")
