@@ -26,6 +26,10 @@ from stsopt.model.robot import Robot
 FLOOR_NAME = "stsopt_floor"
 #: sliding, torsional and rolling friction of the floor (MuJoCo's defaults)
 FLOOR_FRICTION = (1.0, 0.005, 0.0001)
+#: mass [kg] and principal inertia [kg m^2] given to a massless moving subtree (MuJoCo refuses a
+#: moving body without mass; Romeo's fingers are massless links on joints in its URDF)
+MASSLESS_MASS = 1e-6
+MASSLESS_INERTIA = 1e-9
 
 
 def import_mujoco():
@@ -117,6 +121,27 @@ def robot_spec(robot: Robot, visual: bool):
     return spec, root
 
 
+def _subtree_mass(body) -> float:
+    return float(body.mass) + sum(_subtree_mass(child) for child in body.bodies)
+
+
+def massless_moving_bodies(spec) -> list:
+    """Bodies on a joint whose whole subtree has no mass (MuJoCo cannot compile them)."""
+    return [b for b in spec.bodies if b.name != "world" and len(b.joints) and _subtree_mass(b) < MASSLESS_MASS / 10]
+
+
+def give_massless_bodies_mass(spec) -> list[str]:
+    """Give every massless moving body (`massless_moving_bodies`) `MASSLESS_MASS` and `MASSLESS_INERTIA`;
+    returns the names of their joints (the simulation adds armature to them)."""
+    joints = []
+    for body in massless_moving_bodies(spec):
+        body.mass = MASSLESS_MASS
+        body.fullinertia = [MASSLESS_INERTIA] * 3 + [0.0] * 3
+        body.explicitinertial = True
+        joints += [j.name for j in body.joints]
+    return joints
+
+
 def add_sky(spec) -> None:
     """A white-to-grey gradient sky (rendering only)."""
     mujoco = import_mujoco()
@@ -151,6 +176,7 @@ def scene_spec(robot: Robot, visual: bool = True, friction=FLOOR_FRICTION):
     """
     mujoco = import_mujoco()
     spec, root = robot_spec(robot, visual)
+    give_massless_bodies_mass(spec)
     for geom in list(spec.geoms):
         if visual:
             geom.contype = 0
@@ -172,7 +198,11 @@ def scene_spec(robot: Robot, visual: bool = True, friction=FLOOR_FRICTION):
 def compile_scene(robot: Robot, spec, root: str) -> MujocoRobot:
     """Compile a `scene_spec` and map the robot's one-dof joints to their `qpos` entries."""
     mujoco = import_mujoco()
-    model = spec.compile()
+    try:
+        model = spec.compile()
+    except ValueError as exc:  # MuJoCo's compiler error (e.g. a body it cannot simulate)
+        raise RobotError(f"robot.name = {robot.name!r}: MuJoCo cannot compile its model "
+                         f"({' '.join(str(exc).split())})") from None
     pairs = []
     for jid in range(2, robot.model.njoints):
         name = robot.model.names[jid]

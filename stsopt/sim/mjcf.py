@@ -17,7 +17,12 @@ docs/simulation.md):
   root to a sole is a leg joint, one on the path to every hand is a torso
   joint, one on the path to some hands an arm joint;
 - the human force acts at the hand *frames* (`mj_applyFT` at the frame
-  point), not at the links' centres of mass.
+  point), not at the links' centres of mass;
+- a massless moving link (Romeo's fingers: links on joints without mass in the
+  URDF, which MuJoCo cannot simulate) gets 1e-6 kg and 1e-9 kg m^2
+  (`stsopt.model.mujoco.give_massless_bodies_mass`), and its joints an armature
+  of 10 max(kv dt, kp dt^2) so that their servos stay stable at any step; the
+  kinematics are unchanged and the mass differs from Pinocchio's by 1e-6 kg per link.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from stsopt.manifold.manifold import Manifold
 from stsopt.model.mujoco import (
     FLOOR_FRICTION,
     FLOOR_NAME,
+    MASSLESS_MASS,
     compile_scene,
     import_mujoco,
     pin_from_qpos,
@@ -166,6 +172,23 @@ def _add_servos(spec, robot: Robot, classes: dict[str, str], joints_in_spec, set
     return actuated
 
 
+def _stabilise_massless_joints(spec, classes: dict[str, str], settings: SimSettings) -> list[str]:
+    """Armature 10 max(kv dt, kp dt^2) on the joints of the links given `MASSLESS_MASS`: a servo on a
+    1e-9 kg m^2 link would diverge (explicit kp, and kv in the Euler and RK4 integrators)."""
+    gains = {c: (kp, kv) for c, kp, kv in settings.gains}
+    overrides = {n: (kp, kv) for n, kp, kv in settings.gain_overrides}
+    dt = settings.timestep
+    names = []
+    for body in spec.bodies:
+        if body.name == "world" or body.mass != MASSLESS_MASS:
+            continue
+        for joint in body.joints:
+            kp, kv = overrides.get(joint.name, gains[classes.get(joint.name, "other")])
+            joint.armature = max(float(joint.armature), 10.0 * max(kv * dt, kp * dt * dt))
+            names.append(joint.name)
+    return names
+
+
 def _perturb_mass(model, root_body: int, settings: SimSettings, mujoco) -> None:
     """`SimSettings.mass_scale` and `com_shift` on the compiled model (nothing at the defaults)."""
     if settings.mass_scale == 1.0 and settings.com_shift == 0.0:
@@ -214,6 +237,7 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
     sole_names = _add_soles(spec, robot, attach, half, friction)
     classes = joint_classes(robot, hands)
     actuated = _add_servos(spec, robot, classes, body_of_joint, settings)
+    _stabilise_massless_joints(spec, classes, settings)
 
     compiled = compile_scene(robot, spec, root)
     model = compiled.model
