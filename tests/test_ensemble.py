@@ -201,6 +201,12 @@ def test_named_ensembles():
     ('[[member]]\ndescription = "no name"\n', "member name None"),
     ('title = "x"\n', "unknown key"),
     ('[[member]\n', "cannot read"),
+    ('[[member]]\nname = "a"\nnoise_std = 1e9\n', r"member 'a'.*noise_std.*\[0, 2000\] N"),
+    ('[[member]]\nname = "a"\nvertical_ratio = 3.0\n', r"vertical_ratio.*\[-1, 1\]"),
+    ('[[member]]\nname = "a"\ntimestep = 1e-7\n', r"timestep.*\[0.0001, 0.01\]"),
+    ('[[member]]\nname = "a"\nlatency = 1e6\n', "latency"),
+    ('[[member]]\nname = "a"\nseed = -3\n', "seed"),
+    ('[[member]]\nname = "a"\ncutoff = 0.0\n', r"cutoff.*\(0, 1000\]"),
 ])
 def test_bad_member_files(tmp_path, toml, message):
     path = tmp_path / "bad.toml"

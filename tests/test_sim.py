@@ -280,7 +280,7 @@ def test_parse_grid():
 @pytest.mark.parametrize("text, message", [
     ("M=100:200:11", "h is missing"), ("M=100:200:11,h=1:4:7,x=1", "unknown key 'x'"),
     ("M=100:200,h=1", "fields"), ("M=a:200:3,h=1", "not numeric"), ("M=100:200:0,h=1", "COUNT"),
-    ("M=200:100:3,h=1", "START <= STOP"), ("M=100:200:2.5,h=1", "not an integer"), ("M=-5,h=1", "> 0"),
+    ("M=200:100:3,h=1", "START <= STOP"), ("M=100:200:2.5,h=1", "not an integer"), ("M=-5,h=1", r"in \(0, 2000\]"),
     ("M=100,M=200,h=1", "twice"), ("M100,h=1", "no '='"), ("", "empty"),
 ])
 def test_bad_grid_strings(text, message):
@@ -371,3 +371,106 @@ def test_compiled_export_drives_the_controller(tmp_path, functional, sim):
         else:
             assert a[key] == b[key], key
     np.testing.assert_allclose(compiled.series["q_cmd"], python.series["q_cmd"], atol=1e-12)
+
+
+# --- issue 13: bad input and data safety --------------------------------------
+@pytest.mark.parametrize("extra, message", [
+    (["--grid", "M=2500,h=1"], r"M \(peak force \[N\]\) values must be finite and in \(0, 2000\]"),
+    (["--grid", "M=100,h=100"], r"in \(0, 60\]"),
+    (["--grid", "M=1:2:100,h=1:2:100"], "10000 cells; expected at most 2000"),
+    (["--noise", "1e9"], r"--noise 1e\+09: expected a finite number in \[0, 2000\] N"),
+    (["--noise", "nan"], "--noise nan"),
+    (["--vertical-ratio", "2"], r"\[-1, 1\]"),
+    (["--rate", "0"], r"--rate 0: expected a finite number in \[0.1, 1000\] Hz"),
+    (["--rate", "1e6"], "--rate"),
+    (["--settle", "1000"], r"--settle 1000: .*\[0, 60\] s"),
+    (["--timestep", "1e-6"], r"--timestep 1e-06: .*\[0.0001, 0.01\] s"),
+    (["--seed", "-1"], "--seed"),
+    (["--jobs", "100000"], r"--jobs 100000: expected an integer in \[1, 256\]"),
+    (["--grid", "M=60:120:2,h=0.5:1:2", "--cell", "500,0.7"],
+     r"outside the grid; expected M in \[60, 120\] N and h in \[0.5, 1\] s"),
+    (["--grid", "M=100:200:100,h=1:2:20", "--ensemble", "standard"], "rollouts.*expected at most 20000"),
+])
+def test_every_number_has_a_range(tmp_path, artifacts, extra, message):
+    out = tmp_path / "o"
+    with pytest.raises(StsoptError, match=message):
+        run_cli(["simulate", str(artifacts["robust"]), "--out", str(out), *extra])
+    assert not out.exists()
+
+
+def test_same_artifact_twice_is_refused(tmp_path, artifacts):
+    a = str(artifacts["robust"])
+    with pytest.raises(StsoptError, match="given twice"):
+        run_cli(["simulate", a, a, "--out", str(tmp_path / "o")])
+    with pytest.raises(StsoptError, match="given twice"):  # the same file by another path
+        run_cli(["simulate", a, str(Path(a).parent / "." / Path(a).name), "--out", str(tmp_path / "o")])
+    assert not (tmp_path / "o").exists()
+
+
+def test_same_variant_and_stem_get_distinct_labels(tmp_path, artifacts):
+    import shutil
+
+    from stsopt.cli.simulate import _labels
+    from stsopt.manifold.manifold import load_manifold
+
+    other = tmp_path / "copy"
+    other.mkdir()
+    copy = shutil.copy(artifacts["robust"], other / "robust.json")
+    m = load_manifold(artifacts["robust"])
+    assert _labels([m, m], [artifacts["robust"], copy]) == ["robust:robust", "robust:robust-2"]
+
+
+def test_unstable_simulation_is_a_failure(tmp_path, artifacts, capsys):
+    """A 10 ms step with 200000/5000 leg servos diverges: marked unstable, exit 1 with one line."""
+    out = tmp_path / "unstable"
+    code = run_cli(["simulate", str(artifacts["robust"]), "--grid", "M=100,h=0.5", "--timestep", "0.01",
+                    "--gains", "leg=200000/5000", "--settle", "0", "--jobs", "1", "--out", str(out)])
+    assert code == 1
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("stsopt:")]
+    assert lines == [lines[0]] and "stsopt: unstable: 2 of 2 rollouts were numerically unstable" in lines[0]
+    import csv
+
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert [r["unstable"] for r in rows] == ["true", "true"]
+    assert all(r["success"] == "false" and "numerically unstable" in r["failure_reason"] for r in rows)
+    assert "numerically unstable" in (out / "summary.md").read_text()
+    assert not Path("MUJOCO_LOG.TXT").exists()  # MuJoCo's warning is counted, not logged into the cwd
+
+
+def test_stable_rollouts_are_not_unstable(functional):
+    result = rollout(functional, 60.0, 0.4, replace(SHORT, settle=0.2), record=False)
+    assert not result.unstable
+
+
+def test_a_failed_simulate_leaves_no_output_folder(tmp_path, artifacts, monkeypatch):
+    import stsopt.sim
+    from stsopt.cli import simulate
+
+    assert not hasattr(simulate, "prepare_out_dir")  # the one in stsopt.files is used
+
+    def boom(*args, **kwargs):
+        raise StsoptError("boom")
+
+    monkeypatch.setattr(stsopt.sim, "run_grid", boom)
+    out = tmp_path / "new" / "sim"
+    with pytest.raises(StsoptError, match="boom"):
+        run_cli(["simulate", str(artifacts["robust"]), "--grid", "M=60,h=0.5", "--jobs", "1", "--out", str(out)])
+    assert not (tmp_path / "new").exists()
+
+
+def test_romeo_artifact_simulates(tmp_path):
+    """Romeo's URDF has massless finger links on joints: they get a tiny mass (no MuJoCo error)."""
+    import stsopt
+
+    problem = stsopt.load_problem("romeo_sts").with_overrides({"basis.n": 5}).with_variant("functional")
+    nlp = stsopt.build(problem)
+    manifold = stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp))
+    path = manifold.save(tmp_path / "romeo.json")
+    sim = sim_model_for(manifold, SHORT)
+    assert float(np.sum(sim.model.body_mass)) == pytest.approx(manifold.load_robot().mass, abs=1e-4)
+    out = tmp_path / "sim"
+    code = run_cli(["simulate", str(path), "--grid", "M=50,h=0.5", "--settle", "0", "--jobs", "1", "--no-frozen",
+                    "--out", str(out)])
+    assert code == 0
+    assert (out / "results.csv").read_text().splitlines()[1].endswith(",false")  # not unstable

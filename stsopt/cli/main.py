@@ -3,7 +3,8 @@
 Every command lives in its own module of `stsopt.cli` and registers its sub-parser with an
 `add_<command>_parser(subparsers)` function that sets `func` to the command's `cmd_<command>(args)`.
 
-Exit codes: 0 success; 1 a manifold failed verification; 2 bad input (the message names the
+Exit codes: 0 success; 1 a manifold failed verification, or `simulate` had numerically unstable
+rollouts; 2 bad input (the message names the
 field, the value and what was expected); 3 the problem is infeasible or the solver did not
 converge (the worst constraints are listed, no artifact is written unless `--save-infeasible`
 is given); 130 interrupted.
@@ -48,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="stsopt",
         description="Formulate, solve and verify joint-space reference manifolds q(s) for "
                     "humanoids that assist people (sit-to-stand).",
-        epilog="Exit codes: 0 ok, 1 verification failed, 2 bad input, 3 infeasible or not converged.")
+        epilog="Exit codes: 0 ok, 1 verification failed or unstable simulation, 2 bad input, 3 infeasible "
+               "or not converged.")
     parser.add_argument("--version", action="version", version=f"stsopt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for add in COMMANDS:

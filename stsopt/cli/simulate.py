@@ -10,7 +10,6 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,16 @@ CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-p
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)"}
 ENSEMBLE_NAMES = {"standard": range(15), "quick": range(6), "servo": range(4)}
 GRID_KEYS = {"M": "peak force [N]", "h": "rise time [s]"}
+#: largest value of each grid key: M [N] (twice the paper's largest pull, 10 times a person's usual one), h [s]
+GRID_MAX = {"M": 2000.0, "h": 60.0}
+#: most cells of a grid (M values x h values); 2000 cells of 3 manifolds take about an hour on 4 CPUs
+MAX_CELLS = 2000
+#: most rollouts of one command (members x manifolds x cells)
+MAX_ROLLOUTS = 20000
+#: most worker processes
+MAX_JOBS = 256
+#: exit code when some rollouts were numerically unstable (like a failed verification)
+EXIT_UNSTABLE = 1
 
 
 def parse_grid(text: str) -> dict[str, np.ndarray]:
@@ -53,8 +62,9 @@ def parse_grid(text: str) -> dict[str, np.ndarray]:
             numbers = [float(f) for f in fields[:2]]
         except ValueError:
             raise StsoptError(f"--grid {text!r}: {part!r} is not numeric; {hint}") from None
-        if not all(math.isfinite(v) and v > 0 for v in numbers):
-            raise StsoptError(f"--grid {text!r}: {key} ({GRID_KEYS[key]}) values must be finite and > 0")
+        if not all(math.isfinite(v) and 0 < v <= GRID_MAX[key] for v in numbers):
+            raise StsoptError(f"--grid {text!r}: {key} ({GRID_KEYS[key]}) values must be finite and in "
+                              f"(0, {GRID_MAX[key]:g}]")
         if len(fields) == 1:
             values = np.array(numbers)
         elif len(fields) == 3:
@@ -79,11 +89,18 @@ def parse_grid(text: str) -> dict[str, np.ndarray]:
     missing = [k for k in GRID_KEYS if k not in out]
     if missing:
         raise StsoptError(f"--grid {text!r}: {', '.join(missing)} is missing; {hint}")
+    cells = len(out["M"]) * len(out["h"])
+    if cells > MAX_CELLS:
+        raise StsoptError(f"--grid {text!r}: {len(out['M'])} x {len(out['h'])} = {cells} cells; expected at most "
+                          f"{MAX_CELLS} (a larger grid takes hours)")
     return out
 
 
-def parse_cell(text: str) -> tuple[float, float]:
-    """`150,2.5` -> (150.0, 2.5): M [N] and h [s] of the time-series cell."""
+def parse_cell(text: str, grid: dict[str, np.ndarray] | None = None) -> tuple[float, float]:
+    """`150,2.5` -> (150.0, 2.5): M [N] and h [s] of the time-series cell.
+
+    With `grid` (from `parse_grid`) the cell must lie within the grid's range of M and h.
+    """
     parts = str(text).split(",")
     try:
         if len(parts) != 2:
@@ -93,28 +110,42 @@ def parse_cell(text: str) -> tuple[float, float]:
         raise StsoptError(f"--cell {text!r}: expected M,h (peak force [N], rise time [s]), e.g. --cell 150,2.5") from None
     if not (math.isfinite(peak) and peak >= 0 and math.isfinite(rise) and rise > 0):
         raise StsoptError(f"--cell {text!r}: expected M >= 0 [N] and h > 0 [s]")
+    if grid is not None:
+        (m_lo, m_hi), (h_lo, h_hi) = ((float(np.min(grid[k])), float(np.max(grid[k]))) for k in ("M", "h"))
+        if not (m_lo <= peak <= m_hi and h_lo <= rise <= h_hi):
+            raise StsoptError(f"--cell {text!r}: outside the grid; expected M in [{m_lo:g}, {m_hi:g}] N and "
+                              f"h in [{h_lo:g}, {h_hi:g}] s")
     return peak, rise
 
 
-def prepare_out_dir(out: Path) -> Path:
-    """Create the output folder if needed and check that it can be written, before any work."""
-    if out.exists() and not out.is_dir():
-        raise StsoptError(f"--out {out}: is a file; expected a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StsoptError(f"--out {out}: cannot create the folder ({exc.strerror or exc})") from None
-    try:
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise StsoptError(f"--out {out}: folder is not writable ({exc.strerror or exc})") from None
-    return out
+def check_distinct(paths) -> None:
+    """Refuse an artifact (file or export folder) given twice: it would be simulated twice under two labels."""
+    seen: list[tuple[str, Path]] = []
+    for p in paths:
+        path = Path(p)
+        for given, other in seen:
+            try:
+                same = path.exists() and other.exists() and path.samefile(other)
+            except OSError:
+                same = False
+            if same or path.resolve() == other.resolve():
+                raise StsoptError(f"ARTIFACT {p}: given twice (also as {given}); each artifact is simulated once, "
+                                  f"give it once")
+        seen.append((str(p), path))
 
 
 def _labels(manifolds, paths) -> list[str]:
+    """The variant; `variant:stem` for a variant given more than once; `variant:stem-2`... if stems repeat too."""
     base = [m.variant for m in manifolds]
-    return [f"{b}:{Path(p).stem}" if base.count(b) > 1 else b for b, p in zip(base, paths)]
+    labels = [f"{b}:{Path(p).stem or Path(p).name}" if base.count(b) > 1 else b for b, p in zip(base, paths)]
+    out: list[str] = []
+    for label in labels:
+        unique, k = label, 1
+        while unique in out:
+            k += 1
+            unique = f"{label}-{k}"
+        out.append(unique)
+    return out
 
 
 def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
@@ -124,7 +155,9 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
         description="Simulate each manifold (and, as the reference, the robot frozen at its default "
                     "posture) in MuJoCo under human pulls f(t) = M sin(pi t / 2h), 0 <= t <= 2h, for every "
                     "(M, h) of the grid; write DIR/results.csv, DIR/grid.png (success per cell, one panel "
-                    "per manifold), DIR/timeseries.png for one cell and DIR/summary.md.")
+                    "per manifold), DIR/timeseries.png for one cell and DIR/summary.md. Exit code 1 if a rollout "
+                    "was numerically unstable (NaN/inf state, runaway speed, MuJoCo's warning; marked in "
+                    "results.csv).")
     p.add_argument("artifacts", nargs="+", metavar="ARTIFACT",
                    help="manifold artifacts (JSON), or export folders (stsopt export): then the controller "
                         "calls the compiled C function active_of_s")
@@ -173,41 +206,27 @@ def _progress(msg: str) -> None:
 
 def cmd_simulate(args) -> int:
     """Run the grid and write the results (see `add_simulate_parser`)."""
-    from dataclasses import replace
-
-    from stsopt.files import write_atomic
+    from stsopt.files import output_folder
     from stsopt.manifold.manifold import load_manifold
     from stsopt.sim import (
         SimSettings,
         exported_posture,
         frozen_default,
         parse_gains,
-        rollout,
-        run_grid,
+        sim_model_for,
     )
-    from stsopt.sim.report import (
-        grid_figure,
-        render_strip,
-        summary_markdown,
-        timeseries_figure,
-        write_results_csv,
-    )
+    from stsopt.sim.settings import OPEN_BELOW, RANGES, range_text
 
     grid = parse_grid(args.grid)
-    if args.jobs is None or args.jobs < 1:
-        raise StsoptError(f"--jobs {args.jobs}: expected an integer >= 1")
-    cell = parse_cell(args.cell) if args.cell else None
-    checks = [("--settle", args.settle, lambda v: v >= 0, "a finite time >= 0 [s]"),
-              ("--rate", args.rate, lambda v: v > 0, "a finite rate > 0 [Hz]"),
-              ("--noise", args.noise, lambda v: v >= 0, "a finite standard deviation >= 0 [N]"),
-              ("--vertical-ratio", args.vertical_ratio, lambda v: True, "a finite number")]
-    for flag, value, ok, expected in checks:
-        if not (math.isfinite(value) and ok(value)):
-            raise StsoptError(f"{flag} {value:g}: expected {expected}")
-    if args.seed < 0:
-        raise StsoptError(f"--seed {args.seed}: expected an integer >= 0")
-    if not (math.isfinite(args.timestep) and 0 < args.timestep <= 0.01):
-        raise StsoptError(f"--timestep {args.timestep:g}: expected a step in (0, 0.01] [s]")
+    if args.jobs is None or not 1 <= args.jobs <= MAX_JOBS:
+        raise StsoptError(f"--jobs {args.jobs}: expected an integer in [1, {MAX_JOBS}]")
+    cell = parse_cell(args.cell, grid) if args.cell else None
+    for flag, key in (("--settle", "settle"), ("--rate", "control_rate"), ("--noise", "noise_std"),
+                      ("--vertical-ratio", "vertical_ratio"), ("--seed", "seed"), ("--timestep", "timestep")):
+        value = getattr(args, flag[2:].replace("-", "_"))
+        lo, hi, _ = RANGES[key]
+        if not (math.isfinite(value) and lo <= value <= hi) or (key in OPEN_BELOW and value == lo):
+            raise StsoptError(f"{flag} {value:g}: expected {range_text(key)}")
     settings = SimSettings(settle=args.settle, control_rate=args.rate, vertical_ratio=args.vertical_ratio,
                            noise_std=args.noise, seed=args.seed, gains=parse_gains(args.gains),
                            timestep=args.timestep, integrator=args.integrator)
@@ -221,6 +240,7 @@ def cmd_simulate(args) -> int:
             import distributed  # noqa: F401 - refuse before any work
         except ImportError:
             raise StsoptError("--scheduler needs the Dask distributed package: pip install 'stsopt[dask]'") from None
+    check_distinct(args.artifacts)
     manifolds, exports = [], []
     for p in args.artifacts:
         if Path(p).is_dir():  # an export folder: simulate its compiled C functions
@@ -231,8 +251,6 @@ def cmd_simulate(args) -> int:
             manifold = load_manifold(p)
             exports.append(None)
         manifolds.append(manifold)
-    out = prepare_out_dir(Path(args.out))
-
     labels = _labels(manifolds, args.artifacts)
     artifacts = {label: str(p) for label, p in zip(labels, args.artifacts)}
     variants = {label: m.variant for label, m in zip(labels, manifolds)}
@@ -247,9 +265,35 @@ def cmd_simulate(args) -> int:
             labels.append(label)
             variants[label] = "frozen"
             artifacts[label] = ""
+    total = len(members or [None]) * len(manifolds) * len(grid["M"]) * len(grid["h"])
+    if total > MAX_ROLLOUTS:
+        raise StsoptError(f"{total} rollouts ({len(members or [None])} member(s) x {len(manifolds)} manifold(s) x "
+                          f"{len(grid['M']) * len(grid['h'])} cells); expected at most {MAX_ROLLOUTS} (more take "
+                          f"hours): use a smaller --grid, --ensemble or --no-frozen")
+    for m in {m.robot: m for m in manifolds}.values():  # a robot MuJoCo cannot simulate: refuse before any work
+        sim_model_for(m, settings)
 
-    if members is not None:
-        return _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings, out)
+    with output_folder(args.out, inputs=args.artifacts) as out:
+        if members is not None:
+            return _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings,
+                                 out)
+        return _run_single(args, manifolds, exports, labels, variants, artifacts, grid, settings, cell, out)
+
+
+def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, settings, cell, out) -> int:
+    """The grid (no ensemble): results.csv, grid.png, timeseries.png, summary.md and the table."""
+    from dataclasses import replace
+
+    from stsopt.files import write_atomic
+    from stsopt.sim import exported_posture, rollout, run_grid
+    from stsopt.sim.report import (
+        grid_figure,
+        render_strip,
+        summary_markdown,
+        timeseries_figure,
+        write_results_csv,
+    )
+
     total = len(manifolds) * len(grid["M"]) * len(grid["h"])
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.jobs} process(es)"
     _progress(f"[simulate] {len(manifolds)} manifold(s) x {len(grid['M'])} M x {len(grid['h'])} h = {total} "
@@ -281,15 +325,26 @@ def cmd_simulate(args) -> int:
                                                       getattr(args, "command_line", ""), args.controller))
     files.append("summary.md")
 
-    counts, upright = result.counts(), result.upright_counts()
+    counts, upright, unstable = result.counts(), result.upright_counts(), result.unstable_counts()
     cells = len(grid["M"]) * len(grid["h"])
     width = max(len(label) for label in labels)
-    print(f"{'manifold':<{width}}  success  did not fall")
+    print(f"{'manifold':<{width}}  success  did not fall  unstable")
     for label in labels:
-        print(f"{label:<{width}}  {counts[label]:>3}/{cells:<3}  {upright[label]:>3}/{cells}")
+        print(f"{label:<{width}}  {counts[label]:>3}/{cells:<3}  {upright[label]:>3}/{cells:<8}  "
+              f"{unstable[label]:>3}/{cells}")
     print(f"\n{total} rollouts in {result.wall_time:.1f} s on {where}; "
           f"results in {out}/ ({', '.join(files)})")
-    return 0
+    return _unstable_exit(sum(unstable.values()), total, settings)
+
+
+def _unstable_exit(unstable: int, total: int, settings) -> int:
+    """0, or `EXIT_UNSTABLE` with one line on stderr when some rollouts were numerically unstable."""
+    if not unstable:
+        return 0
+    print(f"stsopt: unstable: {unstable} of {total} rollouts were numerically unstable (NaN/inf state, a speed "
+          f"above 100 rad/s or m/s, or MuJoCo's instability warning at timestep {settings.timestep:g} s, {settings.integrator}); they are "
+          f"marked unstable in results.csv: use a smaller --timestep or lower --gains", file=sys.stderr)
+    return EXIT_UNSTABLE
 
 
 def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings, out) -> int:
@@ -328,4 +383,5 @@ def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.jobs} process(es)"
     print(f"{total} rollouts in {result.wall_time:.1f} s on {where}; results in {out}/ "
           f"({', '.join(files)})")
-    return 0
+    unstable = sum(sum(grid.unstable_counts().values()) for grid in result.grids.values())
+    return _unstable_exit(unstable, total, settings)

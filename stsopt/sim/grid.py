@@ -52,9 +52,13 @@ class GridResult:
         """Number of successful cells per manifold."""
         return {label: int(sum(r.success for r in self.results[label])) for label in self.labels}
 
+    def unstable_counts(self) -> dict[str, int]:
+        """Number of cells per manifold whose simulation was numerically unstable (`RolloutResult.unstable`)."""
+        return {label: int(sum(r.unstable for r in self.results[label])) for label in self.labels}
+
     def upright_counts(self) -> dict[str, int]:
-        """Number of cells per manifold where the robot did not fall (checks 1-3 held)."""
-        return {label: int(sum(not r.fell for r in self.results[label])) for label in self.labels}
+        """Number of cells per manifold where the robot did not fall (checks 1-3 held) in a stable simulation."""
+        return {label: int(sum(not (r.fell or r.unstable) for r in self.results[label])) for label in self.labels}
 
 
 # the references of this process (set once per worker by _worker_init)

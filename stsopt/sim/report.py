@@ -31,6 +31,7 @@ CSV_COLUMNS = [
     ("max_base_error_m", "max_base_error"), ("max_pitch_error_rad", "max_pitch_error"),
     ("n_invalid_input", "n_invalid_input"), ("n_saturated", "n_saturated"),
     ("n_invalid_posture", "n_invalid_posture"), ("n_clipped", "n_clipped"), ("sim_time_s", "sim_time"),
+    ("unstable", "unstable"),
 ]
 
 
@@ -287,21 +288,22 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
                      command: str = "", controller: str = "paper") -> str:
     """summary.md: counts per manifold, settings, files, wall time."""
     total = len(grid.peaks) * len(grid.rise_times)
-    counts, upright = grid.counts(), grid.upright_counts()
+    counts, upright, unstable = grid.counts(), grid.upright_counts(), grid.unstable_counts()
     lines = ["# stsopt simulate", ""]
     if command:
         lines += [f"Command: `{command}`", ""]
     lines += [(f"Grid: M in {[float(f'{v:g}') for v in grid.peaks]} N x h in "
                f"{[float(f'{v:g}') for v in grid.rise_times]} s ({total} cells per manifold); "
                f"{grid.jobs} worker process(es), wall time {grid.wall_time:.1f} s."), "",
-              "| manifold | artifact | success | did not fall | median worst CoP margin [mm] | left the band |",
-              "|---|---|---|---|---|---|"]
+              ("| manifold | artifact | success | did not fall | unstable | median worst CoP margin [mm] | "
+               "left the band |"),
+              "|---|---|---|---|---|---|---|"]
     for label in grid.labels:
         rs = grid.results[label]
         margins = [r.worst_cop_margin for r in rs if math.isfinite(r.worst_cop_margin)]
         worst = f"{round(float(np.median(margins)) * 1e3, 1) + 0.0:.1f}" if margins else "-"
         lines.append(f"| {label} | {artifacts.get(label, '-') or '-'} | {counts[label]}/{total} | "
-                     f"{upright[label]}/{total} | {worst} | {sum(r.left_band for r in rs)}/{total} |")
+                     f"{upright[label]}/{total} | {unstable[label]}/{total} | {worst} | {sum(r.left_band for r in rs)}/{total} |")
     c = settings.criterion
     criterion = (f"Success criterion (docs/simulation.md): |base height - reference| <= "
                  f"{c.base_height_tol:g} m, |trunk pitch - reference| <= {c.pitch_tol:g} rad, sole tilt <= "
@@ -312,7 +314,13 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
              f"(setpoints: {settings.setpoint}, controller {controller}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
              f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "
              f"{' x '.join(f'{v:g}' for v in settings.sole_size)} m.")
-    lines += ["", criterion, "", model, "", "Files:", ""]
+    lines += ["", criterion, "", model]
+    if sum(unstable.values()):
+        lines += ["", (f"**{sum(unstable.values())} rollout(s) were numerically unstable** (NaN/inf state, a speed "
+                       f"above 100 rad/s or m/s, or MuJoCo's instability warning; column `unstable` of results.csv): "
+                       f"their verdict is a failure that says nothing about the manifold; use a smaller timestep or "
+                       f"lower gains.")]
+    lines += ["", "Files:", ""]
     lines += [f"- [{f}]({f})" for f in files]
     return "\n".join(lines) + "\n"
 

@@ -66,6 +66,9 @@ class RolloutResult:
         sim_time: simulated time [s].
         wall_time: its cost [s] (not deterministic).
         series: time series at the monitor rate (see `rollout`), or None.
+        unstable: the simulation was numerically unstable (a NaN or infinite state, or MuJoCo's
+            instability warning, which resets the state): the rollout stopped there and is a failure
+            whose verdict says nothing about the manifold (`failure_reason` says when).
     """
 
     label: str
@@ -87,6 +90,7 @@ class RolloutResult:
     sim_time: float
     wall_time: float
     series: dict | None = None
+    unstable: bool = False
 
     def row(self) -> dict:
         """The deterministic summary (no wall time, no series) as a flat dict."""
@@ -102,6 +106,34 @@ class RolloutResult:
 _SETTLED: dict = {}
 
 
+#: fastest joint or base speed [rad/s, m/s] of a sound simulation: a fall with the soles as the only
+#: colliding geometry reaches about 13 in the second after it (measured on Talos); a diverging servo
+#: or integrator passes 30 within a few steps and hundreds soon after
+MAX_SPEED = 100.0
+
+
+def diverged(data, mujoco, root_qpos: int | None = None) -> bool:
+    """MuJoCo's state is numerically unstable: its instability warning (NaN, inf or huge acceleration;
+    MuJoCo then resets the state) was raised, the position or velocity is not finite, a speed exceeds
+    `MAX_SPEED`, or (with `root_qpos`, the pre-roll at zero force) the free-flyer has sunk below the floor."""
+    if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
+        return True
+    if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
+        return True
+    if float(np.abs(data.qvel).max(initial=0.0)) > MAX_SPEED:
+        return True
+    return root_qpos is not None and float(data.qpos[root_qpos + 2]) < 0.0
+
+
+def quiet_warnings(mujoco) -> None:
+    """MuJoCo's warnings (e.g. of instability) are counted in `data.warning` and reported by stsopt: keep
+    them off the terminal and out of a MUJOCO_LOG.TXT in the working folder."""
+    if getattr(quiet_warnings, "done", False):
+        return
+    mujoco.set_mju_user_warning(lambda message: None)
+    quiet_warnings.done = True
+
+
 def settled_state(sim: SimModel, ref: PostureReference, q_active: np.ndarray, settings: SimSettings) -> np.ndarray:
     """MuJoCo integration state at the force onset: the robot standing still at q(0).
 
@@ -112,13 +144,16 @@ def settled_state(sim: SimModel, ref: PostureReference, q_active: np.ndarray, se
     the pre-roll, at zero force. (Dropping the robot straight into q(0) instead
     starts a servo-sag transient that alone can roll the feet onto an edge.)
     The state is the same for every cell of a manifold, so it is computed once
-    per process and reused (deterministic).
+    per process and reused (deterministic). Its last element tells whether the pre-roll diverged
+    (`diverged`): the state is then not a standing robot.
     """
     mujoco = import_mujoco()
     key = (id(sim), np.asarray(q_active, dtype=float).tobytes(), settings.pre_roll, settings.approach)
     if key not in _SETTLED:
         model = sim.model
         data = mujoco.MjData(model)
+        root_joint = model.body_jntadr[sim.root_body]
+        root_qpos = int(model.jnt_qposadr[root_joint]) if root_joint >= 0 else None
         q_default = ref.placed(ref.default[ref.iq])
         data.qpos[:] = sim.qpos(q_default)
         data.qvel[:] = 0.0
@@ -133,12 +168,15 @@ def settled_state(sim: SimModel, ref: PostureReference, q_active: np.ndarray, se
             w = 0.5 - 0.5 * math.cos(math.pi * min(max(tau, 0.0), 1.0))
             data.ctrl[ref.act] = start + w * (q_active - start)
             mujoco.mj_step(model, data)
+            if k % 10 == 0 and diverged(data, mujoco, root_qpos):
+                break
+        unstable = diverged(data, mujoco, root_qpos)
         size = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION)
         state = np.empty(size)
         mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         if len(_SETTLED) > 64:
             _SETTLED.clear()
-        _SETTLED[key] = state
+        _SETTLED[key] = (state, unstable)
     return _SETTLED[key]
 
 
@@ -288,6 +326,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     """
     settings = settings or SimSettings()
     mujoco = import_mujoco()
+    quiet_warnings(mujoco)
     sim = sim or sim_model_for(manifold, settings)
     human = human or settings.human(peak, rise_time, n_hands=len(manifold.hand_frames))
     ref = PostureReference(manifold, sim)
@@ -298,8 +337,9 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     dt = model.opt.timestep
     setpoints = Setpoints(controller, human.sensor(), ref, settings, dt, sim)
 
-    mujoco.mj_setState(model, data, settled_state(sim, ref, setpoints.command.q, settings),
-                       mujoco.mjtState.mjSTATE_INTEGRATION)
+    state, unstable = settled_state(sim, ref, setpoints.command.q, settings)
+    in_pre_roll = unstable
+    mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
     data.time = 0.0
     mujoco.mj_forward(model, data)
     verdict = Verdict(settings.criterion, manifold.band, sole_positions(sim, data))
@@ -311,7 +351,9 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     recorder = None
     if record:
         recorder = Recorder(n_steps // monitor_every + 2, len(ref.iq), len(sim.sole_geoms), model.nq, sim.mass)
-    stop_at = math.inf
+    stop_at = -math.inf if unstable else math.inf
+    unstable_at = 0.0 if unstable else math.nan
+    k = 0
     for k in range(n_steps + 1):
         t = k * dt
         if t >= stop_at:
@@ -321,8 +363,11 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         if hook is not None:
             hook(t, sim, data)
         mujoco.mj_step(model, data)
-        if k % monitor_every:
+        if k % monitor_every and not data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
             continue
+        if diverged(data, mujoco):
+            unstable, unstable_at = True, t
+            break
         # quantities of the state mj_step started from (contacts, positions are consistent)
         m = measure(sim, data, mujoco)
         if recorder is not None:
@@ -333,13 +378,20 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         if verdict.update(t, m, setpoints.posture):
             stop_at = t + settings.after_failure
 
+    failure_time, failure_reason = verdict.failure_time, verdict.failure_reason
+    if unstable:
+        where = "in the pre-roll" if in_pre_roll else f"at t = {unstable_at:.3f} s"
+        reason = f"numerically unstable simulation {where} (timestep {dt:g} s, {settings.integrator})"
+        failure_reason = reason if verdict.success else f"{reason}; before: {failure_reason}"
+        failure_time = unstable_at if verdict.success else failure_time
     return RolloutResult(
-        label=label or manifold.variant, peak=float(peak), rise_time=float(rise_time), success=verdict.success,
-        failure_time=verdict.failure_time, failure_reason=verdict.failure_reason, fell=verdict.fallen,
+        label=label or manifold.variant, peak=float(peak), rise_time=float(rise_time),
+        success=verdict.success and not unstable, failure_time=failure_time, failure_reason=failure_reason,
+        fell=verdict.fallen,
         fall_time=verdict.fall_time, worst_cop_margin=float(verdict.worst_margin),
         left_band=bool(verdict.band_excess > 0.0), band_excess=float(max(verdict.band_excess, 0.0)),
         cop_range=(float(verdict.cop_min), float(verdict.cop_max)), max_slip=float(verdict.max_slip),
         max_base_error=float(verdict.max_base), max_pitch_error=float(verdict.max_pitch),
         flags={k: int(controller.flags.get(k, 0)) for k in FLAG_KEYS}, sim_time=float(min(k * dt, t_end)), wall_time=time.perf_counter() - wall0,
-        series=recorder.series() if recorder is not None else None)
+        series=recorder.series() if recorder is not None else None, unstable=bool(unstable))
 

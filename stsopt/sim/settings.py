@@ -51,6 +51,42 @@ def gains_text(gains: tuple) -> str:
     return ", ".join(f"{n} {kp:g}/{kv:g}" for n, kp, kv in gains)
 
 
+#: allowed range (low, high, unit) of the numeric settings (CLI options and ensemble members alike);
+#: the settings of `OPEN_BELOW` must be above their low bound. The bounds keep a grid from taking hours
+#: (a 10 us step is 200 times the default's cost) and refuse values no experiment means.
+RANGES = {
+    "timestep": (1e-4, 0.01, "s"),
+    "control_rate": (0.1, 1000.0, "Hz"),
+    "monitor_rate": (1.0, 10000.0, "Hz"),
+    "pre_roll": (0.0, 60.0, "s"),
+    "approach": (0.0, 60.0, "s"),
+    "settle": (0.0, 60.0, "s"),
+    "friction": (0.0, 10.0, ""),
+    "impratio": (0.0, 1e4, ""),
+    "vertical_ratio": (-1.0, 1.0, ""),
+    "noise_std": (0.0, 2000.0, "N"),
+    "seed": (0, 2**32 - 1, ""),
+    "latency": (0.0, 10.0, "s"),
+    "fall_ratio": (0.0, 100.0, ""),
+    "plateau": (0.0, 60.0, "s"),
+    "tremor": (0.0, 2000.0, "N"),
+    "mass_scale": (0.0, 10.0, ""),
+    "com_shift": (-0.5, 0.5, "m"),
+    "after_failure": (0.0, 60.0, "s"),
+    "cutoff": (0.0, 1000.0, "Hz"),
+    "max_rate": (0.0, 1000.0, "1/s"),
+}
+OPEN_BELOW = {"friction", "impratio", "fall_ratio", "mass_scale", "cutoff", "max_rate"}
+
+
+def range_text(key: str) -> str:
+    """`a number in [0, 60] s` for a key of `RANGES`."""
+    lo, hi, unit = RANGES[key]
+    kind = "an integer" if key == "seed" else "a finite number"
+    return f"{kind} in {'(' if key in OPEN_BELOW else '['}{lo:g}, {hi if key == 'seed' else format(hi, 'g')}]" + (
+        f" {unit}" if unit else "")
+
+
 @dataclass(frozen=True)
 class Criterion:
     """Thresholds of the success criterion (the checks are in `stsopt.sim.verdict`).
@@ -139,6 +175,13 @@ class SimSettings:
     criterion: Criterion = field(default_factory=Criterion)
 
     def __post_init__(self):
+        for key, (lo, hi, unit) in RANGES.items():
+            value = getattr(self, key)
+            if value is None and key in ("cutoff", "max_rate"):
+                continue
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                    and lo <= value <= hi) or (key in OPEN_BELOW and value == lo):
+                raise SimulationError(f"simulation setting {key} = {value!r}: expected {range_text(key)}")
         positive = {"timestep": self.timestep, "control_rate": self.control_rate,
                     "monitor_rate": self.monitor_rate, "friction": self.friction, "impratio": self.impratio,
                     "fall_ratio": self.fall_ratio, "mass_scale": self.mass_scale}
