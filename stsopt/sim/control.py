@@ -151,7 +151,8 @@ class ManifoldController(Controller):
     Args:
         posture: callable s -> active joint values (length d).
         f_max: force at s = 1 [N] (> 0).
-        lower, upper: joint limits of the active joints (length d) [rad or m].
+        lower: joint limits of the active joints (length d) [rad or m].
+        upper: joint limits of the active joints (length d) [rad or m].
         rate: control rate [Hz] (paper: 20).
         cutoff: low-pass cut-off frequency of s [Hz], or None (no filter).
         max_rate: largest |ds/dt| [1/s], or None (no rate limit).
