@@ -7,6 +7,7 @@ from pathlib import Path
 
 from stsopt.cli.common import EXIT_VERIFY_FAILED, add_problem_args, load, log, table
 from stsopt.errors import StsoptError
+from stsopt.files import output_folder
 
 
 def add_compare_parser(subparsers) -> argparse.ArgumentParser:
@@ -62,12 +63,14 @@ def cmd_compare(args) -> int:
         if args.reuse:
             raise StsoptError("--from cannot be combined with a sweep (each value needs its own solve)")
         key, values = sweep
-        report = run_sweep(problem, key, values, out, variants=variants, render=render,
-                           command=args.command_line, progress=log)
+        with output_folder(out, inputs=[args.problem] if args.problem else []):  # no folder left on failure
+            report = run_sweep(problem, key, values, out, variants=variants, render=render,
+                               command=args.command_line, progress=log)
         print(f"sweep of {key} over {len(values)} values: report in {report}")
         return 0
-    result = compare(problem, out, variants=variants, reuse=[Path(p) for p in args.reuse],
-                     render=render, command=args.command_line, progress=log)
+    with output_folder(out, inputs=[*args.reuse, *([args.problem] if args.problem else [])]):
+        result = compare(problem, out, variants=variants, reuse=[Path(p) for p in args.reuse],
+                         render=render, command=args.command_line, progress=log)
     rows = [{
         "variant": v, "jump": f"{r.metrics.max_jump:.4f} ({r.metrics.max_jump_joint})",
         "tol": f"{r.metrics.mean_tolerated_force:.1f}", "exc": f"{r.metrics.worst_excursion:.4f}",
@@ -86,7 +89,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_run(args) -> int:
-    """Run `stsopt run`: `stsopt compare` of all three variants, rendered, nothing reused."""
+    """Run `stsopt run`: `stsopt compare` of all four variants, rendered, nothing reused."""
     args.variants = None
     args.reuse = []
     args.no_render = False

@@ -65,7 +65,7 @@ def _grid(sets: list[str]) -> tuple[dict, list[str]]:
 
 def cmd_sweep(args) -> int:
     """Run `stsopt sweep`: 0 when every point solved and verified, else 1."""
-    from stsopt.files import prepare_output_dir
+    from stsopt.files import output_folder
     from stsopt.report.sweep import sweep
 
     check_samples(args.samples)
@@ -75,15 +75,15 @@ def cmd_sweep(args) -> int:
         problem = problem.with_overrides({"solver.compile": args.compile})
     for combination in itertools.product(*grid.values()):  # every point checked before any solve
         problem.with_overrides(dict(zip(grid, combination)))
-    out = prepare_output_dir(Path(args.out))
     count = 1
     for values in grid.values():
         count *= len(values)
-    log(f"sweep: {count} problems ({' x '.join(f'{len(v)} {k}' for k, v in grid.items())}), "
-        f"variant {problem.variant}, compile policy {problem.solver.compile}")
-    result = sweep(problem, grid, verify_samples=args.samples, progress=log)
-    result.write_csv(out / "sweep.csv")
-    result.plot(out / "sweep.png")
+    with output_folder(Path(args.out), inputs=[args.problem] if args.problem else []) as out:
+        log(f"sweep: {count} problems ({' x '.join(f'{len(v)} {k}' for k, v in grid.items())}), "
+            f"variant {problem.variant}, compile policy {problem.solver.compile}")
+        result = sweep(problem, grid, verify_samples=args.samples, progress=log)
+        result.write_csv(out / "sweep.csv")
+        result.plot(out / "sweep.png")
     ok = sum(p.solution.success and p.verified for p in result.points)
     print(f"{ok}/{len(result.points)} solved and verified; solves {result.solve_wall:.1f} s "
           f"({result.compiled_solves} compiled), dense checks {result.verify_wall:.1f} s; "
