@@ -225,8 +225,9 @@ def background_compile(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS,
                        cache: Path | None = None) -> subprocess.Popen | None:
     """Start a detached process that builds the library of `nlp` for later solves.
 
-    Returns the process, or None when the library exists, another process
-    is already building it, or background compiles are disabled
+    Returns the process, or None when the library exists, a background
+    compile (of any NLP) is running in this cache (one at a time: each takes a
+    core for 20-30 s), or background compiles are disabled
     (`$STSOPT_BACKGROUND_COMPILE=0`).
     """
     if os.environ.get("STSOPT_BACKGROUND_COMPILE", "1") == "0":
@@ -238,8 +239,10 @@ def background_compile(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS,
         return None
     lock = library.with_suffix(".building")
     try:
-        if lock.exists() and time.time() - lock.stat().st_mtime < compile_timeout() + 60:
-            return None  # someone is on it
+        fresh = [p for p in cache.glob("stsopt_nlp_*.building")
+                 if time.time() - p.stat().st_mtime < compile_timeout() + 60]
+        if fresh:  # one background compile at a time (two cores); the others on a later solve
+            return None
         lock.unlink(missing_ok=True)
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
     except OSError:
