@@ -13,7 +13,7 @@ import pytest
 
 import stsopt
 from stsopt.cli import main
-from stsopt.errors import ProblemError, RobotError, StsoptError
+from stsopt.errors import ProblemError, RobotError
 from stsopt.problem import sections
 from stsopt.solver.solve import Solution, casadi_chatter, check_solver_name, raise_for_status
 
