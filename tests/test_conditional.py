@@ -65,6 +65,14 @@ def test_difference_matrices_are_exact_on_quadratics():
     ({"variant": "conditional", "conditional.com_derivative": "ad"}, "conditional.com_derivative = 'ad'"),
     ({"variant": "pointwise", "cost.kind": "conditional"}, "variant = 'pointwise'"),
     ({"variant": "conditional", "cost.force_weights": [1.0] * 41}, "cost.force_weights"),
+    ({"variant": "conditional", "conditional.force_model": "empirical"}, "conditional.force_model = 'empirical'"),
+    ({"variant": "conditional", "conditional.latency": -0.01}, "conditional.latency = -0.01: expected a latency [s] in [0, 2]"),
+    ({"variant": "conditional", "conditional.latency": 5.0}, "conditional.latency = 5.0"),
+    ({"variant": "conditional", "conditional.profile_peaks": [200.0, 100.0]}, "conditional.profile_peaks = [200.0"),
+    ({"variant": "conditional", "conditional.profile_peaks": [0.0, 100.0]}, "M_min < M_max"),
+    ({"variant": "conditional", "conditional.profile_peaks": [100.0]}, "conditional.profile_peaks = [100.0]"),
+    ({"variant": "conditional", "conditional.profile_rise_times": [2.0, 2.0]}, "h_min < h_max"),
+    ({"variant": "conditional", "conditional.profile_rise_times": [1.0, 100.0]}, "conditional.profile_rise_times"),
 ])
 def test_settings_are_validated(problem, overrides, message):
     with pytest.raises(ProblemError, match=message.replace("(", r"\(").replace("[", r"\[")):
@@ -149,3 +157,72 @@ def test_the_bundled_talos_problem_defaults_to_the_conditional_variant():
     default = stsopt.load_problem("talos_sts")
     assert default.variant == "conditional"
     assert default.with_variant("robust").cost_kind == "robust"
+
+
+# the profiles force model -------------------------------------------------
+
+GRID = np.linspace(0.0, 1.0, 41)
+
+
+def profile_rows(latency, **kw):
+    args = dict(f_max=200.0, peaks=(100.0, 200.0), rise_times=(1.0, 4.0), sigma=50.0)
+    args.update(kw)
+    return costs.profile_weights(GRID, GRID, args["f_max"], latency, args["peaks"], args["rise_times"],
+                                 args["sigma"])
+
+
+@pytest.mark.parametrize("latency", [0.0, 0.05, 0.3])
+def test_profile_rows_sum_to_one(latency):
+    w = profile_rows(latency)
+    assert w.shape == (41, 41) and np.all(w >= 0.0)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_profile_weights_without_latency_sit_at_the_own_force():
+    w = profile_rows(0.0)
+    forces, spacing = 200.0 * GRID, 200.0 / 40
+    for i, s in enumerate(GRID):  # every row's mass within one force spacing of s f_max
+        near = np.abs(forces - s * 200.0) <= spacing + 1e-9
+        assert w[i, near].sum() == pytest.approx(1.0, abs=1e-12), i
+
+
+def test_latency_moves_the_expected_force_up_at_small_s():
+    forces = 200.0 * GRID
+    means = [float(np.mean((profile_rows(latency) @ forces)[:4])) for latency in (0.0, 0.05, 0.1, 0.2)]
+    assert all(b > a for a, b in zip(means, means[1:])), means
+    assert means[-1] > np.mean(forces[:4])  # above s f_max: the pull rises after the measurement
+
+
+def test_profile_rows_no_pull_reaches_keep_the_gaussian():
+    w = profile_rows(0.05, f_max=400.0)  # the pulls peak at 200 N: s > 0.5 is never measured
+    gauss = costs.conditional_weights(GRID, GRID, 400.0, 50.0)
+    np.testing.assert_allclose(w[GRID > 0.52], gauss[GRID > 0.52], atol=1e-14)
+    assert not np.allclose(w[5], gauss[5])
+
+
+def test_the_profile_is_the_simulated_pull():
+    from stsopt.sim.human import HumanForce  # the test may import both rooms
+
+    human = HumanForce(peak=150.0, rise_time=2.0)
+    t = np.linspace(0.0, 4.0, 9)
+    expected = 150.0 * np.sin(np.pi * t / 4.0)
+    np.testing.assert_allclose(costs.human_pull(t, 150.0, 2.0), expected, atol=1e-12)
+    assert costs.human_pull(np.array([-0.1, 4.1]), 150.0, 2.0).tolist() == [0.0, 0.0]
+    assert human.peak == 150.0
+
+
+def test_profiles_variant_solves_verifies_and_latency_is_a_value(problem):
+    from stsopt.nlp import parameters as params
+
+    p = problem.with_overrides({**SMALL, "conditional.force_model": "profiles"})
+    nlp = stsopt.build(p)
+    assert params.structure_key(p)["conditional"]["force_model"] == "profiles"
+    assert params.structure_key(p) != params.structure_key(problem.with_overrides(SMALL))
+    np.testing.assert_allclose(nlp.layout.unpack(nlp.p_value)["conditional.weights"].reshape(11, 11),
+                               params.profile_weight_matrix(p), atol=0)
+    later = nlp.with_values({"conditional.latency": 0.3, "force.f_max": 250.0})
+    assert later.structure == nlp.structure and later.cost(nlp.x0) != nlp.cost(nlp.x0)
+    solution = stsopt.solve(nlp)
+    assert solution.success, solution.status
+    report = stsopt.verify(stsopt.Manifold.from_solution(nlp, solution), samples=501)
+    assert report.passed, report.lines()

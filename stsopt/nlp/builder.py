@@ -475,7 +475,10 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
 
     # Parameters: the problem's numbers, passed at solve time ----------------
     n_force = problem.force_samples
-    layout = params.layout(n_force, n_s)
+    profiles = params.uses_profile_weights(problem)
+    if profiles and not np.allclose(cost_s, np.linspace(0.0, 1.0, problem.manifold_samples)):
+        raise ValueError("the profiles force model needs the conditional cost's uniform s samples")
+    layout = params.layout(n_force, n_s, len(cost_s) * n_force if profiles else 0)
     p_sym = ca.MX.sym("p", layout.size)
     center = layout.symbol(p_sym, "zmp.center")
     delta = layout.symbol(p_sym, "zmp.delta")
@@ -510,8 +513,11 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         if problem.cost_kind == "robust":
             f = costs.robust_cost(grid, band, layout.symbol(p_sym, "cost.force_weights"), smoothing)
         else:
-            sigma = layout.symbol(p_sym, "conditional.force_sigma")
-            weights = costs.conditional_weights(cost_s, force_frac, f_max, sigma)
+            if profiles:  # estimated outside the NLP from the profile settings: row-major (s_i, p_j)
+                weights = ca.reshape(layout.symbol(p_sym, "conditional.weights"), n_force, len(cost_s)).T
+            else:
+                sigma = layout.symbol(p_sym, "conditional.force_sigma")
+                weights = costs.conditional_weights(cost_s, force_frac, f_max, sigma)
             f = costs.conditional_cost(grid, band, weights, smoothing)
             motion = _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx,
                                    layout, p_sym, lifted)

@@ -168,3 +168,68 @@ def motion_cost(s, com_x_velocity, com_x_acceleration, joint_velocity, weights):
     return (weights[0] * ca.dot(t, com_x_velocity**2) / n
             + weights[1] * ca.sumsqr(com_x_acceleration) / n
             + weights[2] * ca.dot(t, qd2) / n)
+
+
+def human_pull(t, peak, rise_time):
+    """The human pull M sin(pi t / (2 h)) on 0 <= t <= 2 h, 0 outside [N].
+
+    The family of `stsopt.sim.human.HumanForce` (re-implemented here: the NLP
+    does not import the simulation).
+    """
+    t = np.asarray(t, dtype=float)
+    inside = (t >= 0.0) & (t <= 2.0 * rise_time)
+    return np.where(inside, peak * np.sin(np.pi * np.clip(t, 0.0, None) / (2.0 * rise_time)), 0.0)
+
+
+#: Grid of the `profiles` force model: peaks x rise times x instants per pull.
+PROFILE_GRID = (21, 21, 801)
+
+
+def profile_weights(s, force_fraction, f_max, latency, peaks, rise_times, sigma, grid=PROFILE_GRID):
+    """Force weights w(p_j | s_i) estimated from human pulls and the controller's latency.
+
+    Every pull M sin(pi t / (2 h)) of a deterministic grid (M uniform in
+    `peaks`, h uniform in `rise_times`, t uniform in [0, 2 h], each instant
+    weighted by its share 2 h / n_t of time) gives a pair: the measured force
+    f(t), mapped to the nearest cost sample s_i of s = clip(f(t) / f_max, 0, 1),
+    and the force at t + latency (0 once the pull is over), spread over its two
+    neighbouring force samples p_j = force_fraction_j f_max by linear
+    interpolation (clipped to [0, f_max]). Each row is normalised to sum 1;
+    a row no pull reaches keeps the Gaussian row of `conditional_weights`.
+
+    Args:
+        s, force_fraction: the cost's s samples and force samples / f_max (increasing, numeric).
+        f_max: [N]; latency: [s] (>= 0); peaks: (M_min, M_max) [N];
+        rise_times: (h_min, h_max) [s]; sigma: width of the Gaussian fallback [N].
+        grid: numbers of peaks, rise times and instants per pull.
+
+    Returns:
+        (len(s), len(force_fraction)) NumPy weights, rows summing to 1.
+    """
+    s = np.asarray(s, dtype=float).ravel()
+    u = np.asarray(force_fraction, dtype=float).ravel()
+    n_m, n_h, n_t = grid
+    m = np.linspace(peaks[0], peaks[1], n_m)[:, None, None]
+    h = np.linspace(rise_times[0], rise_times[1], n_h)[None, :, None]
+    t = np.linspace(0.0, 1.0, n_t)[None, None, :] * 2.0 * h
+    m, h, t = np.broadcast_arrays(m, h, t)
+    now = human_pull(t, m, h).ravel()
+    later = human_pull(t + latency, m, h).ravel()
+    mass = (2.0 * h / n_t).ravel()
+    # the measured force's nearest cost sample (s need not be uniform)
+    s_meas = np.clip(now / f_max, 0.0, 1.0)
+    k = np.clip(np.searchsorted(s, s_meas), 1, len(s) - 1)
+    row = np.where(s_meas - s[k - 1] <= s[k] - s_meas, k - 1, k)
+    # the later force between its neighbouring force samples
+    u_later = np.clip(later / f_max, u[0], u[-1])
+    j = np.clip(np.searchsorted(u, u_later, side="right") - 1, 0, len(u) - 2)
+    frac = (u_later - u[j]) / (u[j + 1] - u[j])
+    w = np.zeros((len(s), len(u)))
+    np.add.at(w, (row, j), mass * (1.0 - frac))
+    np.add.at(w, (row, j + 1), mass * frac)
+    total = w.sum(axis=1, keepdims=True)
+    empty = total[:, 0] <= 0.0
+    w = w / np.where(empty[:, None], 1.0, total)
+    if np.any(empty):
+        w[empty] = conditional_weights(s[empty], u, float(f_max), float(sigma))
+    return w

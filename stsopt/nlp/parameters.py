@@ -17,6 +17,11 @@ Parameters (in this order in `p`):
 - `conditional.force_sigma` [N] and the motion weights
   `conditional.com_velocity`, `conditional.com_acceleration`,
   `conditional.joint_velocity` (conditional cost; unused by the others);
+- `conditional.weights`: with `conditional.force_model = "profiles"`, the
+  estimated weights w(p_j | s_i) of the conditional cost, row-major
+  (manifold samples x force samples), computed here from `force.f_max`,
+  `conditional.latency`, `profile_peaks`, `profile_rise_times` and
+  `force_sigma` (empty for every other cost);
 - `samples.s`: the value of s at each manifold sample, which sets the own
   force s f_max there (a one-entry pointwise table has one sample whose s
   differs between entries).
@@ -32,6 +37,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from stsopt.nlp import costs
 from stsopt.problem.settings import Problem
 
 #: Problem fields that are values, not structure: changing them keeps the NLP
@@ -40,7 +46,8 @@ VALUE_FIELDS = (
     "name", "zmp.center", "zmp.delta", "zmp.foot_edges", "force.f_max", "force.vertical_ratio",
     "cost.force_weights", "cost.regularization", "cost.smoothing", "hands.radius", "limits.margin",
     "conditional.force_sigma", "conditional.com_velocity", "conditional.com_acceleration",
-    "conditional.joint_velocity",
+    "conditional.joint_velocity", "conditional.latency", "conditional.profile_peaks",
+    "conditional.profile_rise_times",
     "solver.name", "solver.options", "solver.tolerance", "solver.compile",
 )
 
@@ -103,12 +110,30 @@ class ParameterLayout:
         return {name: np.asarray(p)[self.slice(name)] for name in self.names}
 
 
-def layout(force_samples: int, manifold_samples: int) -> ParameterLayout:
-    """The parameter layout for `force_samples` force and `manifold_samples` s samples."""
+def uses_profile_weights(problem: Problem) -> bool:
+    """Whether the NLP of `problem` takes its conditional weights from the parameter `conditional.weights`."""
+    return problem.cost_kind == "conditional" and problem.conditional.force_model == "profiles"
+
+
+def profile_weight_matrix(problem: Problem) -> np.ndarray:
+    """The `profiles` weights w(p_j | s_i) of `problem`'s conditional cost (uniform s and force samples)."""
+    c = problem.conditional
+    return costs.profile_weights(np.linspace(0.0, 1.0, problem.manifold_samples),
+                                 np.linspace(0.0, 1.0, problem.force_samples), problem.force.f_max, c.latency,
+                                 c.profile_peaks, c.profile_rise_times, c.force_sigma)
+
+
+def layout(force_samples: int, manifold_samples: int, weight_terms: int = 0) -> ParameterLayout:
+    """The parameter layout for `force_samples` force and `manifold_samples` s samples.
+
+    Args:
+        weight_terms: size of `conditional.weights` (cost samples x force
+            samples with the `profiles` force model, else 0).
+    """
     names = ("zmp.center", "zmp.delta", "force.f_max", "force.vertical_ratio", "cost.force_weights",
              "cost.regularization", "cost.smoothing", "conditional.force_sigma", "conditional.com_velocity",
-             "conditional.com_acceleration", "conditional.joint_velocity", "samples.s")
-    sizes = (1, 1, 1, 1, force_samples, 1, 1, 1, 1, 1, 1, manifold_samples)
+             "conditional.com_acceleration", "conditional.joint_velocity", "conditional.weights", "samples.s")
+    sizes = (1, 1, 1, 1, force_samples, 1, 1, 1, 1, 1, 1, weight_terms, manifold_samples)
     return ParameterLayout(names, sizes)
 
 
@@ -128,5 +153,8 @@ def parameter_values(problem: Problem, s_values: np.ndarray) -> dict[str, np.nda
         "cost.smoothing": problem.cost.smoothing, "conditional.force_sigma": problem.conditional.force_sigma,
         "conditional.com_velocity": problem.conditional.com_velocity,
         "conditional.com_acceleration": problem.conditional.com_acceleration,
-        "conditional.joint_velocity": problem.conditional.joint_velocity, "samples.s": np.asarray(s_values, dtype=float),
+        "conditional.joint_velocity": problem.conditional.joint_velocity,
+        "conditional.weights": (profile_weight_matrix(problem).ravel() if uses_profile_weights(problem)
+                                else np.zeros(0)),
+        "samples.s": np.asarray(s_values, dtype=float),
     }

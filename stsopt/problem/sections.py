@@ -19,6 +19,7 @@ ZMP_MODELS = ("simplified", "full")
 LIMIT_MODES = ("control_points", "samples")
 COST_KINDS = ("standard", "robust", "conditional")
 COM_DERIVATIVES = ("differences", "exact")
+FORCE_MODELS = ("gaussian", "profiles")
 
 
 def _fail(key: str, value: Any, expected: str) -> None:
@@ -41,6 +42,10 @@ MAX_FORCE_SAMPLES = 1001
 #: (manifold samples x force samples; the default robust problem has 21 x 21 = 441;
 #: measured: 201 x 201 = 40 401 terms take 45 s, so the bound is several minutes).
 MAX_COST_TERMS = 250_000
+#: Largest controller latency [s] and human rise time [s] of the conditional `profiles` force model
+#: (the simulation's grid allows h <= 60 s).
+MAX_LATENCY = 2.0
+MAX_RISE_TIME = 60.0
 #: Largest f_max [N]: the person pulls 100-200 N; 10 kN is far beyond any humanoid's weight.
 MAX_FORCE = 10_000.0
 
@@ -280,15 +285,30 @@ class ConditionalSettings:
 
     Cost: sum over manifold samples s_i and force samples p_j of
     w_ij * (hinge^2 of the band violation of the static ZMP of q(s_i) under
-    p_j), with w_ij proportional to exp(-(p_j - s_i f_max)^2 / (2 sigma^2)),
-    normalised so that sum_j w_ij = 1 for every s_i; plus the motion terms
+    p_j), with w_ij = w(p_j | s_i) normalised so that sum_j w_ij = 1 for every
+    s_i: with `force_model = "gaussian"` proportional to
+    exp(-(p_j - s_i f_max)^2 / (2 sigma^2)); with `"profiles"` estimated on a
+    grid of human pulls M sin(pi t / (2 h)), 0 <= t <= 2 h (M in
+    `profile_peaks`, h in `profile_rise_times`) as the distribution of the
+    force f(t + latency) given the measured f(t) = s_i f_max (rows without
+    data keep the Gaussian); plus the motion terms
     com_velocity * mean_i((1 - s_i^2) x_com'(s_i)^2)
     + com_acceleration * mean_i(x_com''(s_i)^2)
     + joint_velocity * mean_i((1 - s_i^2) ||q'(s_i)||^2), with ' = d/ds.
-    Sigma and the three weights are NLP parameters (values: no rebuild).
+    Sigma, the profile settings and the three weights are NLP parameters
+    (values: no rebuild); `force_model` is structure.
 
     Attributes:
-        force_sigma: width sigma of the force weights around the own force s f_max [N].
+        force_model: `gaussian` (weights around the own force s f_max, width
+            `force_sigma`) or `profiles` (weights estimated from the human
+            pulls of `profile_peaks` and `profile_rise_times` and the
+            controller's `latency`).
+        force_sigma: width sigma of the force weights around the own force s f_max [N]
+            (the `profiles` model uses it for values of s no pull reaches).
+        latency: controller latency of the `profiles` model: the weights are the
+            distribution of the force at t + latency given the force at t [s].
+        profile_peaks: [M_min, M_max], range of the pull's peak M of the `profiles` model [N].
+        profile_rise_times: [h_min, h_max], range of the pull's rise time h of the `profiles` model [s].
         manifold_samples: s samples of the cost (replaces `sampling.manifold_samples`).
         force_samples: force samples p in [0, f_max] (replaces `sampling.force_samples`).
         com_velocity: weight of mean((1 - s^2) x_com'(s)^2) [1/m^2].
@@ -301,7 +321,11 @@ class ConditionalSettings:
             Hessian then needs third derivatives of the kinematics: slow).
     """
 
+    force_model: str = "gaussian"
     force_sigma: float = 50.0
+    latency: float = 0.05
+    profile_peaks: list[float] = field(default_factory=lambda: [100.0, 200.0])
+    profile_rise_times: list[float] = field(default_factory=lambda: [1.0, 4.0])
     manifold_samples: int = 41
     force_samples: int = 41
     com_velocity: float = 1.0
@@ -310,7 +334,17 @@ class ConditionalSettings:
     com_derivative: str = "differences"
 
     def validate(self, p: str) -> None:
+        if self.force_model not in FORCE_MODELS:
+            _fail(f"{p}.force_model", self.force_model, f"one of {list(FORCE_MODELS)}")
         _in_range(f"{p}.force_sigma", self.force_sigma, 0.0, 10 * MAX_FORCE, "a force width [N]", lo_open=True)
+        _in_range(f"{p}.latency", self.latency, 0.0, MAX_LATENCY, "a latency [s]")
+        for key, hi, what in (("profile_peaks", MAX_FORCE, "[M_min, M_max] with 0 < M_min < M_max <= "
+                                                               f"{MAX_FORCE:g} [N]"),
+                              ("profile_rise_times", MAX_RISE_TIME, "[h_min, h_max] with 0 < h_min < h_max <= "
+                                                                    f"{MAX_RISE_TIME:g} [s]")):
+            v = getattr(self, key)
+            if len(v) != 2 or not 0.0 < v[0] < v[1] <= hi:  # NaN fails too
+                _fail(f"{p}.{key}", v, what)
         for key, hi in (("manifold_samples", MAX_MANIFOLD_SAMPLES), ("force_samples", MAX_FORCE_SAMPLES)):
             v = getattr(self, key)
             if not 4 <= v <= hi:
