@@ -183,3 +183,13 @@ def test_one_background_compile_at_a_time(small, tmp_path, monkeypatch):
     (tmp_path / "stsopt_nlp_0123456789abcdef01234567.building").write_text("another NLP")
     assert compiled.background_compile(stsopt.build(small.with_overrides({"basis.n": 3}))) is None
     assert not list(tmp_path.glob("*.log"))  # nothing was started
+
+
+def test_an_unloadable_cached_library_is_discarded_not_blamed_on_options(small, compile_cache):
+    """A truncated (or foreign-machine) .so in the cache: the solve goes on uncompiled and the entry is removed."""
+    nlp = stsopt.build(small.with_overrides({"solver.compile": "auto", "sampling.force_samples": 6}))
+    library = compiled.library_path(compiled.nlp_hash(nlp))
+    library.write_bytes(b"\x7fELF truncated")
+    sol = stsopt.solve(nlp)
+    assert sol.success and not sol.stats["compiled"]
+    assert not library.exists()

@@ -137,3 +137,10 @@ def test_sweep_refuses_bad_grids_before_solving(small):
         sweep(small, {"zmp.delta": []})
     with pytest.raises(stsopt.ProblemError, match="zmp.delta"):
         sweep(small, {"zmp.delta": [0.04, -1.0]})
+
+
+def test_sweep_over_a_structural_and_a_value_setting(small):
+    """The serpentine walk returns to an earlier structure: no warm start across structures."""
+    result = sweep(small, {"zmp.delta": [0.04, 0.05], "limits.mode": ["control_points", "samples"]},
+                   verify_samples=101)
+    assert result.builds == 2 and all(p.solution.success for p in result.points)

@@ -94,3 +94,12 @@ def test_constraints_along_s_are_verified_densely(small, tmp_path):
         {**loaded.user_constraints[0], "lower": [0.95]}]})
     bad = stsopt.verify(tight, samples=401)
     assert not bad.passed and bad.user_excess["com_height"] > 0.05
+
+
+@pytest.mark.parametrize("lower, upper", [(np.nan, 1.0), (1.0, 0.5), (np.inf, np.inf), (-np.inf, -np.inf)])
+def test_bounds_that_leave_nothing_are_refused(small, lower, upper):
+    nlp = stsopt.build(small)
+    with pytest.raises(stsopt.ProblemError, match="bound"):
+        nlp.add_constraint_along_s(lambda q, com, hands, s: com[2], lower, upper, name="bad")
+    with pytest.raises(stsopt.ProblemError, match="bound"):
+        nlp.add_variable(1, lower=lower, upper=upper, name="bad")

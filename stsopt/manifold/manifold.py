@@ -224,7 +224,7 @@ class Manifold:
             "band": list(problem.zmp.band),
             "hand_frames": list(problem.robot.hands),
             "hand_defaults": np.asarray(nlp.hand_defaults).tolist(),
-            "solver": {**solution.summary(), "stats": solution.stats},
+            "solver": _finite_or_none({**solution.summary(), "stats": solution.stats}),
             "label": getattr(nlp, "label", "") or problem.variant,
             "user_constraints": list(getattr(nlp, "user_constraints", [])),
             "stsopt_version": __version__,
@@ -241,6 +241,18 @@ class Manifold:
         text = json.dumps(document, indent=1, allow_nan=False)
         write_atomic(path, text, error=ArtifactError)
         return path
+
+
+def _finite_or_none(value):
+    """The solver's report with non-finite numbers (a NaN objective of a failed solve) as null:
+    JSON has no NaN, and an artifact saved with --save-infeasible must still be written."""
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def canonical_json(payload: dict) -> str:

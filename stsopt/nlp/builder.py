@@ -198,6 +198,9 @@ class ManifoldNLP:
         """Add user constraint rows `lower <= expr <= upper` (MX of `self.x` and `self.p`)."""
         expr = ca.vec(expr)
         n = expr.numel()
+        lower = np.broadcast_to(np.asarray(lower, float), (n,))
+        upper = np.broadcast_to(np.asarray(upper, float), (n,))
+        _check_bounds(f"add_constraint {name!r}", lower, upper)
         self.rows[name] = slice(self.g.numel(), self.g.numel() + n)
         self.g = ca.vertcat(self.g, expr)
         self.lbg = np.concatenate([self.lbg, np.broadcast_to(np.asarray(lower, float), (n,))])
@@ -300,6 +303,7 @@ class ManifoldNLP:
         sym = ca.MX.sym(name, int(size))
         lower = np.broadcast_to(np.asarray(lower, dtype=float), (size,)).copy()
         upper = np.broadcast_to(np.asarray(upper, dtype=float), (size,)).copy()
+        _check_bounds(f"add_variable {name!r}", lower, upper)
         start = np.clip(np.broadcast_to(np.asarray(x0, dtype=float), (size,)), lower, upper)
         self.user_variables.append({"name": name, "size": int(size), "x0": start, "lower": lower, "upper": upper,
                                     "offset": self.x.numel()})
@@ -337,12 +341,22 @@ class ManifoldNLP:
         n = fn.size1_out(0)
         lo = np.broadcast_to(np.asarray(lower, dtype=float), (n,)).copy()
         hi = np.broadcast_to(np.asarray(upper, dtype=float), (n,)).copy()
+        _check_bounds(f"add_constraint_along_s {name!r}", lo, hi)  # so null can only mean an open bound
         self.add_constraint(ca.vertcat(*rows), np.tile(lo, len(rows)), np.tile(hi, len(rows)), name=name)
         def finite_or_none(values):  # JSON has no infinity: an open bound is stored as null
             return [float(v) if np.isfinite(v) else None for v in values]
 
         self.user_constraints.append({"name": name, "function": fn.serialize(), "lower": finite_or_none(lo),
                                       "upper": finite_or_none(hi)})
+
+
+def _check_bounds(what: str, lower: np.ndarray, upper: np.ndarray) -> None:
+    """Refuse NaN bounds, lower > upper, and bounds that exclude everything (lower = +inf, upper = -inf)."""
+    if np.isnan(lower).any() or np.isnan(upper).any():
+        raise ProblemError(f"{what}: a bound is NaN; expected numbers or +-inf")
+    if np.any(lower > upper) or np.any(lower == np.inf) or np.any(upper == -np.inf):
+        i = int(np.argmax((lower > upper) | (lower == np.inf) | (upper == -np.inf)))
+        raise ProblemError(f"{what}: bounds [{lower[i]}, {upper[i]}] (row {i}) leave nothing; expected lower <= upper")
 
 
 def basis_derivative(basis, s: float, order: int) -> np.ndarray:

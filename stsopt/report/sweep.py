@@ -169,6 +169,7 @@ def sweep(problem: Problem, grid: dict[str, list[Any]], verify_samples: int = 20
     nlps: dict[str, ManifoldNLP] = {}
     results: dict[tuple[int, ...], SweepPoint] = {}
     previous: Solution | None = None
+    previous_key = None
     solve_wall = verify_wall = 0.0
     compiled_solves = 0
     t_start = time.perf_counter()
@@ -177,7 +178,9 @@ def sweep(problem: Problem, grid: dict[str, list[Any]], verify_samples: int = 20
         key = repr(structure_key(p))
         if key not in nlps:
             nlps[key] = build(p)
+        if key != previous_key:  # a warm start only from a solution of the same structure
             previous = None
+        previous_key = key
         nlp = nlps[key].with_values(p)
         t0 = time.perf_counter()
         sol = solve(nlp, progress=progress, warm_start=previous if warm_start else None)

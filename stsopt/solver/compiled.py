@@ -113,8 +113,15 @@ class CompiledNLP:
 
     @classmethod
     def load(cls, library: Path, compiled: bool = False, compile_time: float = 0.0) -> "CompiledNLP":
-        functions = {name: ca.external(name, str(library)) for name in FUNCTIONS}
+        """The library's functions, or `StsoptError` naming the library when it cannot be loaded
+        (truncated, or built for another machine on a shared cache)."""
+        try:
+            functions = {name: ca.external(name, str(library)) for name in FUNCTIONS}
+        except RuntimeError as exc:
+            last = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+            raise StsoptError(f"compiled library {library} cannot be loaded ({last})") from None
         return cls(library=library, compiled=compiled, compile_time=compile_time, functions=functions)
+
 
     def nlp_function(self, nlp: ManifoldNLP) -> ca.Function:
         x = ca.MX.sym("x", nlp.x.numel())
@@ -127,6 +134,14 @@ class CompiledNLP:
         """`nlpsol` options that make it call the compiled functions."""
         return {"grad_f": self.functions["nlp_grad_f"], "jac_g": self.functions["nlp_jac_g"],
                 "hess_lag": self.functions["nlp_hess_l"], "cache": {"nlp_grad": self.functions["nlp_grad"]}}
+
+def _load_or_discard(library: Path) -> "CompiledNLP | None":
+    """The cached library, or None after removing it when it cannot be loaded (it is rebuilt)."""
+    try:
+        return CompiledNLP.load(library)
+    except StsoptError:
+        library.unlink(missing_ok=True)  # stsopt's own cache entry, unusable: build it again
+        return None
 
 
 def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] = DEFAULT_FLAGS,
@@ -187,6 +202,10 @@ def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -
             os.killpg(proc.pid, signal.SIGKILL)  # the compiler's own children (cc1, as) too
             proc.wait()
             code = None
+        except BaseException:  # Ctrl-C: the compiler runs in its own session and would go on
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            raise
         err.seek(0)
         return code, err.read()
 
@@ -208,8 +227,8 @@ def compile_nlp(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS, cache:
     cache = Path(cache) if cache is not None else cache_dir()
     function = nlp.function()
     library = library_path(nlp_hash(nlp, tuple(flags)), cache)
-    if library.exists():
-        return CompiledNLP.load(library)
+    if library.exists() and (cached := _load_or_discard(library)) is not None:
+        return cached
     problem = _cache_writable(cache)
     if problem:
         raise StsoptError(f"compile cache: {problem}")
@@ -265,10 +284,16 @@ def check_compiled(nlp: ManifoldNLP, compiled: CompiledNLP, x: np.ndarray, rtol:
     f_c = float(compiled.functions["nlp_f"](x, nlp.p_value))
     g_c = np.array(compiled.functions["nlp_g"](x, nlp.p_value)).ravel()
     f_s, g_s = nlp.evaluate(x)
-    df = abs(f_c - f_s)
-    dg = float(np.max(np.abs(g_c - g_s), initial=0.0)) if g_c.shape == g_s.shape else float("inf")
-    scale_g = 1.0 + float(np.max(np.abs(g_s), initial=0.0))
-    if not (df <= rtol * (1.0 + abs(f_s)) and dg <= rtol * scale_g):
+    if g_c.shape != g_s.shape:
+        agree, dg = False, float("inf")
+    else:
+        # non-finite values agree when both are the same (the solver reports Invalid_Number_Detected)
+        scale_g = 1.0 + float(np.max(np.abs(g_s[np.isfinite(g_s)]), initial=0.0))
+        agree = (bool(np.isclose(f_c, f_s, rtol=rtol, atol=rtol, equal_nan=True))
+                 and bool(np.all(np.isclose(g_c, g_s, rtol=0.0, atol=rtol * scale_g, equal_nan=True))))
+        finite = np.isfinite(g_c) & np.isfinite(g_s)
+        dg = float(np.max(np.abs(g_c[finite] - g_s[finite]), initial=0.0))
+    if not agree:
         raise CompiledMismatchError(
             f"compiled library {compiled.library} disagrees with the NLP it was used for "
             f"(objective {f_c:.10g} vs {f_s:.10g}, largest constraint difference {dg:.3g}); the result is "
@@ -300,9 +325,8 @@ def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | s
     elif compiled == "auto":
         cache = cache_dir()
         library = library_path(nlp_hash(nlp), cache)
-        if library.exists():
-            lib = CompiledNLP.load(library)
-        else:
+        lib = _load_or_discard(library) if library.exists() else None
+        if lib is None:
             reason = _cache_writable(cache)
             if not reason:
                 try:

@@ -248,7 +248,8 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     settings = nlp.problem.solver
     user = dict(settings.options)
     user.update(options or {})
-    warm = warm_start is not None and len(warm_start.x) == nlp.x.numel() and bool(warm_start.multipliers)
+    warm = (warm_start is not None and len(warm_start.x) == nlp.x.numel() and bool(warm_start.multipliers)
+            and len(warm_start.multipliers["lam_g"]) == nlp.g.numel())  # same structure, not only same x
     if warm and settings.name == "ipopt":
         user = {**WARM_START_OPTIONS, **user}
     opts = solver_options(settings.name, user)
