@@ -193,3 +193,23 @@ def test_an_unloadable_cached_library_is_discarded_not_blamed_on_options(small, 
     sol = stsopt.solve(nlp)
     assert sol.success and not sol.stats["compiled"]
     assert not library.exists()
+
+
+def test_a_stale_lock_of_a_dead_compile_does_not_block(small, tmp_path, monkeypatch):
+    import os
+    import signal
+
+    monkeypatch.setenv("STSOPT_BACKGROUND_COMPILE", "1")
+    monkeypatch.setenv("STSOPT_CACHE", str(tmp_path))
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = tmp_path / "stsopt_nlp_0123456789abcdef01234567.building"
+    stale.write_text("a compile that died")
+    stale.with_suffix(".pid").write_text(str(dead.pid))
+    proc = compiled.background_compile(stsopt.build(small.with_overrides({"basis.n": 3})))
+    try:
+        assert proc is not None and not stale.exists()
+    finally:
+        if proc is not None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()

@@ -258,12 +258,11 @@ def background_compile(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS,
         return None
     lock = library.with_suffix(".building")
     try:
-        fresh = [p for p in cache.glob("stsopt_nlp_*.building")
-                 if time.time() - p.stat().st_mtime < compile_timeout() + 60]
-        if fresh:  # one background compile at a time (two cores); the others on a later solve
-            return None
-        lock.unlink(missing_ok=True)
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        for other in cache.glob("stsopt_nlp_*.building"):
+            if _lock_is_live(other):  # one background compile at a time (two cores); others later
+                return None
+            other.unlink(missing_ok=True)  # its process is gone: a stale lock of ours
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)  # only one process wins
     except OSError:
         return None
     with os.fdopen(fd, "w") as fh:
@@ -271,10 +270,31 @@ def background_compile(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS,
     log = open(library.with_suffix(".log"), "w")  # noqa: SIM115 - handed to the child
     try:
         code = "import sys; from stsopt.solver.compiled import _background_main; sys.exit(_background_main())"
-        return subprocess.Popen([sys.executable, "-c", code, str(lock), str(library), "--", *flags],
+        proc = subprocess.Popen([sys.executable, "-c", code, str(lock), str(library), "--", *flags],
                                 stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True)
     finally:
         log.close()
+    library.with_suffix(".pid").write_text(str(proc.pid))
+    return proc
+
+
+def _lock_is_live(lock: Path) -> bool:
+    """A `.building` lock whose compile is still running: its process is alive and it is not
+    older than the compile time bound."""
+    try:
+        age = time.time() - lock.stat().st_mtime
+        pid = int(lock.with_suffix(".pid").read_text())
+    except (OSError, ValueError):
+        return age < 60 if "age" in locals() else False  # just created: its pid is being written
+    if age > compile_timeout() + 60:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def check_compiled(nlp: ManifoldNLP, compiled: CompiledNLP, x: np.ndarray, rtol: float = CHECK_RTOL) -> None:
@@ -380,4 +400,5 @@ def _background_main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         args.lock.unlink(missing_ok=True)
+        args.library.with_suffix(".pid").unlink(missing_ok=True)
 
