@@ -30,8 +30,9 @@ run: $(STAMP_RUN)
 	$(VENV)/bin/stsopt simulate $(OUT)/talos_sts_conditional.json $(OUT)/talos_sts_robust.json \
 		$(OUT)/talos_sts_functional.json --grid M=100:200:3,h=1:4:3 --out $(OUT)/sim
 
+# two workers (pytest-xdist), one test file each at a time: CI's machine has two cores
 test: $(STAMP_TEST)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 $(STAMP_DOCS): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet -e '.[docs]'
