@@ -60,6 +60,31 @@ def read_text(path: str | Path, what: str, error: type[StsoptError] = StsoptErro
         raise error(f"{path}: not UTF-8 text (invalid byte at offset {exc.start}); a {what} is a UTF-8 "
                     f"text file") from None
 
+def read_json_document(path: str | Path, what: str, fmt: str, version: int,
+                       error: type[StsoptError] = StsoptError, missing: str | None = None) -> dict:
+    """The JSON object in `path` whose `format` is `fmt` and `format_version` is `version`.
+
+    One-line `error` for an unreadable, truncated or too deeply nested file, another format or
+    another version (`what` names the kind of file, e.g. "manifold artifact").
+    """
+    import json
+
+    path = Path(path)
+    text = read_text(path, what, error=error, missing=missing)
+    try:
+        document = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise error(f"{path}: cannot read: truncated or corrupt {what} (invalid JSON: {exc.msg} "
+                    f"at line {exc.lineno})") from None
+    except RecursionError:
+        raise error(f"{path}: not an stsopt {what} (JSON nested too deeply)") from None
+    if not isinstance(document, dict) or document.get("format") != fmt:
+        raise error(f"{path}: not an stsopt {what} (expected format {fmt!r})")
+    if document.get("format_version") != version:
+        raise error(f"{path}: {what} format version {document.get('format_version')!r}, "
+                    f"this stsopt reads version {version}")
+    return document
+
 
 def _file_in_the_way(path: Path) -> Path | None:
     """The first part of `path`'s folders that exists and is not a folder, if any."""

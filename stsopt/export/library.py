@@ -11,7 +11,6 @@ from __future__ import annotations
 import atexit
 import ctypes
 import hashlib
-import json
 import shutil
 import tempfile
 import threading
@@ -285,7 +284,7 @@ def read_metadata(path: Path) -> dict:
             not an export of this format version, or a field the loader needs is missing or
             malformed (the field is named).
     """
-    from stsopt.files import read_text
+    from stsopt.files import read_json_document
 
     path = Path(path)
     if not path.is_dir():
@@ -294,16 +293,7 @@ def read_metadata(path: Path) -> dict:
     meta = path / METADATA
     if not meta.exists():
         raise ArtifactError(f"{path}: no {METADATA}; not an stsopt export folder")
-    text = read_text(meta, "stsopt export metadata", error=ArtifactError)
-    try:
-        data = json.loads(text)
-    except (ValueError, RecursionError) as exc:
-        raise ArtifactError(f"{meta}: cannot read ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != EXPORT_FORMAT:
-        raise ArtifactError(f"{meta}: not an stsopt export (expected format {EXPORT_FORMAT!r})")
-    if data.get("format_version") != EXPORT_FORMAT_VERSION:
-        raise ArtifactError(f"{meta}: export format version {data.get('format_version')!r}, "
-                            f"this stsopt reads version {EXPORT_FORMAT_VERSION}")
+    data = read_json_document(meta, "export", EXPORT_FORMAT, EXPORT_FORMAT_VERSION, error=ArtifactError)
     _check_metadata(data, meta)
     return data
 

@@ -27,7 +27,7 @@ from stsopt.version import __version__
 from stsopt.manifold.basis import Basis
 from stsopt.manifold.schema import REQUIRED, check_against_robot, check_payload, find_nonfinite, fingerprint_parts
 from stsopt.errors import ArtifactError, RobotError, StsoptError
-from stsopt.files import read_text, write_atomic
+from stsopt.files import read_json_document, write_atomic
 
 FORMAT = "stsopt-manifold"
 FORMAT_VERSION = 1
@@ -270,19 +270,8 @@ def load_manifold(path: str | Path) -> Manifold:
             are checked when the robot is loaded (`Manifold.load_robot`).
     """
     path = Path(path)
-    text = read_text(path, "manifold artifact", error=ArtifactError, missing=f"{path}: no such manifold file")
-    try:
-        document = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ArtifactError(f"{path}: truncated or corrupt manifold artifact (invalid JSON: {exc.msg} "
-                            f"at line {exc.lineno})") from None
-    except RecursionError:
-        raise ArtifactError(f"{path}: not a manifold artifact (JSON nested too deeply)") from None
-    if not isinstance(document, dict) or document.get("format") != FORMAT:
-        raise ArtifactError(f"{path}: not an stsopt manifold artifact (expected format {FORMAT!r})")
-    if document.get("format_version") != FORMAT_VERSION:
-        raise ArtifactError(f"{path}: artifact format version {document.get('format_version')!r}, "
-                            f"this stsopt reads version {FORMAT_VERSION}")
+    document = read_json_document(path, "manifold artifact", FORMAT, FORMAT_VERSION, error=ArtifactError,
+                                  missing=f"{path}: no such manifold file")
     payload = document.get("payload")
     if not isinstance(payload, dict):
         raise ArtifactError(f"{path}: artifact has no payload")
