@@ -79,3 +79,17 @@ def robust_solved(problem):
 @pytest.fixture(scope="session")
 def functional_solved(problem):
     return _solve(problem, "functional")
+
+
+#: A small functional problem (solves in well under a second), for tests that need any valid artifact.
+SMALL_FUNCTIONAL = {"basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
+                    "sampling.force_samples": 5, "solver.compile": False, "variant": "functional"}
+
+
+@pytest.fixture(scope="session")
+def small_artifact(tmp_path_factory):
+    """The artifact of the small functional problem (tests copy it before changing it)."""
+    nlp = stsopt.build(stsopt.load_problem(DEFAULT_PROBLEM).with_overrides(SMALL_FUNCTIONAL))
+    path = tmp_path_factory.mktemp("artifact") / "small_functional.json"
+    stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp)).save(path)
+    return path

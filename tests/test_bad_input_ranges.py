@@ -17,14 +17,13 @@ from stsopt.errors import ProblemError, RobotError
 from stsopt.problem import sections
 from stsopt.solver.solve import Solution, casadi_chatter, check_solver_name, raise_for_status
 
-from conftest import DEFAULT_PROBLEM
+from conftest import DEFAULT_PROBLEM, SMALL_FUNCTIONAL
 
 SMALL = ["--no-compile", "--set", "basis.n=4", "--set", "sampling.manifold_samples=6",
          "--set", "sampling.constraint_samples=11", "--set", "sampling.force_samples=5"]
 #: compare has no --no-compile: the same through the problem
 SMALL_COMPARE = [*SMALL[1:], "--set", "solver.compile=false", "--no-render"]
-SMALL_OVERRIDES = {"basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
-                   "sampling.force_samples": 5, "solver.compile": False, "variant": "functional"}
+SMALL_OVERRIDES = SMALL_FUNCTIONAL
 NAN, INF = float("nan"), float("inf")
 
 
@@ -277,15 +276,6 @@ def test_sweep_checks_every_combination_before_solving(tmp_path, capsys, no_solv
                         "--set", "sampling.force_samples=21,1001", "--out", str(out), "--no-compile"], capsys)
     assert code == 2 and "cost terms" in one_error_line(err)
     assert not out.exists()
-
-
-@pytest.fixture(scope="module")
-def small_artifact(tmp_path_factory):
-    problem = stsopt.load_problem(DEFAULT_PROBLEM).with_overrides(SMALL_OVERRIDES)
-    nlp = stsopt.build(problem)
-    path = tmp_path_factory.mktemp("artifact") / "small_functional.json"
-    stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp)).save(path)
-    return path
 
 
 def test_compare_from_an_artifact_of_other_settings_is_refused_before_solving(tmp_path, capsys, no_solving,

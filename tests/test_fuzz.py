@@ -29,13 +29,12 @@ from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E
 import stsopt  # noqa: E402
 from stsopt.cli import main  # noqa: E402
 
-from conftest import DEFAULT_PROBLEM  # noqa: E402
+from conftest import DEFAULT_PROBLEM, SMALL_FUNCTIONAL  # noqa: E402
 
 SMALL = ["--no-compile", "--set", "basis.n=4", "--set", "sampling.manifold_samples=6",
          "--set", "sampling.constraint_samples=11", "--set", "sampling.force_samples=5",
          "--set", "solver.options.ipopt.max_iter=200"]
-SMALL_OVERRIDES = {"basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
-                   "sampling.force_samples": 5, "solver.compile": False, "variant": "functional"}
+SMALL_OVERRIDES = SMALL_FUNCTIONAL
 #: Seconds for the whole module; examples after it pass without running.
 BUDGET = float(os.environ.get("STSOPT_FUZZ_BUDGET", "50"))
 MAX_EXAMPLES = int(os.environ.get("STSOPT_FUZZ_EXAMPLES", "300"))
@@ -192,12 +191,8 @@ def test_fuzz_problem_file(mutations, text_op, cut, capsys):
 
 # A valid artifact, mutated -----------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def artifact(tmp_path_factory):
-    problem = stsopt.load_problem(DEFAULT_PROBLEM).with_overrides(SMALL_OVERRIDES)
-    nlp = stsopt.build(problem)
-    path = tmp_path_factory.mktemp("fuzz-artifact") / "small_functional.json"
-    stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp)).save(path)
-    return path
+def artifact(small_artifact):
+    return small_artifact  # conftest: the small functional problem's artifact
 
 
 def _paths(node, prefix=()):
