@@ -81,6 +81,18 @@ def functional_solved(problem):
     return _solve(problem, "functional")
 
 
+@pytest.fixture(scope="session")
+def robust(robust_solved):
+    """The solved robust manifold of the paper's problem."""
+    return robust_solved[2]
+
+
+@pytest.fixture(scope="session")
+def functional(functional_solved):
+    """The solved functional manifold of the paper's problem."""
+    return functional_solved[2]
+
+
 #: A small functional problem (solves in well under a second), for tests that need any valid artifact.
 SMALL_FUNCTIONAL = {"basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
                     "sampling.force_samples": 5, "solver.compile": False, "variant": "functional"}

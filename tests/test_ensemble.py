@@ -41,16 +41,6 @@ from stsopt.sim.report import ensemble_markdown, ensemble_results_csv, results_c
 SHORT = SimSettings(settle=0.3)
 
 
-@pytest.fixture(scope="module")
-def functional(functional_solved):
-    return functional_solved[2]
-
-
-@pytest.fixture(scope="module")
-def robust(robust_solved):
-    return robust_solved[2]
-
-
 # --- simulator options -----------------------------------------------------
 def test_parse_gains():
     gains = {c: (kp, kv) for c, kp, kv in parse_gains("leg=20000/400,torso=20000/400,arm=500/10")}

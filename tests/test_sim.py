@@ -32,16 +32,6 @@ SHORT = SimSettings(settle=0.5)
 
 
 @pytest.fixture(scope="module")
-def robust(robust_solved):
-    return robust_solved[2]
-
-
-@pytest.fixture(scope="module")
-def functional(functional_solved):
-    return functional_solved[2]
-
-
-@pytest.fixture(scope="module")
 def frozen(robust):
     return frozen_default(robust)
 
