@@ -11,6 +11,7 @@ import numpy as np
 
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.zmp import zmp as zmp_model
+from stsopt.model.zmp import zmp_full
 
 
 def evaluate_dense(manifold: Manifold, s: np.ndarray) -> dict[str, np.ndarray]:
@@ -47,6 +48,8 @@ def evaluate_dense_casadi(manifold: Manifold, s: np.ndarray) -> dict[str, np.nda
     """
     s = np.asarray(s, dtype=float)
     active = manifold.active(s)
+    if active.ndim == 1:
+        active = active[None, :]
     fn, n_hands = _dense_kinematics(manifold)
     com, frames = fn.map(len(s))(active.T)
     com = np.array(com).T
@@ -82,7 +85,7 @@ def default_positions(manifold: Manifold) -> dict[str, np.ndarray]:
     }
 
 
-def static_zmp(manifold: Manifold, dense: dict[str, np.ndarray], forces) -> np.ndarray:
+def static_zmp(manifold: Manifold, dense: dict[str, np.ndarray], forces, vertical=None) -> np.ndarray:
     """Static ZMP [m] of the evaluated postures under horizontal hand forces `forces` [N].
 
     Args:
@@ -90,14 +93,19 @@ def static_zmp(manifold: Manifold, dense: dict[str, np.ndarray], forces) -> np.n
         forces: one force per posture (e.g. the own force s f_max), or an array
             that broadcasts against a column of postures (`forces[None, :]`
             gives a grid: rows are postures, columns forces).
+        vertical: vertical hand forces [N] (positive up), broadcast like
+            `forces`: the full model (eq. 1) with these forces; None = the
+            artifact's ZMP model and vertical force ratio.
 
-    Uses the artifact's ZMP model and vertical force ratio, and the robot's mass.
+    Uses the robot's mass.
     """
     problem = manifold.payload["problem"]
     hands = dense["hands"]
     forces = np.asarray(forces, dtype=float)
     cx, hx, hz = dense["com"][:, 0], hands[:, :, 0].mean(axis=1), hands[:, :, 2].mean(axis=1)
-    if forces.ndim == 2:
+    if forces.ndim == 2 or np.ndim(vertical) == 2:
         cx, hx, hz = cx[:, None], hx[:, None], hz[:, None]
+    if vertical is not None:
+        return zmp_full(cx, hx, hz, forces, np.asarray(vertical, dtype=float), manifold.load_robot().mass)
     return zmp_model(problem["zmp"]["model"], cx, hx, hz, forces, problem["force"]["vertical_ratio"],
                      manifold.load_robot().mass)

@@ -86,11 +86,18 @@ class VerifyReport:
         ]
 
 
-def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = None,
-           method: str = "pinocchio") -> VerifyReport:
+def verify(manifold: Manifold, samples: int | None = None, tolerances: dict | None = None,
+           method: str = "pinocchio", vertical_samples: int = 41) -> VerifyReport:
     """Check the manifold's constraints at `samples` equally spaced values of s.
 
+    A 2-D manifold is checked on the grid of `samples` x `vertical_samples`
+    points (s_h, s_v), at the own force (s_h f_max, f_v(s_v)) with the full
+    ZMP model; the `_s` fields of the report then hold s_h and `zmp_start`
+    / `zmp_end` the values at (0, 0.5) and (1, 0.5).
+
     Args:
+        samples: values of s (of s_h in 2-D); default 2001 (1-D), 201 (2-D).
+        vertical_samples: values of s_v (2-D only).
         method: `pinocchio` (numeric Pinocchio at every s: independent of the
             CasADi expressions the solver used) or `casadi` (the symbolic
             kinematics mapped over s in one call; fast, for sweeps).
@@ -98,13 +105,23 @@ def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = No
     tol = dict(DEFAULT_TOLERANCES)
     tol.update(tolerances or {})
     problem = manifold.payload["problem"]
-    s = np.linspace(0.0, 1.0, samples)
     if method not in ("pinocchio", "casadi"):
         raise ValueError(f"method = {method!r}: expected 'pinocchio' or 'casadi'")
-    dense = evaluate_dense(manifold, s) if method == "pinocchio" else evaluate_dense_casadi(manifold, s)
+    two = manifold.dims == 2
+    samples = samples or (201 if two else 2001)
+    if two:
+        sh, sv = np.meshgrid(np.linspace(0.0, 1.0, samples), np.linspace(0.0, 1.0, vertical_samples), indexing="ij")
+        points = np.column_stack([sh.ravel(), sv.ravel()])
+        s = points[:, 0]
+        lo_v, hi_v = manifold.vertical_range
+        vertical = lo_v + points[:, 1] * (hi_v - lo_v)
+    else:
+        points = s = np.linspace(0.0, 1.0, samples)
+        vertical = None
+    dense = evaluate_dense(manifold, points) if method == "pinocchio" else evaluate_dense_casadi(manifold, points)
     robot = manifold.load_robot()
     hands = dense["hands"]
-    zmp = static_zmp(manifold, dense, s * manifold.f_max)
+    zmp = static_zmp(manifold, dense, s * manifold.f_max, vertical)
     lo, hi = manifold.band
     zmp_exc = np.maximum(np.maximum(lo - zmp, zmp - hi), 0.0)
 
@@ -132,7 +149,12 @@ def verify(manifold: Manifold, samples: int = 2001, tolerances: dict | None = No
         limit_violation_joint=manifold.joint_names[worst_joint] if lim.max() > 0 else "",
         sole_drift=float(drift), zmp_min=float(zmp.min()), zmp_max=float(zmp.max()),
         zmp_start=float(zmp[0]), zmp_end=float(zmp[-1]), tolerances=tol, passed=False)
-    report.user_excess = user_constraint_excess(manifold, s, dense["active"])
+    if two:
+        mid = vertical_samples // 2
+        report.samples = samples * vertical_samples
+        report.zmp_start, report.zmp_end = float(zmp[mid]), float(zmp[(samples - 1) * vertical_samples + mid])
+        report.zmp_excess_s, report.hand_excess_s = (float(s[np.argmax(zmp_exc)]), float(s[np.argmax(hand_exc)]))
+    report.user_excess = user_constraint_excess(manifold, s, dense["active"]) if not two else {}
     report.passed = (report.zmp_excess <= tol["zmp"] and report.hand_excess <= tol["hand"]
                      and report.limit_violation <= tol["limits"] and report.sole_drift <= tol["sole"]
                      and all(v <= tol["user"] for v in report.user_excess.values()))

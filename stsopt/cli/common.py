@@ -52,10 +52,10 @@ def load(problem_arg: str | None, sets: list[str] = (), variant: str | None = No
     return problem
 
 
-def check_samples(samples: int) -> None:
+def check_samples(samples: int, option: str = "--samples", default: int = 2001) -> None:
     """Refuse a `--samples` value outside [2, MAX_SAMPLES] (the dense check needs both ends of s)."""
     if not 2 <= samples <= MAX_SAMPLES:
-        raise StsoptError(f"--samples {samples}: expected an integer in [2, {MAX_SAMPLES}] (default 2001)")
+        raise StsoptError(f"{option} {samples}: expected an integer in [2, {MAX_SAMPLES}] (default {default})")
 
 
 def check_number(option: str, value: float, lo: float, hi: float, what: str, lo_open: bool = False) -> None:

@@ -68,6 +68,8 @@ def cmd_compare(args) -> int:
                                command=args.command_line, progress=log)
         print(f"sweep of {key} over {len(values)} values: report in {report}")
         return 0
+    if problem.dims == 2:
+        return _compare_surface(args, problem, out, variants if args.variants else None)
     with output_folder(out, inputs=[*args.reuse, *([args.problem] if args.problem else [])]):
         result = compare(problem, out, variants=variants, reuse=[Path(p) for p in args.reuse],
                          render=render, command=args.command_line, progress=log)
@@ -86,6 +88,27 @@ def cmd_compare(args) -> int:
     # them is a finding of the comparison, not a failure of the command
     ok = all(r.report.passed for v, r in result.results.items() if v != "pointwise")
     return 0 if ok else EXIT_VERIFY_FAILED
+
+
+def _compare_surface(args, problem, out: Path, variants: list[str] | None) -> int:
+    """`compare` of a 2-D problem: each variant in 2-D and in 1-D, mapped over the force box."""
+    from stsopt.report.surface import compare_surface
+
+    if args.reuse:
+        raise StsoptError("--from: not supported for a 2-D problem (force.vertical); its variants are solved")
+    variants = variants or ["functional", "robust", "conditional"]
+    if "pointwise" in variants:
+        raise StsoptError("--variants pointwise: a 2-D manifold has no pointwise table; expected functional, "
+                          "robust or conditional")
+    with output_folder(out, inputs=[args.problem] if args.problem else []):
+        result = compare_surface(problem, out, variants, command=args.command_line, progress=log)
+    print(table([{"m": r["manifold"], "box": f"{100 * r['in_band']:.1f}%", "exc": f"{r['worst_excess_m']:.4f}",
+                  "solve": f"{r['solve_time_s']:.2f}", "verified": "yes" if r["verified"] else "NO"}
+                 for r in result["rows"]],
+                [("m", "manifold"), ("box", "force box in band"), ("exc", "worst excess [m]"),
+                 ("solve", "solve [s]"), ("verified", "verified")]))
+    print(f"\nreport: {result['report']} (force-box maps, metrics.csv and artifacts in {out}/)")
+    return 0 if result["verified"] else EXIT_VERIFY_FAILED
 
 
 def cmd_run(args) -> int:

@@ -13,7 +13,10 @@ def add_verify_parser(subparsers) -> argparse.ArgumentParser:
                               description="Evaluate a manifold at many values of s with numeric Pinocchio "
                                           "and report the worst constraint violations.")
     p.add_argument("artifact", metavar="ARTIFACT", help="manifold artifact (JSON)")
-    p.add_argument("--samples", type=int, default=2001, help="number of s values (default 2001)")
+    p.add_argument("--samples", type=int, default=None,
+                   help="number of s values (of s_h for a 2-D manifold; default 2001, 2-D: 201)")
+    p.add_argument("--vertical-samples", type=int, default=41,
+                   help="number of s_v values of a 2-D manifold (default 41)")
     p.add_argument("--zmp-tol", type=float, default=1.0, help="ZMP band excess tolerance [mm] (default 1)")
     p.add_argument("--hand-tol", type=float, default=1.0, help="hand excess tolerance [mm] (default 1)")
     p.add_argument("--limit-tol", type=float, default=1e-12,
@@ -27,13 +30,17 @@ def cmd_verify(args) -> int:
     from stsopt.analysis.verify import verify
     from stsopt.manifold.manifold import load_manifold
 
-    check_samples(args.samples)
+    if args.samples is not None:
+        check_samples(args.samples)
+    check_samples(args.vertical_samples, "--vertical-samples", 41)
     manifold = load_manifold(args.artifact)
     tolerances = {"zmp": args.zmp_tol * 1e-3, "hand": args.hand_tol * 1e-3, "limits": args.limit_tol}
-    report = verify(manifold, samples=args.samples, tolerances=tolerances)
+    report = verify(manifold, samples=args.samples, tolerances=tolerances, vertical_samples=args.vertical_samples)
+    where = "samples of s" if manifold.dims == 1 else \
+        f"points (s_h, s_v), f_v in [{manifold.vertical_range[0]:+g}, {manifold.vertical_range[1]:+g}] N"
     print(f"{args.artifact}: {manifold.robot} {manifold.variant} manifold, "
           f"f_max {manifold.f_max:g} N, band [{manifold.band[0]:+g}, {manifold.band[1]:+g}] m, "
-          f"{report.samples} samples of s")
+          f"{report.samples} {where}")
     print("\n".join(report.lines()))
     print("verified" if report.passed else "NOT verified: a constraint is violated beyond its tolerance")
     return 0 if report.passed else EXIT_VERIFY_FAILED

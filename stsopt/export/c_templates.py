@@ -37,6 +37,25 @@ DESCRIPTIONS = {
 }
 
 
+#: The descriptions that differ for a 2-D manifold q(s_h, s_v).
+DESCRIPTIONS_2D = {
+    "q_of_s": "s_h [-], s_v [-] -> q [nq]: full Pinocchio configuration (free-flyer root x y z [m], "
+              "quaternion qx qy qz qw, then the joints [rad]); equals stsopt Manifold.configuration((s_h, s_v))",
+    "active_of_s": "s_h [-], s_v [-] -> q_active [n_active]: active joint values [rad], Manifold.active",
+    "dq_ds": "s_h [-], s_v [-] -> dq_ds [n_active x 2]: derivatives of the active joints along s_h "
+             "(column 0) and s_v (column 1) [rad per unit s], Manifold.active_derivative(s, axis)",
+    "s_of_f": "f_h [N], f_v [N] -> s_h [-], s_v [-]: s_h = clamp(f_h / f_max, 0, 1), s_v = clamp((f_v - "
+              "fv_min) / (fv_max - fv_min), 0, 1) for the measured horizontal and vertical (upward) hand force",
+}
+
+
+def description(info: dict, key: str) -> str:
+    """What the exported function `key` computes (the 2-D text for a 2-D manifold)."""
+    if info.get("dims", 1) == 2 and key in DESCRIPTIONS_2D:
+        return DESCRIPTIONS_2D[key]
+    return DESCRIPTIONS[key]
+
+
 def _c_list(values) -> str:
     return ", ".join(values)
 
@@ -109,7 +128,7 @@ def public_header(info: dict, specs: list[dict]) -> str:
     for spec in specs:
         n = spec["c_name"]
         lines += [
-            f"/* {spec['key']}: {DESCRIPTIONS[spec['key']]} */",
+            f"/* {spec['key']}: {description(info, spec['key'])} */",
             f"int {n}{SIGNATURE};",
             f"int {n}_checkout(void);",
             f"void {n}_release(int mem);",
@@ -242,7 +261,7 @@ def wrapper_source(info: dict, specs: list[dict]) -> str:
         copies = "".join(f"  if (res[{k}]) copy_values(res[{k}], out{k}, {o['size']});\n"
                          for k, o in enumerate(outs))
         parts.append(_FUNCTION.format(
-            key=spec["key"], description=DESCRIPTIONS[spec["key"]], macro=m, name=spec["c_name"],
+            key=spec["key"], description=description(info, spec["key"]), macro=m, name=spec["c_name"],
             raw=spec["raw_name"], signature=SIGNATURE, scratch=scratch, input_checks=input_checks,
             n_out=len(outs), redirect=redirect, output_checks=output_checks, copies=copies))
     return "".join(parts)
@@ -310,7 +329,83 @@ int main(void) {{
 """
 
 
+_EXAMPLE_2D = """\
+/* main.c: standalone example of the exported 2-D manifold {base}, q(s_h, s_v).
+ *
+ * For a few measured hand forces (f_h horizontal, f_v vertical, upward > 0):
+ * (s_h, s_v) = s_of_f(f_h, f_v), then q = q_of_s(s_h, s_v); prints the forces,
+ * the status, s_h, s_v and q (all {nq} entries, %.17g), one line per force, and
+ * finally shows that a NaN force is refused (status 1, outputs untouched).
+ *
+ * Build against the shared library (in this folder):
+ *     gcc -O2 -o example main.c -L. -l{base} -Wl,-rpath,'$ORIGIN' -lm
+ * or compile everything into the program:
+ *     gcc -O2 -o example main.c {base}.c {base}_casadi.c -lm
+ */
+#include <math.h>
+#include <stdio.h>
+
+#include "{base}.h"
+
+/* work arrays sized for every function (CasADi calling convention) */
+static casadi_int iw[{macro}_SZ_IW + 1];
+static casadi_real w[{macro}_SZ_W + 1];
+
+static void print_vector(const char* label, const casadi_real* x, int n) {{
+  int i;
+  printf(" %s=", label);
+  for (i = 0; i < n; ++i) printf(i ? " %.17g" : "%.17g", x[i]);
+}}
+
+int main(void) {{
+  const casadi_real forces[][2] = {{{{0.0, 0.0}}, {{100.0, {fv_low}}}, {{150.0, 0.0}}, {{200.0, {fv_high}}},
+                                    {{250.0, {fv_beyond}}}}};
+  const int n_forces = (int) (sizeof forces / sizeof forces[0]);
+  casadi_real f_h, f_v, s_h, s_v, q[{macro}_NQ];
+  const casadi_real* arg[{macro}_SZ_ARG];
+  casadi_real* res[{macro}_SZ_RES];
+  int k, status;
+
+  printf("# %s\\n", {base}_info());
+  for (k = 0; k < n_forces; ++k) {{
+    f_h = forces[k][0];
+    f_v = forces[k][1];
+    arg[0] = &f_h;          /* s_of_f: (f_h, f_v) [N] -> (s_h, s_v) */
+    arg[1] = &f_v;
+    res[0] = &s_h;
+    res[1] = &s_v;
+    status = {p}s_of_f(arg, res, iw, w, 0);
+    if (status == {macro}_STATUS_OK) {{
+      arg[0] = &s_h;        /* q_of_s: (s_h, s_v) -> q */
+      arg[1] = &s_v;
+      res[0] = q;
+      status = {p}q_of_s(arg, res, iw, w, 0);
+    }}
+    printf("f_h=%.17g f_v=%.17g status=%d s_h=%.17g s_v=%.17g", f_h, f_v, status, s_h, s_v);
+    if (status == {macro}_STATUS_OK) print_vector("q", q, {macro}_NQ);
+    printf("\\n");
+  }}
+
+  /* a broken force sensor: NaN is refused, s_h and s_v keep their previous values */
+  f_h = 100.0;
+  f_v = NAN;
+  arg[0] = &f_h;
+  arg[1] = &f_v;
+  res[0] = &s_h;
+  res[1] = &s_v;
+  status = {p}s_of_f(arg, res, iw, w, 0);
+  printf("f_v=nan status=%d s_h=%.17g s_v=%.17g\\n", status, s_h, s_v);
+  return 0;
+}}
+"""
+
+
 def example_source(info: dict) -> str:
+    if info.get("dims", 1) == 2:
+        lo, hi = info["vertical_range"]
+        return _EXAMPLE_2D.format(base=info["base"], macro=info["macro"], p=info["prefix"], nq=info["nq"],
+                                  fv_low=repr(float(lo) / 2), fv_high=repr(float(hi)),
+                                  fv_beyond=repr(float(hi) + 0.5 * (hi - lo)))
     return _EXAMPLE.format(base=info["base"], macro=info["macro"], p=info["prefix"], nq=info["nq"])
 
 
@@ -340,7 +435,7 @@ def readme(info: dict, specs: list[dict], metadata: dict) -> str:
     for spec in specs:
         ins = ", ".join(f"{i['name']}[{i['size']}]" for i in spec["inputs"])
         outs = ", ".join(f"{o['name']}[{o['size']}]" for o in spec["outputs"])
-        rows.append(f"| `{spec['c_name']}` | {ins} | {outs} | {DESCRIPTIONS[spec['key']]} |")
+        rows.append(f"| `{spec['c_name']}` | {ins} | {outs} | {description(info, spec['key'])} |")
     if no_work(specs):
         work_text = "Every `f_work` reports `sz_iw = sz_w = 0`, so `iw` and `w` may be NULL."
     else:

@@ -138,7 +138,10 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
 
     tmp = make_temp_dir(out)  # first: an unwritable folder fails before any work
     try:
-        log(f"verifying the {manifold.variant} manifold at {verify_samples} values of s ...")
+        if manifold.dims == 2:  # s_h x 41 values of s_v
+            verify_samples = min(verify_samples, 201)
+        log(f"verifying the {manifold.variant} manifold at {verify_samples} values of s"
+            f"{' (x 41 of s_v)' if manifold.dims == 2 else ''} ...")
         report = verify(manifold, samples=verify_samples)
         if not report.passed:
             failed = [ln.strip() for ln in report.lines() if ln.startswith("FAIL")]
@@ -191,6 +194,7 @@ def _export_info(manifold: Manifold, sym: SymbolicExport, prefix: str, base: str
         "basis": manifold.basis.to_dict(), "cflags": list(flags), "compiler": cc,
         "artifact_sha256": _artifact_digest(manifold), "stsopt_version": __version__,
         "anchor_sole": manifold.payload["robot"]["anchor_sole"], "compiler_version": compiler_version(cc),
+        "dims": manifold.dims, "vertical_range": list(manifold.vertical_range or []),
     }
 
 
@@ -223,16 +227,29 @@ def check_against_toolkit(exported: ExportedManifold, manifold: Manifold, sym: S
     `Manifold` methods (numeric Pinocchio root placement); zmp_static,
     com and hands with the CasADi functions at random joint values and forces.
     """
-    s = np.linspace(0.0, 1.0, samples)
-    dev = {
-        "q_of_s": _maxdiff(exported.q_of_s(s), manifold.configuration(s)),
-        "active_of_s": _maxdiff(exported.active_of_s(s), manifold.active(s)),
-        "dq_ds": _maxdiff(exported.dq_ds(s), manifold.active_derivative(s)),
-    }
-    f = np.linspace(-0.2, 1.2, samples) * manifold.f_max
-    dev["s_of_f"] = _maxdiff(exported.s_of_f(f), manifold.s_of_force(f))
     rng = np.random.default_rng(seed)
-    q = manifold.active(rng.uniform(0.0, 1.0, 20)) + rng.normal(0.0, 0.05, (20, len(manifold.joint_names)))
+    if manifold.dims == 2:  # random points of the square, and forces around the ranges
+        pts = rng.uniform(0.0, 1.0, (samples, 2))
+        dq = np.stack([manifold.active_derivative(pts, 0), manifold.active_derivative(pts, 1)], axis=2)
+        dev = {
+            "q_of_s": _maxdiff(exported.q_of_s(pts[:, 0], pts[:, 1]), manifold.configuration(pts)),
+            "active_of_s": _maxdiff(exported.active_of_s(pts[:, 0], pts[:, 1]), manifold.active(pts)),
+            "dq_ds": _maxdiff(exported.dq_ds(pts[:, 0], pts[:, 1]), dq),
+        }
+        lo, hi = manifold.vertical_range
+        f_h = rng.uniform(-0.2, 1.2, samples) * manifold.f_max
+        f_v = lo + rng.uniform(-0.2, 1.2, samples) * (hi - lo)
+        dev["s_of_f"] = _maxdiff(np.column_stack(exported.s_of_f(f_h, f_v)), manifold.s_of_force(f_h, f_v))
+    else:
+        s = np.linspace(0.0, 1.0, samples)
+        dev = {
+            "q_of_s": _maxdiff(exported.q_of_s(s), manifold.configuration(s)),
+            "active_of_s": _maxdiff(exported.active_of_s(s), manifold.active(s)),
+            "dq_ds": _maxdiff(exported.dq_ds(s), manifold.active_derivative(s)),
+        }
+        f = np.linspace(-0.2, 1.2, samples) * manifold.f_max
+        dev["s_of_f"] = _maxdiff(exported.s_of_f(f), manifold.s_of_force(f))
+    q = manifold.active(rng.uniform(0.0, 1.0, (20, 2) if manifold.dims == 2 else 20)) + rng.normal(0.0, 0.05, (20, len(manifold.joint_names)))
     fx = rng.uniform(-1.0, 1.0, 20) * manifold.f_max
     fz = rng.uniform(-0.5, 0.5, 20) * manifold.f_max
     ref_zmp = np.array([float(sym.functions["zmp_static"](qi, a, b)) for qi, a, b in zip(q, fx, fz)])

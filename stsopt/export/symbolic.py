@@ -144,14 +144,25 @@ def build_functions(manifold: Manifold, prefix: str = "", suffix: str = "") -> S
     def name(base: str) -> str:
         return f"{prefix}{base}{suffix}"
 
-    s = ca.SX.sym("s")
-    phi, dphi = manifold.basis.symbolic(clamp01(s))
-    # q_active = C (W phi): the coordinates first, then C (one +-1 per row, sparse),
-    # the association of Manifold.active (phi @ W.T @ C.T); mirrored joints share the sums
+    two = manifold.dims == 2
     weights = ca.DM(manifold.weights)
     coordination = ca.sparsify(ca.DM(manifold.coordination))
-    q_act = ca.mtimes(coordination, ca.mtimes(weights, ca.vertcat(*phi))) if d else ca.SX.zeros(0, 1)
-    dq = ca.mtimes(coordination, ca.mtimes(weights, ca.vertcat(*dphi))) if d else ca.SX.zeros(0, 1)
+
+    def joints_of(basis_values):
+        """q_active = C (W phi): the coordinates first, then C (one +-1 per row, sparse), the
+        association of Manifold.active (phi @ W.T @ C.T); mirrored joints share the sums."""
+        return ca.mtimes(coordination, ca.mtimes(weights, ca.vertcat(*basis_values))) if d else ca.SX.zeros(0, 1)
+
+    if two:  # q(s_h, s_v): two inputs; dq_ds has a column per direction
+        s_in = [ca.SX.sym("s_h"), ca.SX.sym("s_v")]
+        phi, d_h, d_v = manifold.basis.symbolic(clamp01(s_in[0]), clamp01(s_in[1]))
+        q_act = joints_of(phi)
+        dq = ca.horzcat(joints_of(d_h), joints_of(d_v)) if d else ca.SX.zeros(0, 2)
+    else:
+        s_in = [ca.SX.sym("s")]
+        phi, dphi = manifold.basis.symbolic(clamp01(s_in[0]))
+        q_act, dq = joints_of(phi), joints_of(dphi)
+    s_names = [str(v) for v in s_in]
 
     q_sym = ca.SX.sym("q_active", d)
     root_fn = ca.Function("root", [q_sym], [root_placement(robot, active, default, q_sym)])
@@ -176,14 +187,19 @@ def build_functions(manifold: Manifold, prefix: str = "", suffix: str = "") -> S
         zmp = ca.if_else(fz < weight, zmp_full(com[0], hand_x, hand_z, fx, fz, mass), float("nan"))
     else:
         zmp = zmp_simplified(com[0], hand_z, fx, mass)
-    f = ca.SX.sym("f")
-    s_f = clamp01(f / manifold.f_max)
+    if two:
+        f_in = [ca.SX.sym("f_h"), ca.SX.sym("f_v")]
+        lo, hi = manifold.vertical_range
+        s_f = [clamp01(f_in[0] / manifold.f_max), clamp01((f_in[1] - lo) / (hi - lo))]
+    else:
+        f_in = [ca.SX.sym("f")]
+        s_f = [clamp01(f_in[0] / manifold.f_max)]
 
     functions = {
-        "q_of_s": ca.Function(name("q_of_s"), [s], [q_full], ["s"], ["q"]),
-        "active_of_s": ca.Function(name("active_of_s"), [s], [q_act], ["s"], ["q_active"]),
-        "dq_ds": ca.Function(name("dq_ds"), [s], [dq], ["s"], ["dq_ds"]),
-        "s_of_f": ca.Function(name("s_of_f"), [f], [s_f], ["f"], ["s"]),
+        "q_of_s": ca.Function(name("q_of_s"), s_in, [q_full], s_names, ["q"]),
+        "active_of_s": ca.Function(name("active_of_s"), s_in, [q_act], s_names, ["q_active"]),
+        "dq_ds": ca.Function(name("dq_ds"), s_in, [dq], s_names, ["dq_ds"]),
+        "s_of_f": ca.Function(name("s_of_f"), f_in, s_f, [str(v) for v in f_in], s_names),
         "zmp_static": ca.Function(name("zmp_static"), [q_sym, fx, fz], [zmp], ["q_active", "fx", "fz"], ["zmp"]),
         "com": ca.Function(name("com"), [q_sym], [com], ["q_active"], ["com"]),
         "hands": ca.Function(name("hands"), [q_sym], [hands], ["q_active"], ["hands"]),

@@ -241,3 +241,83 @@ def _as_samples(s) -> np.ndarray:
 def uniform_samples(count: int) -> np.ndarray:
     """`count` equally spaced samples of [0, 1], both ends included."""
     return np.linspace(0.0, 1.0, count)
+
+
+@dataclass(frozen=True)
+class TensorBasis:
+    """The tensor-product basis of a 2-D manifold q(s_h, s_v) on the unit square.
+
+    phi_{k l}(s_h, s_v) = phi_k(s_h) psi_l(s_v), flattened with the vertical
+    index fastest (column k n_v + l). Products of two partitions of unity are
+    one again and non-negative, so bounds on the control points hold on the
+    whole square (convex hull).
+
+    Attributes:
+        horizontal: basis along s_h (n_h functions).
+        vertical: basis along s_v (n_v functions).
+    """
+
+    horizontal: Basis
+    vertical: Basis
+
+    @property
+    def n(self) -> int:
+        """Number of control points, n_h n_v."""
+        return self.horizontal.n * self.vertical.n
+
+    @property
+    def kind(self) -> str:
+        return self.horizontal.kind
+
+    def __call__(self, s) -> np.ndarray:
+        """Basis matrix, shape (N, n_h n_v), for points `s` of shape (2,) or (N, 2)."""
+        sh, sv = _as_points(s)
+        return _row_kron(self.horizontal(sh), self.vertical(sv))
+
+    def derivative(self, s, axis: int) -> np.ndarray:
+        """d Phi / d s_h (`axis` 0) or d Phi / d s_v (`axis` 1), shape (N, n_h n_v)."""
+        sh, sv = _as_points(s)
+        if axis == 0:
+            return _row_kron(self.horizontal.derivative(sh), self.vertical(sv))
+        return _row_kron(self.horizontal(sh), self.vertical.derivative(sv))
+
+    def symbolic(self, s_h, s_v) -> tuple[list, list, list]:
+        """phi, d phi / d s_h and d phi / d s_v as lists of n_h n_v CasADi expressions."""
+        ph, dph = self.horizontal.symbolic(s_h)
+        pv, dpv = self.vertical.symbolic(s_v)
+        phi = [a * b for a in ph for b in pv]
+        d_h = [a * b for a in dph for b in pv]
+        d_v = [a * b for a in ph for b in dpv]
+        return phi, d_h, d_v
+
+    def to_dict(self) -> dict:
+        return {**self.horizontal.to_dict(), "n": self.horizontal.n, "n_vertical": self.vertical.n}
+
+
+def basis_from_dict(data: dict) -> "Basis | TensorBasis":
+    """The basis an artifact's `basis` field describes (`n_vertical` makes it a tensor product)."""
+    h = Basis(data["kind"], int(data["n"]), float(data.get("width", 0.0)))
+    if data.get("n_vertical"):
+        return TensorBasis(h, Basis(data["kind"], int(data["n_vertical"]), float(data.get("width", 0.0))))
+    return h
+
+
+def _row_kron(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Kronecker product: row i is kron(a_i, b_i)."""
+    return (a[:, :, None] * b[:, None, :]).reshape(a.shape[0], -1)
+
+
+def _as_points(s) -> tuple[np.ndarray, np.ndarray]:
+    """(s_h, s_v) columns of points given as one pair or an (N, 2) array."""
+    s = np.asarray(s, dtype=float)
+    if s.ndim == 1 and s.shape[0] == 2:
+        s = s[None, :]
+    if s.ndim != 2 or s.shape[1] != 2:
+        raise ValueError(f"s: expected an (s_h, s_v) pair or an (N, 2) array of them, got shape {s.shape}")
+    return s[:, 0], s[:, 1]
+
+
+def grid_points(n_h: int, n_v: int) -> np.ndarray:
+    """The n_h x n_v uniform grid of the unit square as (n_h n_v, 2) points, s_v fastest."""
+    sh, sv = np.meshgrid(uniform_samples(n_h), uniform_samples(n_v), indexing="ij")
+    return np.column_stack([sh.ravel(), sv.ravel()])

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from stsopt.version import __version__
-from stsopt.manifold.basis import Basis
+from stsopt.manifold.basis import basis_from_dict
 from stsopt.manifold.schema import REQUIRED, check_against_robot, check_payload, find_nonfinite, fingerprint_parts
 from stsopt.errors import ArtifactError, RobotError, StsoptError
 from stsopt.files import read_json_document, write_atomic
@@ -76,8 +76,7 @@ class Manifold:
         self.payload = payload
         self.weights = np.array(payload["weights"], dtype=float)
         self.coordination = np.array(payload["coordination"], dtype=float)
-        b = payload["basis"]
-        self.basis = Basis(b["kind"], int(b["n"]), float(b.get("width", 0.0)))
+        self.basis = basis_from_dict(payload["basis"])
         self.joint_names: list[str] = list(payload["joint_names"])
         self.default_posture = np.array(payload["default_posture"], dtype=float)
         self._robot = None
@@ -129,48 +128,98 @@ class Manifold:
     def solver(self) -> dict[str, Any]:
         return dict(self.payload.get("solver", {}))
 
-    def s_of_force(self, force) -> np.ndarray | float:
-        """Manifold position s = f / f_max, clamped to [0, 1] (force [N]).
+    @property
+    def dims(self) -> int:
+        """1 for a manifold q(s), 2 for q(s_h, s_v) over horizontal and vertical force."""
+        return 2 if self.payload.get("vertical_range") is not None else 1
+
+    @property
+    def vertical_range(self) -> tuple[float, float] | None:
+        """(fv_min, fv_max) [N] of a 2-D manifold (positive = hands pulled up); None for 1-D."""
+        v = self.payload.get("vertical_range")
+        return None if v is None else (float(v[0]), float(v[1]))
+
+    def s_of_force(self, force, f_v=0.0):
+        """Manifold position of a measured hand force [N], clamped to the unit interval or square.
+
+        1-D: s = f_h / f_max (a float, or an array for an array of forces;
+        `f_v` is not used). 2-D: (s_h, s_v) with s_v = (f_v - fv_min) /
+        (fv_max - fv_min): a pair of floats, or an (N, 2) array for arrays.
 
         Raises:
             InputError: (a `ValueError`) a NaN or infinite force, a string, boolean or complex
                 number: the exported C function returns status 1 for these.
         """
         s = np.clip(np.asarray(real_values(force, "force"), dtype=float) / self.f_max, 0.0, 1.0)
-        return float(s) if s.ndim == 0 else s
+        if self.dims == 1:
+            return float(s) if s.ndim == 0 else s
+        lo, hi = self.vertical_range
+        sv = np.clip((np.asarray(real_values(f_v, "f_v"), dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+        if s.ndim == 0 and sv.ndim == 0:
+            return float(s), float(sv)
+        s, sv = np.broadcast_arrays(s, sv)
+        return np.column_stack([s.ravel(), sv.ravel()])
+
+    def _phi(self, s, derivative: int | None = None) -> tuple[np.ndarray, bool]:
+        """Basis rows at `s` (or their derivative along s; along s_h or s_v, `derivative` 0 or 1, in 2-D)
+        and whether `s` was one point."""
+        s = real_values(s, "s")
+        if self.dims == 1:
+            phi = self.basis(s) if derivative is None else self.basis.derivative(s)
+            return phi, np.ndim(s) == 0
+        pts = np.asarray(s, dtype=float)
+        if pts.shape == (2,):
+            pts, single = pts[None, :], True
+        elif pts.ndim == 2 and pts.shape[1] == 2:
+            single = False
+        else:
+            raise InputError(f"s: expected an (s_h, s_v) pair or an (N, 2) array of them for a 2-D manifold, "
+                             f"got shape {pts.shape}")
+        try:
+            phi = self.basis(pts) if derivative is None else self.basis.derivative(pts, derivative)
+        except ValueError as exc:
+            raise InputError(f"s: {exc}") from None
+        return phi, single
 
     def coordinates(self, s) -> np.ndarray:
-        """Coordinated values v(s) = W phi(s)^T; shape (r,) or (len(s), r)."""
-        s = real_values(s, "s")
-        phi = self.basis(s)
+        """Coordinated values v(s) = W phi(s)^T; shape (r,) or (len(s), r).
+
+        `s`: a number or an array (1-D); an (s_h, s_v) pair or an (N, 2) array (2-D).
+        """
+        phi, single = self._phi(s)
         out = phi @ self.weights.T
-        return out[0] if np.ndim(s) == 0 else out
+        return out[0] if single else out
 
     def active(self, s) -> np.ndarray:
         """Active joint values q_active(s) [rad]; shape (d,) or (len(s), d)."""
-        s = real_values(s, "s")
-        out = self.basis(s) @ self.weights.T @ self.coordination.T
-        return out[0] if np.ndim(s) == 0 else out
+        phi, single = self._phi(s)
+        out = phi @ self.weights.T @ self.coordination.T
+        return out[0] if single else out
 
-    def active_derivative(self, s) -> np.ndarray:
-        """d q_active / ds [rad per unit s]; shape (d,) or (len(s), d)."""
-        s = real_values(s, "s")
-        out = self.basis.derivative(s) @ self.weights.T @ self.coordination.T
-        return out[0] if np.ndim(s) == 0 else out
+    def active_derivative(self, s, axis: int = 0) -> np.ndarray:
+        """d q_active / ds [rad per unit s]; shape (d,) or (len(s), d).
+
+        Args:
+            axis: 2-D manifolds: 0 for d/ds_h, 1 for d/ds_v.
+        """
+        phi, single = self._phi(s, derivative=axis)
+        out = phi @ self.weights.T @ self.coordination.T
+        return out[0] if single else out
 
     def configuration(self, s) -> np.ndarray:
         """Full Pinocchio configuration (model.nq) at s, root placed on the feet.
 
         The non-active joints stay at the default posture; the free-flyer root
         is placed so the anchor sole is flat on the ground (origin at the soles'
-        midpoint). Shape (nq,) for a scalar s, (len(s), nq) for an array.
+        midpoint). Shape (nq,) for a scalar s (a pair (s_h, s_v) in 2-D),
+        (len(s), nq) for an array.
 
         Raises:
             InputError: (a `ValueError`) s is a string, boolean, complex, NaN or infinite.
         """
-        s = real_values(s, "s")
         robot = self.load_robot()
-        active = self.active(np.atleast_1d(s))
+        phi, single = self._phi(s)
+        active = phi @ self.weights.T @ self.coordination.T
         idx = [robot.joint_id(n, "joint_names") for n in self.joint_names]
         iq = [robot.model.joints[j].idx_q for j in idx]
         out = np.empty((len(active), robot.model.nq))
@@ -178,7 +227,7 @@ class Manifold:
             q = self.default_posture.copy()
             q[iq] = values
             out[k] = robot.place_root(q)
-        return out[0] if np.ndim(s) == 0 else out
+        return out[0] if single else out
 
     def load_robot(self):
         """The Pinocchio robot of this manifold (loaded once)."""
@@ -226,6 +275,7 @@ class Manifold:
             "hand_defaults": np.asarray(nlp.hand_defaults).tolist(),
             "solver": _finite_or_none({**solution.summary(), "stats": solution.stats}),
             "label": getattr(nlp, "label", "") or problem.variant,
+            **({"vertical_range": [float(v) for v in problem.force.vertical]} if problem.dims == 2 else {}),
             "user_constraints": list(getattr(nlp, "user_constraints", [])),
             "stsopt_version": __version__,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),

@@ -92,7 +92,7 @@ def _matrix(key: str, value: Any, shape: tuple[int | None, int | None]) -> np.nd
 
 def check_payload(payload: Any) -> None:
     """Check every field of a manifold payload; raise `ArtifactError` naming the first bad one."""
-    from stsopt.manifold.basis import Basis
+    from stsopt.manifold.basis import basis_from_dict
     from stsopt.problem.sections import VARIANTS
     from stsopt.problem.settings import problem_from_dict
 
@@ -129,10 +129,20 @@ def check_payload(payload: Any) -> None:
 
     basis = payload["basis"]
     if not isinstance(basis, dict) or not isinstance(basis.get("kind"), str) or not _is_number(basis.get("n")) \
-            or basis["n"] != int(basis["n"]) or not _is_number(basis.get("width", 0.0)):
-        _fail("basis", f"expected {{kind, n, width}}, got {basis!r}"[:200])
+            or basis["n"] != int(basis["n"]) or not _is_number(basis.get("width", 0.0)) \
+            or not _is_number(basis.get("n_vertical", 0)) or basis.get("n_vertical", 0) != int(basis.get("n_vertical", 0)):
+        _fail("basis", f"expected {{kind, n, width[, n_vertical]}}, got {basis!r}"[:200])
+    vertical = payload.get("vertical_range")
+    if vertical is not None:
+        if not (isinstance(vertical, list) and len(vertical) == 2 and all(_is_number(v) for v in vertical)
+                and vertical[0] < vertical[1]):
+            _fail("vertical_range", f"{vertical!r}: expected [fv_min, fv_max] with fv_min < fv_max [N]"[:200])
+        if not basis.get("n_vertical"):
+            _fail("basis.n_vertical", "is missing: a 2-D manifold (vertical_range) has a tensor-product basis")
+    elif basis.get("n_vertical"):
+        _fail("vertical_range", "is missing: a tensor-product basis (basis.n_vertical) needs it")
     try:
-        n = Basis(basis["kind"], int(basis["n"]), float(basis.get("width", 0.0))).n
+        n = basis_from_dict(basis).n
     except StsoptError as exc:
         raise ArtifactError(f"manifold field basis: {exc}") from None
     _matrix("weights", payload["weights"], (len(coordinates), n))

@@ -22,6 +22,7 @@ import numpy as np
 from stsopt.nlp import constraints as cons
 from stsopt.nlp import costs
 from stsopt.nlp import parameters as params
+from stsopt.nlp import surface
 from stsopt.manifold.basis import Basis, uniform_samples
 from stsopt.model.coordination import Coordination, build_coordination
 from stsopt.errors import ProblemError
@@ -417,6 +418,11 @@ def _bounds(problem: Problem, coordination: Coordination, n: int, n_con: int) ->
 def _check_values(problem: Problem, mass: float) -> None:
     """Value checks that need the robot (the vertical force must not cancel the weight)."""
     f_max = problem.force.f_max
+    weight = mass * GRAVITY
+    if problem.force.vertical and max(abs(v) for v in problem.force.vertical) >= 0.9 * weight:
+        raise ProblemError(f"force.vertical = {problem.force.vertical}: a vertical force of "
+                           f"{max(abs(v) for v in problem.force.vertical):.0f} N nearly cancels the weight "
+                           f"{weight:.0f} N; expected |f_v| < 0.9 m g")
     if problem.zmp.model == "full" and abs(problem.force.vertical_ratio) * f_max >= 0.9 * mass * GRAVITY:
         raise ProblemError(f"force.vertical_ratio = {problem.force.vertical_ratio}: the vertical force "
                            f"{abs(problem.force.vertical_ratio) * f_max:.0f} N at f_max nearly cancels the weight "
@@ -447,6 +453,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     hands = list(problem.robot.hands)
     kin = SymbolicKinematics(robot, coordination.joints, hands)
     _check_values(problem, kin.mass)
+    if problem.dims == 2:
+        return _build_surface(problem, robot, coordination, kin, start)
 
     m = problem.sampling
     cost_s = uniform_samples(problem.manifold_samples) if samples is None else np.asarray(samples, dtype=float)
@@ -594,6 +602,25 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         w_sym=weights_sym, f_base=f_base, p=p_sym, layout=layout, sample_s=all_s,
         p_value=layout.vector(params.parameter_values(problem, all_s)), rows=rows, x_default=x_default,
         structure=params.structure_key(problem), build_time=time.perf_counter() - start)
+
+
+def _build_surface(problem, robot, coordination, kin, start: float) -> ManifoldNLP:
+    """The 2-D manifold's NLP (`stsopt.nlp.surface`)."""
+    n = surface.surface_basis(problem).n
+    v_default = coordination.coordinate_values(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
+    x_default = np.tile(v_default, n)
+    n_con = len(surface.surface_samples(problem)[1])
+    bounds = _bounds(problem, coordination, n, n_con)
+    parts = surface.build_surface(problem, robot, coordination, kin, bounds, x_default)
+    r = coordination.matrix.shape[1]
+    lbx, ubx = bounds["x"]
+    n_lift = parts["x"].numel() - r * n
+    x0 = _initial_guess(x_default, lbx, ubx, parts["lift_basis"], n, r, parts["lift_extra"])
+    return ManifoldNLP(
+        problem=problem, robot=robot, coordination=coordination, kinematics=kin,
+        lbx=np.concatenate([lbx, np.full(n_lift, -np.inf)]), ubx=np.concatenate([ubx, np.full(n_lift, np.inf)]),
+        x0=x0, x_default=x_default, structure=params.structure_key(problem),
+        build_time=time.perf_counter() - start, **parts)
 
 
 def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx, layout, p_sym,

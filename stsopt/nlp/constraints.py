@@ -28,10 +28,17 @@ class ConstraintBlock:
     labels: list[str] = field(default_factory=list)
 
 
+def where(s) -> str:
+    """A sample's place for labels: `s=0.5000`, or `s=(0.5000, 0.2500)` on a 2-D manifold."""
+    if np.ndim(s) == 0:
+        return f"s={float(s):.4f}"
+    return "s=(" + ", ".join(f"{float(v):.4f}" for v in s) + ")"
+
+
 def zmp_band_block(zmp_own, s_values, band) -> ConstraintBlock:
     """ZMP at the own force f = s f_max inside the band, one row per sample."""
     n = len(s_values)
-    labels = [f"zmp_band[s={s:.4f}]" for s in s_values]
+    labels = [f"zmp_band[{where(s)}]" for s in s_values]
     return ConstraintBlock(ca.vec(zmp_own), np.full(n, band[0]), np.full(n, band[1]), labels)
 
 
@@ -46,7 +53,7 @@ def hand_radius_block(hand_positions, hand_defaults, hand_names, s_values, radiu
     for s, pos in zip(s_values, hand_positions):
         for h, name in enumerate(hand_names):
             rows.append(ca.sumsqr(pos[:, h] - hand_defaults[:, h]))
-            labels.append(f"hand_radius[{name}, s={s:.4f}]")
+            labels.append(f"hand_radius[{name}, {where(s)}]")
     n = len(rows)
     return ConstraintBlock(ca.vertcat(*rows), np.full(n, -np.inf), np.full(n, radius**2), labels)
 

@@ -24,7 +24,9 @@ Parameters (in this order in `p`):
   `force_sigma` (empty for every other cost);
 - `samples.s`: the value of s at each manifold sample, which sets the own
   force s f_max there (a one-entry pointwise table has one sample whose s
-  differs between entries).
+  differs between entries);
+- 2-D manifolds only (empty otherwise): `force.vertical` = (fv_min, fv_max)
+  [N] and `samples.sv`, the s_v of each sample (`samples.s` holds its s_h).
 
 Bounds: the ZMP band at the own force, the hand radius and the joint limits
 (with `limits.margin`).
@@ -43,7 +45,7 @@ from stsopt.problem.settings import Problem
 #: Problem fields that are values, not structure: changing them keeps the NLP
 #: functions (parameters, bounds, or not part of the NLP at all).
 VALUE_FIELDS = (
-    "name", "zmp.center", "zmp.delta", "zmp.foot_edges", "force.f_max", "force.vertical_ratio",
+    "name", "zmp.center", "zmp.delta", "zmp.foot_edges", "force.f_max", "force.vertical_ratio", "force.vertical",
     "cost.force_weights", "cost.regularization", "cost.smoothing", "hands.radius", "limits.margin",
     "conditional.force_sigma", "conditional.com_velocity", "conditional.com_acceleration",
     "conditional.joint_velocity", "conditional.latency", "conditional.profile_peaks",
@@ -67,6 +69,11 @@ def structure_key(problem: Problem) -> dict:
             data.pop(section, None)
     data["cost"]["smoothed"] = problem.cost.smoothing > 0  # softplus or exact hinge
     data["cost"]["resolved_kind"] = problem.cost_kind
+    data["dims"] = problem.dims
+    if problem.dims == 1:  # the 2-D settings shape nothing here
+        data["basis"].pop("n_vertical", None)
+        for key in ("vertical_samples", "vertical_constraint_samples", "vertical_force_samples"):
+            data["sampling"].pop(key, None)
     if problem.cost_kind != "conditional":
         data.pop("conditional", None)  # its sample counts only shape the conditional NLP
     return data
@@ -123,17 +130,21 @@ def profile_weight_matrix(problem: Problem) -> np.ndarray:
                                  c.profile_peaks, c.profile_rise_times, c.force_sigma)
 
 
-def layout(force_samples: int, manifold_samples: int, weight_terms: int = 0) -> ParameterLayout:
+def layout(force_samples: int, manifold_samples: int, weight_terms: int = 0,
+           surface: bool = False) -> ParameterLayout:
     """The parameter layout for `force_samples` force and `manifold_samples` s samples.
 
     Args:
         weight_terms: size of `conditional.weights` (cost samples x force
             samples with the `profiles` force model, else 0).
+        surface: a 2-D manifold (adds `force.vertical` and `samples.sv`).
     """
     names = ("zmp.center", "zmp.delta", "force.f_max", "force.vertical_ratio", "cost.force_weights",
              "cost.regularization", "cost.smoothing", "conditional.force_sigma", "conditional.com_velocity",
-             "conditional.com_acceleration", "conditional.joint_velocity", "conditional.weights", "samples.s")
-    sizes = (1, 1, 1, 1, force_samples, 1, 1, 1, 1, 1, 1, weight_terms, manifold_samples)
+             "conditional.com_acceleration", "conditional.joint_velocity", "conditional.weights", "samples.s",
+             "force.vertical", "samples.sv")
+    sizes = (1, 1, 1, 1, force_samples, 1, 1, 1, 1, 1, 1, weight_terms, manifold_samples,
+             2 if surface else 0, manifold_samples if surface else 0)
     return ParameterLayout(names, sizes)
 
 
@@ -141,8 +152,11 @@ def parameter_values(problem: Problem, s_values: np.ndarray) -> dict[str, np.nda
     """The numeric value of each parameter block for `problem`.
 
     Args:
-        s_values: s at each manifold sample of the NLP (its `samples.s`).
+        s_values: s at each manifold sample of the NLP (its `samples.s`), or
+            (N, 2) points (s_h, s_v) of a 2-D manifold.
     """
+    s_values = np.asarray(s_values, dtype=float)
+    surface = s_values.ndim == 2
     n_f = problem.force_samples
     weights = np.array(problem.cost.force_weights or np.ones(n_f), dtype=float)
     regularization = problem.cost.regularization if problem.variant != "pointwise" else 0.0
@@ -156,5 +170,7 @@ def parameter_values(problem: Problem, s_values: np.ndarray) -> dict[str, np.nda
         "conditional.joint_velocity": problem.conditional.joint_velocity,
         "conditional.weights": (profile_weight_matrix(problem).ravel() if uses_profile_weights(problem)
                                 else np.zeros(0)),
-        "samples.s": np.asarray(s_values, dtype=float),
+        "samples.s": s_values[:, 0] if surface else s_values,
+        "force.vertical": np.asarray(problem.force.vertical if surface else [], dtype=float),
+        "samples.sv": s_values[:, 1] if surface else np.zeros(0),
     }

@@ -132,14 +132,27 @@ class ForceSettings:
         f_max: largest expected horizontal pull on the hands together [N].
         vertical_ratio: vertical force as a fraction of the horizontal one
             (positive = upwards); used by the `full` ZMP model only.
+        vertical: `[fv_min, fv_max]` [N], positive = hands pulled up: a 2-D
+            manifold q(s_h, s_v) over horizontal and vertical force, with
+            s_v = (f_v - fv_min) / (fv_max - fv_min); `[]` = the 1-D manifold.
     """
 
     f_max: float = 200.0
     vertical_ratio: float = 0.0
+    vertical: list[float] = field(default_factory=list)
 
     def validate(self, p: str) -> None:
         _in_range(f"{p}.f_max", self.f_max, 0.0, MAX_FORCE, "a force [N]", lo_open=True)
         _in_range(f"{p}.vertical_ratio", self.vertical_ratio, -1.0, 1.0, "a ratio")
+        if self.vertical:
+            v = self.vertical
+            if len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v) \
+                    or not v[0] < v[1] or not all(abs(x) <= MAX_FORCE for x in v):
+                _fail(f"{p}.vertical", v, f"[fv_min, fv_max] with fv_min < fv_max, |f| <= {MAX_FORCE:g} [N] "
+                      "(or [] for the 1-D manifold)")
+            if self.vertical_ratio != 0.0:
+                _fail(f"{p}.vertical_ratio", self.vertical_ratio, "0 with force.vertical (the 2-D manifold "
+                      "takes the vertical force as its second coordinate)")
 
 
 @dataclass
@@ -195,11 +208,14 @@ class BasisSettings:
             `table` (piecewise-linear lookup table, used by `pointwise`).
         n: number of control points (paper: 11).
         rbf_width: RBF standard deviation in s; 0 means 1 / (n - 1).
+        n_vertical: control points along s_v of a 2-D manifold (`force.vertical`);
+            the tensor product has n x n_vertical of them.
     """
 
     kind: str = "bernstein"
     n: int = 11
     rbf_width: float = 0.0
+    n_vertical: int = 4
 
     def validate(self, p: str) -> None:
         if self.kind not in BASIS_KINDS:
@@ -207,6 +223,8 @@ class BasisSettings:
         if not 2 <= self.n <= 100:
             _fail(f"{p}.n", self.n, "an integer in [2, 100]")
         _in_range(f"{p}.rbf_width", self.rbf_width, 0.0, 10.0, "a width (0 = automatic)")
+        if not 2 <= self.n_vertical <= 30:
+            _fail(f"{p}.n_vertical", self.n_vertical, "an integer in [2, 30]")
 
 
 @dataclass
@@ -219,15 +237,23 @@ class SamplingSettings:
             sample-wise joint limits) are imposed; denser than the cost
             samples so the constraints also hold between them.
         force_samples: force samples p in [0, f_max] of the robust cost.
+        vertical_samples: s_v samples of the cost of a 2-D manifold.
+        vertical_constraint_samples: s_v samples of its constraints.
+        vertical_force_samples: vertical force samples in [fv_min, fv_max]
+            of its robust (and conditional) cost.
     """
 
     manifold_samples: int = 21
     constraint_samples: int = 41
     force_samples: int = 21
+    vertical_samples: int = 5
+    vertical_constraint_samples: int = 9
+    vertical_force_samples: int = 5
 
     def validate(self, p: str) -> None:
         for key, hi in (("manifold_samples", MAX_MANIFOLD_SAMPLES), ("constraint_samples", MAX_CONSTRAINT_SAMPLES),
-                        ("force_samples", MAX_FORCE_SAMPLES)):
+                        ("force_samples", MAX_FORCE_SAMPLES), ("vertical_samples", 101),
+                        ("vertical_constraint_samples", 201), ("vertical_force_samples", 101)):
             v = getattr(self, key)
             if not 2 <= v <= hi:
                 _fail(f"{p}.{key}", v, f"an integer in [2, {hi}] (more makes the NLP too large to solve in minutes)")

@@ -68,7 +68,9 @@ class Problem:
         if fw and len(fw) != self.force_samples:
             _fail("cost.force_weights", f"{len(fw)} weights",
                   f"one weight per force sample ({self.force_samples})")
-        terms = self.manifold_samples * self.force_samples
+        if self.force.vertical:
+            self._validate_surface()
+        terms = self.manifold_samples * self.force_samples * self.vertical_terms
         if self.variant != "pointwise" and self.cost_kind in ("robust", "conditional") and terms > MAX_COST_TERMS:
             prefix = "conditional" if self.cost_kind == "conditional" else "sampling"
             raise ProblemError(f"{prefix}.manifold_samples x {prefix}.force_samples = {self.manifold_samples} x "
@@ -76,7 +78,37 @@ class Problem:
                                f"(a larger {self.cost_kind} cost takes hours to solve)")
         return self
 
+    def _validate_surface(self) -> None:
+        """What a 2-D manifold (`force.vertical`) needs."""
+        if self.variant == "pointwise":
+            _fail("variant", self.variant, "functional, robust or conditional with force.vertical "
+                  "(a 2-D manifold is functional)")
+        if self.zmp.model != "full":
+            _fail("zmp.model", self.zmp.model, "'full' with force.vertical (paper eq. 1: the vertical force "
+                  "enters the static ZMP)")
+        if self.basis.kind == "table":
+            _fail("basis.kind", self.basis.kind, "bernstein or rbf with force.vertical")
+        if self.cost.integration != "samples":
+            _fail("cost.integration", self.cost.integration, "'samples' with force.vertical")
+        if self.cost.force_weights:
+            _fail("cost.force_weights", self.cost.force_weights, "[] with force.vertical")
+        if self.limits.mode != "control_points":
+            _fail("limits.mode", self.limits.mode, "'control_points' with force.vertical (the convex hull "
+                  "of the tensor-product control points)")
+
     # Variant-resolved settings -------------------------------------------
+    @property
+    def dims(self) -> int:
+        """1 for q(s), 2 for q(s_h, s_v) (`force.vertical` given)."""
+        return 2 if self.force.vertical else 1
+
+    @property
+    def vertical_terms(self) -> int:
+        """Vertical samples x vertical force samples of the cost (1 for a 1-D manifold)."""
+        if not self.force.vertical:
+            return 1
+        return self.sampling.vertical_samples * self.sampling.vertical_force_samples
+
     @property
     def cost_kind(self) -> str:
         """The cost actually used: the explicit `cost.kind` or the variant's."""

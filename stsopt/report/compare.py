@@ -187,7 +187,7 @@ def solve_variants(problem: Problem, variants: list[str], out: Path, reuse: dict
     return results
 
 
-def _csv_text(rows: list[dict]) -> str:
+def csv_text(rows: list[dict]) -> str:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     writer.writeheader()
@@ -283,7 +283,7 @@ def compare(problem: Problem, out: Path, variants: list[str] | None = None, reus
         method, reason = first.method, first.reason
         files.append(figures.posture_strip(views, band, out / "postures.png"))
     rows = [r.row() for r in results.values()]
-    write_atomic(out / "metrics.csv", _csv_text(rows))
+    write_atomic(out / "metrics.csv", csv_text(rows))
     files.append(out / "metrics.csv")
     report = out / "report.md"
     write_atomic(report, _report_text(problem, results, rows, files, highlight, method, reason, command))
@@ -445,7 +445,7 @@ def run_sweep(problem: Problem, key: str, values: list[Any], out: Path, variants
         sub_reports.append((value, result.report.relative_to(out)))
         for r in result.results.values():
             rows.append({"key": key, "value": str(value), **r.row()})
-    write_atomic(out / "sweep.csv", _csv_text(rows))
+    write_atomic(out / "sweep.csv", csv_text(rows))
     figures.sweep_plot(key, values, rows, out / "sweep.png")
     columns = [("value", key, "{}")] + METRIC_TABLE
     text = [f"# Sweep of `{key}`: {problem.name}", "",

@@ -1,0 +1,185 @@
+"""The 2-D manifold q(s_h, s_v) over horizontal and vertical hand force (issue 14).
+
+Independent checks: the tensor-product basis against finite differences and its
+own 1-D factors; paper eq. 1 against a 3-D static wrench balance of numeric
+Pinocchio positions; the solved 2-D manifold against numeric Pinocchio on a
+dense 201 x 41 grid (`verify`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import stsopt
+from stsopt.errors import ProblemError
+from stsopt.manifold.basis import Basis, TensorBasis, basis_from_dict, grid_points
+from stsopt.manifold.manifold import InputError, load_manifold
+from stsopt.model.zmp import GRAVITY, zmp_full
+
+SURFACE = "talos_sts_2d"
+
+
+@pytest.fixture(scope="module")
+def tensor():
+    return TensorBasis(Basis("bernstein", 6), Basis("bernstein", 3))
+
+
+def test_tensor_basis_is_a_partition_of_unity(tensor, rng):
+    pts = rng.uniform(0.0, 1.0, (500, 2))
+    phi = tensor(pts)
+    assert phi.shape == (500, 18)
+    assert np.all(phi >= 0.0)
+    np.testing.assert_allclose(phi.sum(axis=1), 1.0, atol=1e-13)
+
+
+def test_tensor_basis_convex_hull(tensor, rng):
+    """q(s_h, s_v) stays inside the box of its control points everywhere on the square."""
+    weights = rng.normal(size=(4, tensor.n))
+    q = tensor(rng.uniform(0.0, 1.0, (2000, 2))) @ weights.T
+    assert np.all(q <= weights.max(axis=1) + 1e-12) and np.all(q >= weights.min(axis=1) - 1e-12)
+
+
+def test_tensor_basis_is_the_product_of_its_factors(tensor, rng):
+    pts = rng.uniform(0.0, 1.0, (7, 2))
+    h, v = tensor.horizontal(pts[:, 0]), tensor.vertical(pts[:, 1])
+    for i in range(7):
+        np.testing.assert_allclose(tensor(pts[i]), np.kron(h[i], v[i])[None, :], rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_tensor_basis_derivatives_against_finite_differences(tensor, rng, axis):
+    pts = rng.uniform(0.05, 0.95, (20, 2))
+    step = np.zeros(2)
+    step[axis] = 1e-6
+    fd = (tensor(pts + step) - tensor(pts - step)) / 2e-6
+    np.testing.assert_allclose(tensor.derivative(pts, axis), fd, atol=1e-7)
+
+
+def test_tensor_basis_symbolic_matches_numeric(tensor, rng):
+    import casadi as ca
+
+    sh, sv = ca.SX.sym("sh"), ca.SX.sym("sv")
+    phi, dh, dv = tensor.symbolic(sh, sv)
+    fn = ca.Function("phi", [sh, sv], [ca.vertcat(*phi), ca.vertcat(*dh), ca.vertcat(*dv)])
+    for p in rng.uniform(0.0, 1.0, (5, 2)):
+        out = [np.array(o).ravel() for o in fn(p[0], p[1])]
+        np.testing.assert_allclose(out[0], tensor(p)[0], atol=1e-14)
+        np.testing.assert_allclose(out[1], tensor.derivative(p, 0)[0], atol=1e-12)
+        np.testing.assert_allclose(out[2], tensor.derivative(p, 1)[0], atol=1e-12)
+    assert basis_from_dict(tensor.to_dict()) == tensor
+
+
+def test_grid_points_order():
+    pts = grid_points(3, 2)
+    np.testing.assert_array_equal(pts, [[0, 0], [0, 1], [0.5, 0], [0.5, 1], [1, 0], [1, 1]])
+
+
+def test_full_zmp_against_a_static_wrench_balance(robot, rng):
+    """Eq. 1 against a 3-D balance of forces and moments with numeric Pinocchio positions.
+
+    Gravity at the CoM, half the hand force at each hand frame, and a ground
+    reaction at (x_p, y_p, 0) with no moment about x and y: solve for x_p.
+    """
+    import pinocchio as pin
+
+    model, data = robot.model, robot.model.createData()
+    q = robot.place_root(robot.q_default.copy())
+    hands = [robot.frame_id(n) for n in ("gripper_left_joint", "gripper_right_joint")]
+    for _ in range(5):
+        q_try = q.copy()
+        q_try[7:] += rng.normal(scale=0.05, size=model.nq - 7)
+        q_try = robot.place_root(q_try)
+        com = pin.centerOfMass(model, data, q_try)
+        pin.framesForwardKinematics(model, data, q_try)
+        hand_pos = [data.oMf[h].translation.copy() for h in hands]
+        fx, fz = rng.uniform(0, 200), rng.uniform(-150, 150)
+        weight = robot.mass * GRAVITY
+        forces = [(np.array([0.0, 0.0, -weight]), com)] + [(np.array([fx, 0.0, fz]) / 2, h) for h in hand_pos]
+        total_f = sum(f for f, _ in forces)
+        total_m = sum(np.cross(r, f) for f, r in forces)
+        reaction = -total_f  # acts at p = (x_p, y_p, 0); its moment p x R must cancel total_m in x and y
+        # (p x R)_x = y_p R_z, (p x R)_y = -x_p R_z
+        x_p = total_m[1] / reaction[2]
+        hand_x = np.mean([h[0] for h in hand_pos])
+        hand_z = np.mean([h[2] for h in hand_pos])
+        assert zmp_full(com[0], hand_x, hand_z, fx, fz, robot.mass) == pytest.approx(x_p, abs=1e-12)
+
+
+def test_surface_settings_are_checked():
+    base = stsopt.load_problem(SURFACE)
+    assert base.dims == 2
+    cases = [
+        ({"force.vertical": [60.0, -60.0]}, "force.vertical"),
+        ({"force.vertical": [0.0]}, "force.vertical"),
+        ({"zmp.model": "simplified"}, "zmp.model"),
+        ({"variant": "pointwise"}, "variant"),
+        ({"force.vertical_ratio": 0.3}, "force.vertical_ratio"),
+        ({"basis.n_vertical": 1}, "basis.n_vertical"),
+        ({"sampling.vertical_constraint_samples": 1}, "sampling.vertical_constraint_samples"),
+    ]
+    for overrides, field in cases:
+        with pytest.raises(ProblemError, match=field.replace(".", r"\.")):
+            base.with_overrides(overrides)
+    with pytest.raises(ProblemError, match="nearly cancels the weight"):
+        stsopt.build(base.with_overrides({"force.vertical": [-900.0, 900.0]}))
+
+
+@pytest.fixture(scope="module")
+def surface_solved():
+    problem = stsopt.load_problem(SURFACE).with_overrides({"variant": "robust"})
+    nlp = stsopt.build(problem)
+    solution = stsopt.solve(nlp)
+    return nlp, solution, stsopt.Manifold.from_solution(nlp, solution)
+
+
+def test_surface_manifold_verifies_on_a_dense_grid(surface_solved):
+    nlp, solution, manifold = surface_solved
+    assert solution.success
+    report = stsopt.verify(manifold, samples=201, vertical_samples=41)
+    assert report.samples == 201 * 41
+    assert report.passed, report.lines()
+    assert report.zmp_excess <= 1e-3 and report.hand_excess <= 1e-3 and report.limit_violation == 0.0
+
+
+def test_surface_nlp_against_numeric_pinocchio(surface_solved):
+    """The NLP's own-force ZMP rows equal eq. 1 from numeric Pinocchio at the constraint points."""
+    nlp, solution, manifold = surface_solved
+    _, g = nlp.evaluate(solution.x)
+    rows = g[nlp.rows["zmp_band"]]
+    pts = nlp.constraint_samples
+    dense = stsopt.analysis.evaluate.evaluate_dense(manifold, pts)
+    lo, hi = manifold.vertical_range
+    expected = stsopt.analysis.evaluate.static_zmp(manifold, dense, pts[:, 0] * manifold.f_max,
+                                                   lo + pts[:, 1] * (hi - lo))
+    np.testing.assert_allclose(rows, expected, atol=1e-9)
+
+
+def test_surface_artifact_round_trip_and_api(surface_solved, tmp_path):
+    _, _, manifold = surface_solved
+    path = manifold.save(tmp_path / "surface.json")
+    loaded = load_manifold(path)
+    assert loaded.dims == 2 and manifold.dims == 2
+    lo, hi = loaded.vertical_range
+    assert (lo, hi) == tuple(stsopt.load_problem(SURFACE).force.vertical)
+    np.testing.assert_array_equal(loaded.weights, manifold.weights)
+    assert loaded.s_of_force(100.0, lo + 0.25 * (hi - lo)) == pytest.approx((0.5, 0.25))
+    assert loaded.s_of_force(500.0, hi + 100.0) == (1.0, 1.0)
+    pts = loaded.s_of_force(np.array([0.0, 100.0]), np.array([lo, hi]))
+    np.testing.assert_allclose(pts, [[0.0, 0.0], [0.5, 1.0]])
+    q_pair = loaded.configuration((0.5, 0.25))
+    q_many = loaded.configuration(np.array([[0.5, 0.25], [1.0, 1.0]]))
+    assert q_pair.shape == (loaded.load_robot().model.nq,) and q_many.shape == (2, q_pair.size)
+    np.testing.assert_allclose(q_many[0], q_pair, atol=1e-15)
+    with pytest.raises(InputError, match="pair"):
+        loaded.configuration(0.5)
+    with pytest.raises(InputError):
+        loaded.s_of_force(float("nan"), 0.0)
+
+
+def test_one_dimensional_api_is_unchanged(functional):
+    assert functional.dims == 1 and functional.vertical_range is None
+    assert functional.s_of_force(100.0) == pytest.approx(0.5)
+    assert functional.s_of_force(100.0, 50.0) == pytest.approx(0.5)
+    assert isinstance(functional.s_of_force(100.0), float)
+    assert functional.configuration(0.5).shape == (functional.load_robot().model.nq,)
