@@ -183,3 +183,46 @@ def test_one_dimensional_api_is_unchanged(functional):
     assert functional.s_of_force(100.0, 50.0) == pytest.approx(0.5)
     assert isinstance(functional.s_of_force(100.0), float)
     assert functional.configuration(0.5).shape == (functional.load_robot().model.nq,)
+
+
+def test_controller_reads_both_force_components():
+    from stsopt.sim.control import ManifoldController, Observation
+
+    seen = []
+
+    def posture(s):
+        seen.append(s)
+        return np.array([s[0], s[1]])
+
+    ctl = ManifoldController(posture, 200.0, [-1.0, -1.0], [2.0, 2.0], vertical_range=(-100.0, 100.0))
+    assert ctl.last.s_vertical == pytest.approx(0.5)  # zero force: s_v of f_v = 0
+    cmd = ctl.step(Observation.of_force(100.0, vertical=-50.0))
+    assert (cmd.s, cmd.s_vertical) == pytest.approx((0.5, 0.25))
+    np.testing.assert_allclose(cmd.q, [0.5, 0.25])
+    assert seen[-1] == pytest.approx((0.5, 0.25)) and not cmd.saturated
+    cmd = ctl.update(50.0, vertical=250.0)
+    assert cmd.s_vertical == 1.0 and cmd.saturated
+    held = ctl.update(50.0, vertical=float("nan"))
+    assert held.invalid_input and held.s_vertical == 1.0 and held.s == cmd.s
+    one_d = ManifoldController(lambda s: np.array([s, s]), 200.0, [-1.0, -1.0], [2.0, 2.0])
+    assert np.isnan(one_d.update(100.0, vertical=float("nan")).s_vertical)  # a 1-D controller ignores f_v
+    with pytest.raises(stsopt.errors.SimulationError, match="vertical_range"):
+        ManifoldController(posture, 200.0, [0.0], [1.0], vertical_range=(10.0, -10.0))
+
+
+def test_sensor_reads_the_vertical_force():
+    from stsopt.sim.human import HumanForce
+
+    human = HumanForce(peak=150.0, rise_time=2.0, vertical_ratio=-0.5, latency=0.1)
+    sensor = human.sensor()
+    assert sensor.read_vertical(1.1) == pytest.approx(-0.5 * human.horizontal(1.0))
+    assert human.total(1.0)[2] == pytest.approx(-0.5 * human.horizontal(1.0))
+
+
+def test_vertical_ensemble_spans_the_ratios():
+    from stsopt.sim.ensemble import load_ensemble
+
+    members = load_ensemble("vertical")
+    ratios = [dict(m.overrides).get("vertical_ratio", 0.0) for m in members]
+    assert ratios == [-0.5, -0.25, 0.0, 0.25, 0.5]
+    assert not any(m.name.startswith("R") for m in load_ensemble("standard"))

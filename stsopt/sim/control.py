@@ -70,6 +70,8 @@ class Observation:
         pitch: base pitch [rad].
         zmp_reference: static ZMP of the current command under the measured force, relative to the
             soles' midpoint [m] (`stsopt.model.zmp.zmp_full`, the optimiser's model).
+        force_vertical: measured total vertical hand force [N] (positive up); a 2-D manifold's
+            controller reads it (s_v), a 1-D one ignores it.
     """
 
     t: float
@@ -80,13 +82,14 @@ class Observation:
     base_velocity: np.ndarray
     pitch: float
     zmp_reference: float
+    force_vertical: float = 0.0
 
     @classmethod
-    def of_force(cls, force: float, t: float = 0.0) -> Observation:
+    def of_force(cls, force: float, t: float = 0.0, vertical: float = 0.0) -> Observation:
         """An observation with only a force (the rest NaN or zero): for tests and force-only controllers."""
         nan2 = np.full(2, np.nan)
         return cls(t=t, force=force, cop=nan2, base_position=np.zeros(3), base_quaternion=np.array([1.0, 0, 0, 0]),
-                   base_velocity=np.zeros(6), pitch=0.0, zmp_reference=math.nan)
+                   base_velocity=np.zeros(6), pitch=0.0, zmp_reference=math.nan, force_vertical=vertical)
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,7 @@ class Command:
         saturated: the force exceeded f_max (s saturated at 1).
         invalid_posture: the posture function returned a bad vector (command held).
         clipped: the posture was outside the joint limits and was clipped to them.
+        s_vertical: s_v commanded on a 2-D manifold, in [0, 1] (NaN on a 1-D one).
     """
 
     force: float
@@ -110,6 +114,7 @@ class Command:
     saturated: bool = False
     invalid_posture: bool = False
     clipped: bool = False
+    s_vertical: float = math.nan
 
 
 def _as_vector(value) -> np.ndarray:
@@ -146,10 +151,15 @@ class Controller:
 
 
 class ManifoldController(Controller):
-    """Force-to-posture controller on a one-dimensional manifold (the paper's: s = f / f_max).
+    """Force-to-posture controller on a manifold (the paper's: s = f / f_max).
+
+    On a 2-D manifold (`vertical_range` given) it also reads the vertical
+    force: s_v = (f_v - fv_min) / (fv_max - fv_min), clamped to [0, 1] (a
+    vertical force outside the range counts as saturated), smoothed like s,
+    and the posture function gets the pair (s, s_v).
 
     Args:
-        posture: callable s -> active joint values (length d).
+        posture: callable s -> active joint values (length d); (s_h, s_v) -> values on a 2-D manifold.
         f_max: force at s = 1 [N] (> 0).
         lower: joint limits of the active joints (length d) [rad or m].
         upper: joint limits of the active joints (length d) [rad or m].
@@ -159,11 +169,12 @@ class ManifoldController(Controller):
         fallback: command used before any valid posture exists (default: the
             posture at s = 0 if valid, else the middle of the limits).
         joint_names: names of the active joints (for reports).
+        vertical_range: (fv_min, fv_max) [N] of a 2-D manifold; None for a 1-D one.
     """
 
     def __init__(self, posture: Callable, f_max: float, lower, upper, rate: float = 20.0,
                  cutoff: float | None = None, max_rate: float | None = None, fallback=None,
-                 joint_names: list[str] | None = None):
+                 joint_names: list[str] | None = None, vertical_range: tuple[float, float] | None = None):
         if not (isinstance(f_max, (int, float)) and math.isfinite(f_max) and f_max > 0):
             raise SimulationError(f"f_max = {f_max!r}: expected a finite force > 0 [N]")
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
@@ -180,6 +191,11 @@ class ManifoldController(Controller):
         if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))
                 and np.all(self.lower <= self.upper)):
             raise SimulationError("joint limits: expected finite values with lower <= upper for every joint")
+        if vertical_range is not None and not (len(vertical_range) == 2 and all(map(math.isfinite, vertical_range))
+                                               and vertical_range[0] < vertical_range[1]):
+            raise SimulationError(f"vertical_range = {vertical_range!r}: expected (fv_min, fv_max) with "
+                                  f"fv_min < fv_max [N] or None")
+        self.vertical_range = None if vertical_range is None else (float(vertical_range[0]), float(vertical_range[1]))
         self.posture = posture
         self.f_max = float(f_max)
         self.rate = float(rate)
@@ -206,25 +222,28 @@ class ManifoldController(Controller):
         upper = robot.model.upperPositionLimit[iq]
         fallback = np.asarray(manifold.default_posture, dtype=float)[iq]
         return cls(posture or manifold.active, manifold.f_max, lower, upper, fallback=fallback,
-                   joint_names=manifold.joint_names, **options)
+                   joint_names=manifold.joint_names, vertical_range=getattr(manifold, "vertical_range", None),
+                   **options)
 
     # State ----------------------------------------------------------------
     def reset(self) -> None:
         """Back to s = 0 with the posture at s = 0 (or the fallback) and cleared counters."""
         self.s = 0.0
+        self.s_v = self.s_vertical_target(0.0)[0] if self.vertical_range else math.nan
         self.n_updates = 0
         self.n_invalid_input = 0
         self.n_saturated = 0
         self.n_invalid_posture = 0
         self.n_clipped = 0
-        q0, ok, clipped = self._evaluate(0.0)
+        q0, ok, clipped = self._evaluate(0.0, self.s_v)
         if ok:
             self.q = q0
         elif self._fallback is not None:
             self.q = self._fallback.copy()
         else:
             self.q = 0.5 * (self.lower + self.upper)
-        self.last = Command(force=0.0, s=0.0, q=self.q.copy(), invalid_posture=not ok, clipped=clipped)
+        self.last = Command(force=0.0, s=0.0, q=self.q.copy(), invalid_posture=not ok, clipped=clipped,
+                            s_vertical=self.s_v)
 
     @property
     def flags(self) -> dict[str, int]:
@@ -232,9 +251,9 @@ class ManifoldController(Controller):
         return {"invalid_input": self.n_invalid_input, "saturated": self.n_saturated,
                 "invalid_posture": self.n_invalid_posture, "clipped": self.n_clipped}
 
-    def _evaluate(self, s: float) -> tuple[np.ndarray, bool, bool]:
+    def _evaluate(self, s: float, s_v: float = math.nan) -> tuple[np.ndarray, bool, bool]:
         try:
-            q = _as_vector(self.posture(s))
+            q = _as_vector(self.posture(s if self.vertical_range is None else (s, s_v)))
         except (StsoptError, ValueError, ArithmeticError):  # e.g. an exported C function's status != 0
             return np.full(1, np.nan), False, False
         if q.shape != self.lower.shape or not np.all(np.isfinite(q)):
@@ -251,6 +270,13 @@ class ManifoldController(Controller):
             return 1.0, True
         return force / self.f_max, False
 
+    def s_vertical_target(self, vertical: float) -> tuple[float, bool]:
+        """(s_v before smoothing, outside the range) of a finite vertical force [N] (2-D manifolds)."""
+        lo, hi = self.vertical_range
+        if vertical < lo or vertical > hi:
+            return (0.0 if vertical < lo else 1.0), True
+        return (vertical - lo) / (hi - lo), False
+
     def target(self, obs: Observation, force: float) -> tuple[float, bool]:
         """(s before smoothing, saturated) at a tick with a finite measured `force` [N].
 
@@ -262,35 +288,46 @@ class ManifoldController(Controller):
         """One control tick (the `Controller` protocol)."""
         return self._update(obs.force, obs)
 
-    def update(self, force) -> Command:
-        """Read one force sample [N] and return the command to send."""
-        return self._update(force, None)
+    def update(self, force, vertical=0.0) -> Command:
+        """Read one force sample [N] (and the vertical force [N], 2-D manifolds) and return the command."""
+        return self._update(force, None, vertical)
 
-    def _update(self, force, obs: Observation | None) -> Command:
-        self.n_updates += 1
-        try:
-            f = float(force)
-        except (TypeError, ValueError):
-            f = math.nan
-        if not math.isfinite(f):
-            self.n_invalid_input += 1
-            self.last = Command(force=f, s=self.s, q=self.q.copy(), invalid_input=True)
-            return self.last
-        target, saturated = self.s_target(f) if obs is None else self.target(obs, f)
-        s = self.s + self._alpha * (target - self.s)
+    def _smooth(self, previous: float, target: float) -> float:
+        """The low-pass filter and the rate limit, then [0, 1]."""
+        s = previous + self._alpha * (target - previous)
         if self.max_rate is not None:
             step = self.max_rate * self.period
-            s = min(max(s, self.s - step), self.s + step)
-        s = min(max(s, 0.0), 1.0)
+            s = min(max(s, previous - step), previous + step)
+        return min(max(s, 0.0), 1.0)
+
+    def _update(self, force, obs: Observation | None, vertical=0.0) -> Command:
+        self.n_updates += 1
+        two = self.vertical_range is not None
+        try:
+            f = float(force)
+            f_v = float(obs.force_vertical if obs is not None else vertical) if two else 0.0
+        except (TypeError, ValueError):
+            f, f_v = math.nan, math.nan
+        if not (math.isfinite(f) and math.isfinite(f_v)):
+            self.n_invalid_input += 1
+            self.last = Command(force=f, s=self.s, q=self.q.copy(), invalid_input=True, s_vertical=self.s_v)
+            return self.last
+        target, saturated = self.s_target(f) if obs is None else self.target(obs, f)
+        s = self._smooth(self.s, target)
+        s_v = self.s_v
+        if two:
+            target_v, outside = self.s_vertical_target(f_v)
+            s_v, saturated = self._smooth(self.s_v, target_v), saturated or outside
         self.n_saturated += saturated
-        q, ok, clipped = self._evaluate(s)
+        q, ok, clipped = self._evaluate(s, s_v)
         if not ok:
             self.n_invalid_posture += 1
-            self.last = Command(force=f, s=self.s, q=self.q.copy(), saturated=saturated, invalid_posture=True)
+            self.last = Command(force=f, s=self.s, q=self.q.copy(), saturated=saturated, invalid_posture=True,
+                                s_vertical=self.s_v)
             return self.last
         self.n_clipped += clipped
-        self.s, self.q = s, q
-        self.last = Command(force=f, s=s, q=q.copy(), saturated=saturated, clipped=clipped)
+        self.s, self.s_v, self.q = s, s_v, q
+        self.last = Command(force=f, s=s, q=q.copy(), saturated=saturated, clipped=clipped, s_vertical=s_v)
         return self.last
 
 
@@ -326,6 +363,13 @@ class CopFeedbackController(ManifoldController):
     def reset(self) -> None:
         self.error = 0.0
         super().reset()
+
+    def s_vertical_target(self, vertical: float) -> tuple[float, bool]:
+        """(s_v before smoothing, outside the range) of a finite vertical force [N] (2-D manifolds)."""
+        lo, hi = self.vertical_range
+        if vertical < lo or vertical > hi:
+            return (0.0 if vertical < lo else 1.0), True
+        return (vertical - lo) / (hi - lo), False
 
     def target(self, obs: Observation, force: float) -> tuple[float, bool]:
         s, saturated = self.s_target(force)

@@ -138,11 +138,19 @@ MEMBERS = {m.name: m for m in [
     member("vertical", "the person also pushes down: fz = -0.3 fx", vertical_ratio=-0.3),
 ]}
 
-#: name -> member names
+#: the vertical-force profiles: fz = R fx for R in [-0.5, 0.5] (2-D against 1-D manifolds)
+VERTICAL_RATIOS = (-0.5, -0.25, 0.0, 0.25, 0.5)
+VERTICAL_MEMBERS = {m.name: m for m in [
+    member(f"R{r:+g}", f"vertical force fz = {r:+g} fx ({'up' if r > 0 else 'down' if r < 0 else 'none'})",
+           vertical_ratio=r) for r in VERTICAL_RATIOS]}
+MEMBERS.update({k: v for k, v in VERTICAL_MEMBERS.items() if k not in MEMBERS})
+
+#: name -> member names ("standard": the robustness members, not the vertical profiles)
 ENSEMBLES = {
-    "standard": list(MEMBERS),
+    "standard": [n for n in MEMBERS if n not in VERTICAL_MEMBERS],
     "quick": ["default", "stiff", "mass+10", "friction0.6", "latency100", "asymmetric"],
     "servo": ["default", "damped", "stiff", "effort"],
+    "vertical": list(VERTICAL_MEMBERS),
 }
 
 

@@ -173,6 +173,14 @@ class ForceSensor:
         self.human = human
         self._rng = np.random.default_rng(human.seed)
 
+    def read_vertical(self, t: float) -> float:
+        """Measured total vertical force [N] (positive up) at time `t` [s]: the applied one of
+        t - latency, without noise (the noise model is on the horizontal force)."""
+        if not self.human.vertical_ratio:
+            return 0.0
+        return self.human.vertical_ratio * float(self.human.horizontal(t - self.human.latency
+                                                                       if self.human.latency else t))
+
     def read(self, t: float) -> float:
         """Measured total horizontal force [N] at time `t` [s]."""
         f = float(self.human.horizontal(t - self.human.latency if self.human.latency else t))

@@ -42,7 +42,10 @@ class FrozenManifold(Manifold):
 
     def active(self, s) -> np.ndarray:
         q = self._default_active()
-        return q if np.ndim(s) == 0 else np.tile(q, (len(np.atleast_1d(s)), 1))
+        shape = np.shape(s)
+        if len(shape) == 0 or (self.dims == 2 and shape == (2,)):  # one s (one (s_h, s_v) pair in 2-D)
+            return q
+        return np.tile(q, (shape[0], 1))
 
     def active_derivative(self, s) -> np.ndarray:
         return np.zeros_like(self.active(s))
@@ -73,6 +76,8 @@ def exported_posture(path: str | os.PathLike, manifold: Manifold) -> Callable:
     if list(exported.joint_names) != list(manifold.joint_names):
         raise SimulationError(f"{path}: the export's joints {exported.joint_names} differ from the "
                               f"manifold's {manifold.joint_names}")
+    if manifold.dims == 2:
+        return lambda s: exported.active_of_s(float(s[0]), float(s[1]))
     return exported.active_of_s
 
 

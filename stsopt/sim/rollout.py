@@ -196,25 +196,25 @@ class Setpoints:
         root_joint = sim.model.body_jntadr[sim.root_body] if sim is not None else -1
         self.base_qpos = int(sim.model.jnt_qposadr[root_joint]) if root_joint >= 0 else 0
         self.base_qvel = int(sim.model.jnt_dofadr[root_joint]) if root_joint >= 0 else 0
-        self.vertical_ratio = settings.vertical_ratio
         self.period = 1.0 / settings.control_rate
         self.interpolate = settings.setpoint == "interpolate"
         self.command: Command = controller.last
         self.posture: Posture = ref.posture(self.command.q)
         self.measured = 0.0
+        self.measured_vertical = 0.0
         self.next_control = 0.0
         self.tick = 0.0
         self.target_from = np.array(self.command.q)
 
     def observe(self, t: float, data, m: Measurement) -> Observation:
         """The controller's `Observation` at time `t` (CoP of the latest measurement `m`)."""
-        ref, f = self.posture, self.measured
-        zmp = (zmp_full(ref.com_x, ref.hand_x, ref.hand_z, f, self.vertical_ratio * f, self.mass)
-               if math.isfinite(f) else math.nan)
+        ref, f, f_v = self.posture, self.measured, self.measured_vertical
+        zmp = (zmp_full(ref.com_x, ref.hand_x, ref.hand_z, f, f_v, self.mass)
+               if math.isfinite(f) and math.isfinite(f_v) else math.nan)
         a, v = self.base_qpos, self.base_qvel
         return Observation(t=t, force=f, cop=m.cop - m.mid, base_position=np.array(data.qpos[a:a + 3]),
                            base_quaternion=np.array(data.qpos[a + 3:a + 7]), base_velocity=np.array(data.qvel[v:v + 6]),
-                           pitch=m.pitch, zmp_reference=zmp)
+                           pitch=m.pitch, zmp_reference=zmp, force_vertical=f_v)
 
     def step(self, t: float, data, m: Measurement) -> None:
         """Run the controller if its period has come, and set the servo targets of this physics step.
@@ -224,6 +224,7 @@ class Setpoints:
         act = self.ref.act
         if t >= self.next_control - 1e-9:
             self.measured = self.sensor.read(t)
+            self.measured_vertical = self.sensor.read_vertical(t)
             self.target_from = np.array(data.ctrl[act])
             self.command = self.controller.step(self.observe(t, data, m))
             self.posture = self.ref.posture(self.command.q)
@@ -252,7 +253,7 @@ def apply_hand_forces(sim: SimModel, data, human: HumanForce, t: float, mujoco) 
 class Recorder:
     """The time series of a rollout at the monitor rate (the keys are listed in `rollout`)."""
 
-    SCALARS = ("t", "force", "force_measured", "s", "cop_margin", "zmp_static", "zmp_reference", "pitch",
+    SCALARS = ("t", "force", "force_measured", "s", "s_vertical", "cop_margin", "zmp_static", "zmp_reference", "pitch",
                "pitch_ref", "base_z", "base_z_ref", "mid_x")
 
     def __init__(self, size: int, n_active: int, n_soles: int, nq: int, mass: float):
@@ -272,6 +273,7 @@ class Recorder:
         rec["force"][k] = f_total[0]
         rec["force_measured"][k] = setpoints.measured
         rec["s"][k] = setpoints.command.s
+        rec["s_vertical"][k] = setpoints.command.s_vertical
         rec["q_cmd"][k] = setpoints.command.q
         rec["q_act"][k] = q_act
         rec["cop"][k] = m.cop - m.mid
