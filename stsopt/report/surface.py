@@ -71,7 +71,7 @@ def surface_figure(maps: dict[str, ForceBoxMap], band: tuple[float, float], path
     norm = TwoSlopeNorm(vmin=-vmax, vcenter=0.0, vmax=vmax)
     cols = len(names) + 1
     fig, axes = plt.subplots(1, cols, figsize=(2.6 * cols, 2.9), squeeze=False)
-    fig.subplots_adjust(left=0.06, right=0.93, bottom=0.2, top=0.82, wspace=0.32)
+    fig.subplots_adjust(left=0.08, right=0.93, bottom=0.2, top=0.82, wspace=0.36)
     mesh = None
     for ax, name in zip(axes[0], names):
         m = maps[name]
