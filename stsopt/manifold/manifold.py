@@ -204,13 +204,15 @@ class Manifold:
         """Manifold of a solved `ManifoldNLP`."""
         problem = nlp.problem
         robot = nlp.robot
+        # learned synergies (joints.synergies): C = P B at the solution, not the NLP's initial C
+        coordination = nlp.coordination_at(solution.x) if hasattr(nlp, "coordination_at") else nlp.coordination
         payload = {
             "robot": {"name": problem.robot.name, "hands": list(problem.robot.hands),
                       "soles": list(problem.robot.soles), "anchor_sole": problem.robot.anchor_sole,
                       "posture": dict(problem.robot.posture), "sole_tolerance": problem.robot.sole_tolerance},
-            "joint_names": nlp.coordination.joint_names,
-            "coordinates": list(nlp.coordination.coordinates),
-            "coordination": nlp.coordination.matrix.tolist(),
+            "joint_names": coordination.joint_names,
+            "coordinates": list(coordination.coordinates),
+            "coordination": np.asarray(coordination.matrix).tolist(),
             "basis": nlp.basis.to_dict(),
             "weights": np.asarray(solution.weights).tolist(),
             "default_posture": robot.q_default.tolist(),

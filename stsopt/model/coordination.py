@@ -29,11 +29,14 @@ class Coordination:
         joints: active joints, rows of `matrix` (left, right, left, right, ..., singles).
         coordinates: names of the coordinated coordinates (columns of `matrix`).
         matrix: C, shape (len(joints), len(coordinates)); q_active = C v.
+        learned: C is a value of decision variables (learned synergies,
+            `stsopt.nlp.synergies`); `matrix` is then the initial or the solved C.
     """
 
     joints: list[ActiveJoint]
     coordinates: list[str]
     matrix: np.ndarray
+    learned: bool = False
 
     @property
     def joint_names(self) -> list[str]:

@@ -22,6 +22,7 @@ import numpy as np
 from stsopt.nlp import constraints as cons
 from stsopt.nlp import costs
 from stsopt.nlp import parameters as params
+from stsopt.nlp import synergies
 from stsopt.manifold.basis import Basis, uniform_samples
 from stsopt.model.coordination import Coordination, build_coordination
 from stsopt.errors import ProblemError
@@ -70,6 +71,7 @@ class ManifoldNLP:
         label: a name for a user-made variant (stored in the artifact; default: the variant).
         user_variables: variables added with `add_variable` (name, size, bounds, x0, offset).
         user_constraints: constraints added with `add_constraint_along_s` (serialized functions).
+        synergy: learned coordination (`joints.synergies`, `stsopt.nlp.synergies`), else None.
         build_time: wall time to build [s].
     """
 
@@ -109,6 +111,7 @@ class ManifoldNLP:
     label: str = ""
     user_variables: list = field(default_factory=list)
     user_constraints: list = field(default_factory=list)
+    synergy: synergies.Synergy | None = None
     _user_terms: object = 0
     _functions: dict = field(default_factory=dict, repr=False)
 
@@ -132,18 +135,23 @@ class ManifoldNLP:
         """
         weights = np.asarray(weights, dtype=float)
         x = weights.T.ravel()
+        n_user = sum(v["size"] for v in self.user_variables)
+        if user is not None and len(user) == self.x.numel():
+            tail = np.asarray(user, dtype=float)[len(user) - n_user:]
+        else:
+            tail = np.concatenate([np.zeros(0)] + [v["x0"] for v in self.user_variables])
         if self.lift_basis is not None:
             x = np.concatenate([x, (weights @ self.lift_basis.T).T.ravel()])
-        if self.lift_extra is not None:  # the conditional cost's lifted derivatives
-            x = np.concatenate([x, np.array(self.lift_extra(weights.T.ravel())).ravel()])
-        n_user = sum(v["size"] for v in self.user_variables)
-        if n_user:
-            if user is not None and len(user) == self.x.numel():
-                tail = np.asarray(user, dtype=float)[-n_user:]
-            else:
-                tail = np.concatenate([v["x0"] for v in self.user_variables])
-            x = np.concatenate([x, tail])
-        return x
+        if self.lift_extra is not None:  # the conditional cost's lifted derivatives (B first in the tail)
+            b = [tail[:self.synergy.size]] if self.synergy is not None else []
+            x = np.concatenate([x, np.array(self.lift_extra(weights.T.ravel(), *b)).ravel()])
+        return np.concatenate([x, tail])
+
+    def coordination_at(self, x) -> Coordination:
+        """C at the decision vector `x`: the fixed pairs, or the learned synergies' P B."""
+        if self.synergy is None:
+            return self.coordination
+        return self.synergy.learned(np.asarray(x, dtype=float)[self.variable_slice(synergies.VARIABLE)])
 
     def nlp_dict(self) -> dict:
         """`{"x", "p", "f", "g"}` for `casadi.nlpsol`."""
@@ -242,7 +250,8 @@ class ManifoldNLP:
             if name in self.rows and name in bounds:
                 lbg[self.rows[name]], ubg[self.rows[name]] = bounds[name]
         lbx, ubx = bounds["x"]
-        x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra)
+        b0 = [self.user_variables[0]["x0"]] if self.synergy is not None else []
+        x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra, b0)
         n_user = sum(v["size"] for v in self.user_variables)
         n_lift = self.x.numel() - r * n - n_user
         lbx = np.concatenate([lbx, np.full(n_lift, -np.inf), *[v["lower"] for v in self.user_variables]])
@@ -279,7 +288,8 @@ class ManifoldNLP:
         r, n = self.shape
         w = ca.reshape(self.w_sym, r, n)
         phi = basis_derivative(self.basis, float(s), derivative)
-        return ca.mtimes(ca.mtimes(ca.DM(self.coordination.matrix), w), ca.DM(phi.reshape(-1, 1)))
+        c = ca.DM(self.coordination.matrix) if self.synergy is None else self.synergy.c_expr
+        return ca.mtimes(ca.mtimes(c, w), ca.DM(phi.reshape(-1, 1)))
 
     def com_at(self, s: float) -> ca.MX:
         """World CoM position at s (3 x 1 MX) [m], from the symbolic kinematics."""
@@ -440,6 +450,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     start = time.perf_counter()
     robot = load_robot(problem.robot)
     coordination = build_coordination(robot, problem.joints)
+    synergy = synergies.setup(coordination, problem, np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
+    coordination = coordination if synergy is None else synergy.coordination  # C0 = P B0, learned
     if samples is not None and problem.variant != "pointwise":
         raise ValueError("samples= is only meaningful for the pointwise variant")
     n_basis = problem.basis_size if samples is None else len(samples)
@@ -477,7 +489,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     else:
         x = weights_sym
         v = ca.mtimes(w, ca.DM(phi.T))
-    q_samples = ca.mtimes(ca.DM(c), v)  # d x N
+    cm = ca.DM(c) if synergy is None else synergy.c_expr  # C = P B is an expression of B
+    q_samples = ca.mtimes(cm, v)  # d x N
     # One kinematics function, mapped over the samples: CasADi differentiates
     # it once, not N inlined copies.
     com, frames = kin.function.map(len(all_s))(q_samples)  # 3 x N, 3 x (n_hands N)
@@ -533,7 +546,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
                 sigma = layout.symbol(p_sym, "conditional.force_sigma")
                 weights = costs.conditional_weights(cost_s, force_frac, f_max, sigma)
             f = costs.conditional_cost(grid, band, weights, smoothing)
-            motion = _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx,
+            fill_inputs = [weights_sym] + ([synergy.b] if synergy else [])
+            motion = _motion_terms(problem, kin, basis, cm, w, fill_inputs, q_samples, com_x, cost_s, cost_idx,
                                    layout, p_sym, lifted)
             f = f + motion["cost"]
     else:
@@ -543,7 +557,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     x_default = np.tile(v_default, n)
     f_base = f  # the paper's cost, without solver-side terms
     if problem.variant != "pointwise":
-        f = f + layout.symbol(p_sym, "cost.regularization") * ca.sumsqr(weights_sym - ca.DM(x_default))
+        reg = ca.sumsqr(weights_sym - ca.DM(x_default)) if synergy is None else synergy.regularization(w)
+        f = f + layout.symbol(p_sym, "cost.regularization") * reg
 
     # Constraints --------------------------------------------------------
     # the robot's own default posture (not its projection onto the range of C)
@@ -561,10 +576,12 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     if motion is not None and motion["x"] is not None:
         x = ca.vertcat(x, motion["x"])
         named.extend(motion["blocks"])
+    if synergy is not None:
+        named.append(("unit_norm", synergy.unit_norm_block()))
     lbx, ubx = bounds["x"]
     if problem.limits.mode == "control_points":
         if "joint_limit" in bounds:
-            cw = ca.mtimes(ca.DM(c), w)
+            cw = ca.mtimes(cm, w)
             labels = [f"joint_limit[{j.name}, control point {k}]" for k in range(n) for j in coordination.joints]
             named.append(("joint_limit", cons.ConstraintBlock(ca.vec(cw), *bounds["joint_limit"], labels)))
     else:
@@ -581,9 +598,14 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     labels = [label for _, b in named for label in b.labels]
     n_lift = x.numel() - r * n
     lift_extra = motion["fill"] if motion is not None else None
-    x0 = _initial_guess(x_default, lbx, ubx, phi if lifted else None, n, r, lift_extra)
+    b0 = [synergy.b0.ravel(order="F")] if synergy is not None else []
+    x0 = _initial_guess(x_default, lbx, ubx, phi if lifted else None, n, r, lift_extra, b0)
     lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
     ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
+    variables = [synergy.variable(x.numel())] if synergy is not None else []
+    for v in variables:  # B: after the lifted variables, first of the user variables
+        x, lbx, ubx, x0 = (ca.vertcat(x, synergy.b), *(np.concatenate([a, v[k]]) for a, k in
+                                                       ((lbx, "lower"), (ubx, "upper"), (x0, "x0"))))
     return ManifoldNLP(
         problem=problem, robot=robot, coordination=coordination, basis=basis, kinematics=kin,
         x=x, f=f, g=g, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, x0=x0, labels=labels,
@@ -593,10 +615,11 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         expressions={k: motion[k] for k in ("com_x_velocity", "com_x_acceleration")} if motion else {},
         w_sym=weights_sym, f_base=f_base, p=p_sym, layout=layout, sample_s=all_s,
         p_value=layout.vector(params.parameter_values(problem, all_s)), rows=rows, x_default=x_default,
-        structure=params.structure_key(problem), build_time=time.perf_counter() - start)
+        structure=params.structure_key(problem), synergy=synergy, user_variables=variables,
+        build_time=time.perf_counter() - start)
 
 
-def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx, layout, p_sym,
+def _motion_terms(problem, kin, basis, cm, w, fill_inputs, q_samples, com_x, cost_s, cost_idx, layout, p_sym,
                   lifted: bool) -> dict:
     """The conditional cost's motion terms along s (see `ConditionalSettings`).
 
@@ -620,7 +643,6 @@ def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost
                                                                   "joint_velocity")]
     n_s = len(cost_s)
     r = w.shape[0]
-    cm = ca.DM(c)
     d1, d2 = (ca.DM(m) for m in costs.difference_matrices(n_s))
     u_direct = ca.mtimes(w, ca.DM(basis.derivative(cost_s).T))  # r x N, exact
     exact = problem.conditional.com_derivative == "exact"
@@ -649,7 +671,7 @@ def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost
         q_direct = ca.mtimes(cm, ca.mtimes(w, ca.DM(basis(cost_s).T)))
         y_direct = (com_velocity(q_direct, u_direct) if exact
                     else kin.function.map(n_s)(q_direct)[0][0, :].T)
-        out["fill"] = ca.Function("lift_motion", [weights_sym], [ca.vertcat(ca.vec(u_direct), y_direct)])
+        out["fill"] = ca.Function("lift_motion", fill_inputs, [ca.vertcat(ca.vec(u_direct), y_direct)])
     else:
         u = u_direct
         y = com_velocity(q_cost, u) if exact else com_x[cost_idx]
@@ -659,12 +681,13 @@ def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost
     return out
 
 
-def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int, lift_extra=None) -> np.ndarray:
-    """The default posture at every control point (clipped to the bounds), lifted part consistent."""
+def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int, lift_extra=None, b0=()) -> np.ndarray:
+    """The default posture at every control point (clipped to the bounds), lifted part consistent
+    (b0: the initial B of learned synergies, which the conditional cost's lifted part depends on)."""
     w0 = np.clip(x_default, lbx, ubx)
     parts = [w0]
     if phi is not None:
         parts.append((w0.reshape(n, r).T @ phi.T).T.ravel())
     if lift_extra is not None:
-        parts.append(np.array(lift_extra(w0)).ravel())
+        parts.append(np.array(lift_extra(w0, *b0)).ravel())
     return np.concatenate(parts)

@@ -65,12 +65,12 @@ def joint_limits(coordination: Coordination, margin: float) -> tuple[np.ndarray,
 def coordinate_bounds(coordination: Coordination, margin: float) -> tuple[np.ndarray, np.ndarray] | None:
     """Bounds on each coordinate v with C v inside the joint limits, or None.
 
-    Only possible when every row of C has one non-zero entry (each joint is
-    a signed copy of one coordinate); the bound is the intersection of the
+    Only possible for a fixed C whose rows have one non-zero entry each (each
+    joint is a signed copy of one coordinate; not for learned synergies); the bound is the intersection of the
     limits of all joints that copy the coordinate.
     """
     c = coordination.matrix
-    if np.any(np.count_nonzero(c, axis=1) != 1):
+    if coordination.learned or np.any(np.count_nonzero(c, axis=1) != 1):
         return None
     lo_q, hi_q = joint_limits(coordination, margin)
     lo = np.full(c.shape[1], -np.inf)

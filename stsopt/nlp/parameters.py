@@ -47,7 +47,7 @@ VALUE_FIELDS = (
     "cost.force_weights", "cost.regularization", "cost.smoothing", "hands.radius", "limits.margin",
     "conditional.force_sigma", "conditional.com_velocity", "conditional.com_acceleration",
     "conditional.joint_velocity", "conditional.latency", "conditional.profile_peaks",
-    "conditional.profile_rise_times",
+    "conditional.profile_rise_times", "joints.synergy_starts", "joints.synergy_seed",
     "solver.name", "solver.options", "solver.tolerance", "solver.compile",
 )
 

@@ -99,11 +99,20 @@ class JointSettings:
         single: active joints without a twin (one coordinate each).
         highlight: joint drawn highlighted in the comparison figures
             ('' = the one with the largest jump in the pointwise table).
+        synergies: 0 = the fixed coordination (one coordinate per pair or
+            single joint); r >= 1 = learn C = P B with r mirror-symmetric,
+            unit-norm synergies (B: coordinates x r, decision variables; docs/method.md).
+        synergy_starts: solves from different starts with learned synergies;
+            the best feasible one is kept (the first starts from the fixed pairs' optimum).
+        synergy_seed: seed of `numpy.random.default_rng` for the random starts.
     """
 
     pairs: list[list[str]] = field(default_factory=list)
     single: list[str] = field(default_factory=list)
     highlight: str = ""
+    synergies: int = 0
+    synergy_starts: int = 4
+    synergy_seed: int = 0
 
     @property
     def active(self) -> list[str]:
@@ -122,6 +131,13 @@ class JointSettings:
             if n in seen:
                 _fail(p, n, "each active joint listed once")
             seen.add(n)
+        if not (self.synergies == 0 or 1 <= self.synergies <= len(self.pairs) + len(self.single)):
+            _fail(f"{p}.synergies", self.synergies, f"0 (off: the fixed pairs) or an integer in [1, "
+                  f"{len(self.pairs) + len(self.single)}] (at most one synergy per pair or single joint)")
+        if not 1 <= self.synergy_starts <= 100:
+            _fail(f"{p}.synergy_starts", self.synergy_starts, "an integer in [1, 100]")
+        if not 0 <= self.synergy_seed < 2**63:
+            _fail(f"{p}.synergy_seed", self.synergy_seed, "an integer in [0, 2^63)")
 
 
 @dataclass

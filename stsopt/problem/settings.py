@@ -63,6 +63,9 @@ class Problem:
                       "conditional.force_sigma)")
             if self.cost.integration != "samples":
                 _fail("cost.integration", self.cost.integration, "'samples' with the conditional cost")
+        if self.joints.synergies and self.variant == "pointwise":
+            _fail("joints.synergies", self.joints.synergies, "0 with variant = 'pointwise' (a lookup table's "
+                  "entries are solved one by one; learned synergies tie them together)")
         if self.cost.integration == "exact" and self.zmp.model != "simplified":
             _fail("cost.integration", "exact", "'samples' with zmp.model = 'full' (not affine in the force)")
         if fw and len(fw) != self.force_samples:

@@ -330,6 +330,8 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
     returned NLP is the joint table problem, used to evaluate the result.
     """
     check_solver_name(problem.solver.name)
+    if problem.joints.synergies:
+        return solve_synergies(problem, options=options, progress=progress)
     nlp = build(problem)
     if problem.variant != "pointwise" or problem.solver.pointwise == "joint":
         return nlp, solve(nlp, options=options, progress=progress)
@@ -364,6 +366,61 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
         options=solver_options(settings.name, {**settings.options, **(options or {})}),
         stats={"samples": len(columns), "compiled_entries": sum(compiled),
                **({"casadi_warnings": warnings} if warnings else {})}, worst=nlp.worst_constraints(x))
+
+
+def solve_synergies(problem: Problem, options: dict[str, Any] | None = None,
+                    progress=None) -> tuple[ManifoldNLP, Solution]:
+    """Learned synergies (`joints.synergies = r`): C = P B and W solved jointly by IPOPT from
+    `joints.synergy_starts` starts; the best one is kept (converged and feasible first, then the
+    lowest NLP objective).
+
+    Start 1 is the rank-r truncation of the fixed pairs' optimum (solved first; its time is
+    counted); the others draw B from `numpy.random.default_rng(joints.synergy_seed)` with W the
+    least-squares fit of the default posture. The result is put in canonical form
+    (`stsopt.nlp.synergies.canonical`: unit-norm columns exactly, ordered, signed) and
+    `Solution.stats["starts"]` lists every start; solve_time is the sum of all solves [s].
+    """
+    from stsopt.nlp import synergies
+
+    t0 = time.perf_counter()
+    fixed_nlp = build(problem.with_overrides({"joints.synergies": 0}))
+    fixed = solve(fixed_nlp, options=options, progress=progress)
+    nlp = build(problem)
+    syn, k_b = nlp.synergy, nlp.variable_slice(synergies.VARIABLE)
+    rng = np.random.default_rng(problem.joints.synergy_seed)
+    n = nlp.basis.n
+    v_default = np.tile(syn.v_default[:, None], (1, n))
+    results, spent = [], fixed.solve_time
+    for k in range(problem.joints.synergy_starts):
+        if k == 0:
+            b, w = synergies.truncation_start(syn.pairs, fixed.weights, syn.rank)
+        else:
+            b = synergies.random_start(syn.pairs, syn.rank, rng)
+            w = np.linalg.lstsq(syn.pairs @ b, syn.pairs @ v_default, rcond=None)[0]
+        x0 = nlp.x0.copy()
+        x0[k_b] = b.ravel(order="F")
+        sol = solve(nlp, x0=nlp.complete(w, user=x0), options=options, progress=progress)
+        spent += sol.solve_time
+        results.append(sol)
+    i_best = min(range(len(results)), key=lambda i: (not results[i].success, not results[i].feasible,
+                                                     np.nan_to_num(results[i].nlp_objective, nan=np.inf)))
+    best = results[i_best]
+    b, w = synergies.canonical(syn.pairs, syn.b_matrix(best.x[k_b]), best.weights)
+    x = best.x.copy()
+    x[k_b] = b.ravel(order="F")
+    x = nlp.complete(w, user=x)
+    violation = nlp.max_violation(x)
+    starts = [{"start": "fixed pairs" if i == 0 else f"random {i}", "status": r.status, "success": r.success,
+               "objective": r.objective, "iterations": r.iterations, "solve_time": r.solve_time}
+              for i, r in enumerate(results)]
+    stats = {**best.stats, "starts": starts, "best_start": i_best,
+             "fixed_pairs_objective": fixed.objective, "fixed_pairs_solve_time": fixed.solve_time,
+             "wall_time": time.perf_counter() - t0}
+    return nlp, dataclasses.replace(
+        best, x=x, weights=w, objective=nlp.cost(x), nlp_objective=nlp.evaluate(x)[0], max_violation=violation,
+        feasible=violation <= problem.solver.tolerance, worst=nlp.worst_constraints(x), multipliers={},
+        build_time=nlp.build_time + fixed_nlp.build_time, solve_time=spent,
+        iterations=sum(max(r.iterations, 0) for r in results) + max(fixed.iterations, 0), stats=stats)
 
 
 def _force_hint(problem: Problem, solution: Solution) -> str:
