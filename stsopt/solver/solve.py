@@ -411,7 +411,7 @@ def solve_synergies(problem: Problem, options: dict[str, Any] | None = None,
     x = nlp.complete(w, user=x)
     violation = nlp.max_violation(x)
     starts = [{"start": "fixed pairs" if i == 0 else f"random {i}", "status": r.status, "success": r.success,
-               "objective": r.objective, "iterations": r.iterations, "solve_time": r.solve_time}
+               "objective": r.objective, "nlp_objective": r.nlp_objective, "iterations": r.iterations, "solve_time": r.solve_time}
               for i, r in enumerate(results)]
     stats = {**best.stats, "starts": starts, "best_start": i_best,
              "fixed_pairs_objective": fixed.objective, "fixed_pairs_solve_time": fixed.solve_time,
