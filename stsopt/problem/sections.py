@@ -102,8 +102,9 @@ class JointSettings:
         synergies: 0 = the fixed coordination (one coordinate per pair or
             single joint); r >= 1 = learn C = P B with r mirror-symmetric,
             unit-norm synergies (B: coordinates x r, decision variables; docs/method.md).
-        synergy_starts: solves from different starts with learned synergies;
-            the best feasible one is kept (the first starts from the fixed pairs' optimum).
+        synergy_starts: solves from different starts with learned synergies; the
+            converged, feasible one with the lowest NLP objective is kept (the
+            first starts from the fixed pairs' optimum, the others from random B).
         synergy_seed: seed of `numpy.random.default_rng` for the random starts.
     """
 
