@@ -164,6 +164,18 @@ def test_other_bad_synergy_settings(base):
         base.with_overrides({"joints.synergies": 3, "variant": "pointwise"})
 
 
+def test_cli_solve_with_set_stores_the_learned_c(tmp_path, capsys):
+    out = tmp_path / "syn.json"
+    args = ["solve", "--variant", "robust", "--no-compile", "--out", str(out), "--samples", "201"]
+    for key, value in {**SMALL_ROBUST, "joints.synergies": 2, "joints.synergy_starts": 1}.items():
+        if key not in ("variant", "solver.compile"):
+            args += ["--set", f"{key}={value}"]
+    assert cli_main(args) == 0, capsys.readouterr().err
+    manifold = stsopt.load_manifold(out)
+    assert manifold.coordination.shape == (14, 2) and manifold.payload["coordinates"] == ["synergy_1", "synergy_2"]
+    assert len(manifold.solver["stats"]["starts"]) == 1
+
+
 def test_cli_bad_value_exits_2(tmp_path, capsys):
     code = cli_main(["solve", "--set", "joints.synergies=9", "--out", str(tmp_path / "m.json")])
     assert code == 2

@@ -138,13 +138,14 @@ def grid_figure(grid: GridResult, path: str | Path) -> Path:
 
 
 def _key_joints(manifold: Manifold, result: RolloutResult, count: int = 4) -> list[int]:
-    """Indices of one joint per coordinate, those that move the most in this rollout first."""
+    """Indices of one joint per coordinate (its largest entry of C, the first of a pair; learned
+    synergies have no zeros), those that move the most in this rollout first."""
     C = np.asarray(manifold.coordination)
     firsts = []
     for c in range(C.shape[1]):
-        rows = np.flatnonzero(np.abs(C[:, c]) > 0)
-        if len(rows):
-            firsts.append(int(rows[0]))
+        row = int(np.argmax(np.abs(C[:, c])))
+        if abs(C[row, c]) > 0 and row not in firsts:
+            firsts.append(row)
     q = result.series["q_cmd"]
     span = np.nanmax(q, axis=0) - np.nanmin(q, axis=0) if len(q) else np.zeros(C.shape[0])
     firsts.sort(key=lambda i: -span[i])
