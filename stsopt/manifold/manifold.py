@@ -205,7 +205,8 @@ class Manifold:
         problem = nlp.problem
         robot = nlp.robot
         # learned synergies (joints.synergies): C = P B at the solution, not the NLP's initial C
-        coordination = nlp.coordination_at(solution.x) if hasattr(nlp, "coordination_at") else nlp.coordination
+        synergy = getattr(nlp, "synergy", None) is not None
+        coordination = nlp.coordination_at(solution.x) if synergy else nlp.coordination
         payload = {
             "robot": {"name": problem.robot.name, "hands": list(problem.robot.hands),
                       "soles": list(problem.robot.soles), "anchor_sole": problem.robot.anchor_sole,
