@@ -19,6 +19,9 @@ REQUIRED = ("robot", "joint_names", "coordinates", "coordination", "basis", "wei
             "default_posture", "nq", "problem", "variant", "f_max", "band", "hand_frames",
             "stsopt_version")
 
+#: Problem settings read from an artifact's `problem` table (verify, metrics, export): they must be stored.
+READ_SETTINGS = (("zmp", "model"), ("force", "vertical_ratio"), ("hands", "radius"), ("sampling", "manifold_samples"))
+
 
 def _fail(field: str, message: str) -> None:
     raise ArtifactError(f"manifold field {field}: {message}")
@@ -163,6 +166,9 @@ def check_payload(payload: Any) -> None:
 
     if not isinstance(payload["problem"], dict):
         _fail("problem", f"expected a table, got {type(payload['problem']).__name__}")
+    for section, key in READ_SETTINGS:  # read from the artifact by verify, metrics and export
+        if not isinstance(payload["problem"].get(section), dict) or key not in payload["problem"][section]:
+            _fail(f"problem.{section}.{key}", "is missing")
     try:
         problem_from_dict(payload["problem"], source="artifact problem")
     except StsoptError as exc:
