@@ -138,14 +138,16 @@ def grid_figure(grid: GridResult, path: str | Path) -> Path:
 
 
 def _key_joints(manifold: Manifold, result: RolloutResult, count: int = 4) -> list[int]:
-    """Indices of one joint per coordinate (its largest entry of C, the first of a pair; learned
-    synergies have no zeros), those that move the most in this rollout first."""
+    """Indices of one joint per coordinate (its largest entry of C not yet shown, the first of a
+    pair; learned synergies have no zeros and share joints), those that move the most in this
+    rollout first. A joint whose row of C is a shown row up to its sign (a mirror twin) is skipped."""
     C = np.asarray(manifold.coordination)
-    firsts = []
+    firsts: list[int] = []
     for c in range(C.shape[1]):
-        row = int(np.argmax(np.abs(C[:, c])))
-        if abs(C[row, c]) > 0 and row not in firsts:
-            firsts.append(row)
+        for row in np.argsort(-np.abs(C[:, c]), kind="stable"):
+            if abs(C[row, c]) > 0 and not any(np.allclose(np.abs(C[row]), np.abs(C[f])) for f in firsts):
+                firsts.append(int(row))
+                break
     q = result.series["q_cmd"]
     span = np.nanmax(q, axis=0) - np.nanmin(q, axis=0) if len(q) else np.zeros(C.shape[0])
     firsts.sort(key=lambda i: -span[i])
