@@ -2,7 +2,8 @@
 constraints into one NLP (paper eq. 8) that CasADi's `nlpsol` can solve.
 
 Decision variables: the coordinated control points W (r x n), stacked as
-x = vec(W) = [w_1; ...; w_n], so that q(s) = (phi(s) kron C) x = C W phi(s)^T.
+x = vec(W) = [w_1; ...; w_n], so that q(s) = (phi(s) kron C) x = C W phi(s)^T
+(with `joints.synergies`, C = P B and B is a variable too: `stsopt.nlp.synergies`).
 
 Compact structure (facts.md: the naive form is 40x slower): the kinematics
 are evaluated once per manifold sample; the ZMP for every force sample is then
@@ -69,7 +70,8 @@ class ManifoldNLP:
         hand_defaults: default hand positions (3 x n_hands) [m].
         structure: the settings that shape the NLP (`stsopt.nlp.parameters.structure_key`).
         label: a name for a user-made variant (stored in the artifact; default: the variant).
-        user_variables: variables added with `add_variable` (name, size, bounds, x0, offset).
+        user_variables: variables added with `add_variable` (name, size, bounds, x0, offset);
+            with learned synergies B comes first (`variable_slice("synergies")`).
         user_constraints: constraints added with `add_constraint_along_s` (serialized functions).
         synergy: learned coordination (`joints.synergies`, `stsopt.nlp.synergies`), else None.
         build_time: wall time to build [s].
@@ -603,9 +605,9 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
     ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
     variables = [synergy.variable(x.numel())] if synergy is not None else []
-    for v in variables:  # B: after the lifted variables, first of the user variables
-        x, lbx, ubx, x0 = (ca.vertcat(x, synergy.b), *(np.concatenate([a, v[k]]) for a, k in
-                                                       ((lbx, "lower"), (ubx, "upper"), (x0, "x0"))))
+    if variables:  # B: after the lifted variables, the first of the user variables
+        x = ca.vertcat(x, synergy.b)
+        lbx, ubx, x0 = (np.concatenate([a, variables[0][k]]) for a, k in ((lbx, "lower"), (ubx, "upper"), (x0, "x0")))
     return ManifoldNLP(
         problem=problem, robot=robot, coordination=coordination, basis=basis, kinematics=kin,
         x=x, f=f, g=g, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, x0=x0, labels=labels,
