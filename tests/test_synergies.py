@@ -106,6 +106,23 @@ def test_gradient_and_jacobian_match_finite_differences(base, rng):
             np.testing.assert_allclose((g1 - g0) / (2 * h), jac @ d, rtol=1e-5, atol=1e-7)
 
 
+def test_conditional_lifted_part_follows_b(base, rng):
+    """The conditional cost's lifted variables (q', x_com at the cost samples) depend on C = P B:
+    `complete` fills them from W and the B in the tail, so the lift rows hold for any B."""
+    problem = base.with_overrides({"variant": "conditional", "conditional.manifold_samples": 11,
+                                   "conditional.force_samples": 11, "joints.synergies": 3})
+    nlp = stsopt.build(problem)
+    k_b = nlp.variable_slice("synergies")
+    x = nlp.x0.copy()
+    x[k_b] = synergies.random_start(nlp.synergy.pairs, 3, rng).ravel(order="F")
+    x = nlp.complete(nlp.weights(x) + 0.01 * rng.standard_normal(nlp.shape), user=x)
+    _, g = nlp.evaluate(x)
+    for name in ("lift", "lift_velocity", "lift_com"):
+        np.testing.assert_allclose(g[nlp.rows[name]], 0.0, atol=1e-12, err_msg=name)
+    _, g0 = nlp.evaluate(nlp.x0)
+    np.testing.assert_allclose(g0[nlp.rows["lift_com"]], 0.0, atol=1e-12)
+
+
 def test_unit_norm_rows_and_limits_on_c_w(base):
     nlp = stsopt.build(base.with_overrides({"joints.synergies": 3}))
     x = nlp.x0.copy()
