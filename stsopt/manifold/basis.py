@@ -321,3 +321,28 @@ def grid_points(n_h: int, n_v: int) -> np.ndarray:
     """The n_h x n_v uniform grid of the unit square as (n_h n_v, 2) points, s_v fastest."""
     sh, sv = np.meshgrid(uniform_samples(n_h), uniform_samples(n_v), indexing="ij")
     return np.column_stack([sh.ravel(), sv.ravel()])
+
+
+def basis_derivative(basis, s: float, order: int) -> np.ndarray:
+    """phi(s), phi'(s) or phi''(s) as a vector of length n (the basis functions at one s)."""
+    if order == 0:
+        return basis(np.array([s]))[0]
+    if order == 1:
+        return basis.derivative(np.array([s]))[0]
+    if order != 2:
+        raise ValueError(f"derivative = {order}: expected 0, 1 or 2")
+    n = basis.n
+    if basis.kind == "bernstein":  # exact: B''_{k,m} = m (m - 1) (B_{k-2,m-2} - 2 B_{k-1,m-2} + B_{k,m-2})
+        m = n - 1
+        out = np.zeros(n)
+        if m >= 2:
+            lower = Basis("bernstein", m - 1)(np.array([s]))[0] if m - 1 >= 2 else np.ones(1)
+            for k in range(m - 1):
+                out[k] += lower[k]
+                out[k + 1] -= 2 * lower[k]
+                out[k + 2] += lower[k]
+            out *= m * (m - 1)
+        return out
+    h = 1e-4  # central difference of the exact first derivative (RBF; the table is piecewise linear)
+    lo, hi = max(s - h, 0.0), min(s + h, 1.0)
+    return (basis.derivative(np.array([hi]))[0] - basis.derivative(np.array([lo]))[0]) / (hi - lo)

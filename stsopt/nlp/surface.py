@@ -83,7 +83,7 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
         # Each row then couples a few variables (n_v + 1 or n_h + 1) instead of all n_h n_v,
         # which keeps the factorization of IPOPT's linear system small.
         sv_values = np.unique(all_pts[:, 1])
-        n_h, n_v = basis.horizontal.n, basis.vertical.n
+        n_h = basis.horizontal.n
         psi = basis.vertical(sv_values)  # (n_vs, n_v)
         k_mat = np.hstack([np.kron(np.eye(n_h), psi[j][:, None]) for j in range(len(sv_values))])
         m_mat = np.zeros((n_h * len(sv_values), n_s))

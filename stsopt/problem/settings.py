@@ -63,6 +63,9 @@ class Problem:
                       "conditional.force_sigma)")
             if self.cost.integration != "samples":
                 _fail("cost.integration", self.cost.integration, "'samples' with the conditional cost")
+        if self.joints.synergies and self.variant == "pointwise":
+            _fail("joints.synergies", self.joints.synergies, "0 with variant = 'pointwise' (a lookup table's "
+                  "entries are solved one by one; learned synergies tie them together)")
         if self.cost.integration == "exact" and self.zmp.model != "simplified":
             _fail("cost.integration", "exact", "'samples' with zmp.model = 'full' (not affine in the force)")
         if fw and len(fw) != self.force_samples:
@@ -95,6 +98,9 @@ class Problem:
         if self.limits.mode != "control_points":
             _fail("limits.mode", self.limits.mode, "'control_points' with force.vertical (the convex hull "
                   "of the tensor-product control points)")
+        if self.joints.synergies:
+            _fail("joints.synergies", self.joints.synergies, "0 with force.vertical (learned synergies are "
+                  "for 1-D manifolds)")
 
     # Variant-resolved settings -------------------------------------------
     @property
