@@ -58,6 +58,25 @@ def hand_radius_block(hand_positions, hand_defaults, hand_names, s_values, radiu
     return ConstraintBlock(ca.vertcat(*rows), np.full(n, -np.inf), np.full(n, radius**2), labels)
 
 
+def hand_radius_rows(frames, samples: list[int], hand_defaults, hand_names, s_values, radius) -> ConstraintBlock:
+    """`hand_radius_block` with one vectorised expression (a gather, a difference, a column sum).
+
+    For many samples: one MX operation per step instead of one slice per
+    sample and hand (the generated C of 700 slices took gcc minutes).
+
+    Args:
+        frames: 3 x (n_hands N) hand positions, sample-major (columns i n_hands + h) [m].
+        samples: the samples (indices i) where the constraint holds, one per `s_values` entry.
+    """
+    nh = len(hand_names)
+    columns = [i * nh + h for i in samples for h in range(nh)]
+    defaults = np.tile(np.asarray(hand_defaults, dtype=float), (1, len(samples)))
+    rows = ca.sum1((frames[:, columns] - ca.DM(defaults)) ** 2).T
+    labels = [f"hand_radius[{name}, {where(s)}]" for s in s_values for name in hand_names]
+    n = len(labels)
+    return ConstraintBlock(rows, np.full(n, -np.inf), np.full(n, radius**2), labels)
+
+
 def joint_limits(coordination: Coordination, margin: float) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper limits of the active joints, shrunk by `margin` [rad]."""
     lo = np.array([j.lower for j in coordination.joints]) + margin

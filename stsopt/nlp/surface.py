@@ -110,7 +110,6 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
     com_x = com[0, :].T
     hand_x = ca.mtimes(ca.reshape(frames[0, :], nh, n_s).T, ca.DM.ones(nh, 1)) / nh
     hand_z = ca.mtimes(ca.reshape(frames[2, :], nh, n_s).T, ca.DM.ones(nh, 1)) / nh
-    hand_cols = [frames[:, i * nh:(i + 1) * nh] for i in range(n_s)]
 
     n_force, n_vf = problem.force_samples, problem.sampling.vertical_force_samples
     profiles = params.uses_profile_weights(problem)
@@ -164,8 +163,8 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
     hand_defaults = kin.frame_position(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
     named = [
         ("zmp_band", cons.zmp_band_block(own_zmp(con_idx), con_pts, problem.zmp.band)),
-        ("hand_radius", cons.hand_radius_block([hand_cols[i] for i in con_idx], hand_defaults,
-                                               list(problem.robot.hands), con_pts, problem.hands.radius)),
+        ("hand_radius", cons.hand_radius_rows(frames, con_idx, hand_defaults, list(problem.robot.hands), con_pts,
+                                              problem.hands.radius)),
     ]
     if lifted:
         named.append(("lift", cons.ConstraintBlock(lift, np.zeros(lift.numel()), np.zeros(lift.numel()),
