@@ -226,3 +226,59 @@ def test_vertical_ensemble_spans_the_ratios():
     ratios = [dict(m.overrides).get("vertical_ratio", 0.0) for m in members]
     assert ratios == [-0.5, -0.25, 0.0, 0.25, 0.5]
     assert not any(m.name.startswith("R") for m in load_ensemble("standard"))
+
+
+@pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="gcc is not installed")
+def test_surface_export_takes_two_inputs_and_its_c_example_runs(surface_solved, tmp_path):
+    """The compiled q_of_s(s_h, s_v) and s_of_f(f_h, f_v) against the Manifold; main.c built and run."""
+    import re
+    import subprocess
+
+    from stsopt.export import export_manifold
+
+    _, _, manifold = surface_solved
+    result = export_manifold(manifold, tmp_path / "lib", prefix="surf", progress=lambda _: None)
+    assert max(result.self_check.values()) <= 1e-12
+    lib = stsopt.load_exported(result.out_dir)
+    pts = np.array([[0.1, 0.9], [0.5, 0.25], [1.0, 0.0]])
+    np.testing.assert_allclose(lib.q_of_s(pts[:, 0], pts[:, 1]), manifold.configuration(pts), atol=1e-12)
+    lo, hi = manifold.vertical_range
+    s_h, s_v = lib.s_of_f(150.0, lo + 0.75 * (hi - lo))
+    assert (float(s_h), float(s_v)) == pytest.approx((0.75, 0.75))
+    dq = np.asarray(lib.dq_ds(0.3, 0.6))
+    np.testing.assert_allclose(dq[:, 1], manifold.active_derivative((0.3, 0.6), axis=1), atol=1e-12)
+    exe = tmp_path / "example"
+    folder = result.out_dir
+    subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(folder), "-o", str(exe),
+                    str(folder / "main.c"), "-L", str(folder), f"-l{lib.metadata['base']}",
+                    f"-Wl,-rpath,{folder}", "-lm"], check=True, capture_output=True, text=True)
+    lines = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.splitlines()
+    rows = [line for line in lines if line.startswith("f_h=")]
+    assert len(rows) == 5
+    for row in rows:
+        f_h, f_v = (float(v) for v in re.findall(r"f_[hv]=(\S+)", row))
+        q = np.array([float(v) for v in row.split(" q=")[1].split()])
+        np.testing.assert_allclose(q, manifold.configuration(manifold.s_of_force(f_h, f_v)), atol=1e-12)
+    assert lines[-1].startswith("f_v=nan status=1")
+
+
+def test_compare_maps_a_2d_problem_against_its_1d_manifold(tmp_path, capsys):
+    """`stsopt compare` of a small 2-D problem: 2-D and 1-D artifacts, the maps, the table; the 2-D
+    manifold keeps more of the force box in band than the 1-D one that cannot see f_v."""
+    import csv
+
+    from stsopt.cli import main as cli_main
+
+    small = ["--set", "basis.n=5", "--set", "sampling.constraint_samples=21", "--set", "sampling.manifold_samples=11",
+             "--set", "sampling.force_samples=11", "--set", "force.vertical=[-300, 300]",
+             "--set", "sampling.vertical_constraint_samples=5"]
+    code = cli_main(["compare", SURFACE, "--variants", "functional", "--out", str(tmp_path / "c"),
+                     *small])
+    out = capsys.readouterr().out
+    assert code in (0, 1) and "force box in band" in out
+    rows = {r["manifold"]: r for r in csv.DictReader(open(tmp_path / "c" / "metrics.csv"))}
+    assert set(rows) == {"functional 2-D", "functional 1-D"}
+    assert float(rows["functional 2-D"]["in_band"]) > float(rows["functional 1-D"]["in_band"])
+    for name in ("force_box_maps.png", "report.md", "talos_sts_2d_functional_2d.json", "talos_sts_2d_functional_1d.json"):
+        assert (tmp_path / "c" / name).stat().st_size > 0
+    assert cli_main(["compare", SURFACE, "--variants", "pointwise", "--out", str(tmp_path / "d")]) == 2
