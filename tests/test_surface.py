@@ -282,13 +282,3 @@ def test_compare_maps_a_2d_problem_against_its_1d_manifold(tmp_path, capsys):
     for name in ("force_box_maps.png", "report.md", "talos_sts_2d_functional_2d.json", "talos_sts_2d_functional_1d.json"):
         assert (tmp_path / "c" / name).stat().st_size > 0
     assert cli_main(["compare", SURFACE, "--variants", "pointwise", "--out", str(tmp_path / "d")]) == 2
-
-
-def test_first_difference_is_exact_for_quadratics():
-    from stsopt.nlp.surface import first_difference
-
-    for count in (3, 5, 9):
-        s = np.linspace(0.0, 1.0, count)
-        np.testing.assert_allclose(first_difference(count) @ (3 * s**2 - 2 * s + 1), 6 * s - 2, atol=1e-12)
-    with pytest.raises(ValueError, match="at least 3"):
-        first_difference(2)

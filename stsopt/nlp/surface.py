@@ -22,8 +22,7 @@ scale of the 1-D costs:
 - conditional: the force weights are a product of Gaussians around the own
   force, sigma = `conditional.force_sigma` horizontally and
   sigma (fv_max - fv_min) / f_max vertically (the same width in s),
-  normalised per sample; the motion terms act along s_h on every s_v row
-  and, with the same weights, along s_v (`_motion_along_s_h`).
+  normalised per sample; the motion terms act along s_h on every s_v row.
 
 This module returns the pieces of a `ManifoldNLP`; `stsopt.nlp.builder.build`
 assembles it.
@@ -210,31 +209,12 @@ def _box_weights(points, h_frac, v_frac, f_max, sigma):
     return e / ca.repmat(ca.sum2(e), 1, d2.shape[1])
 
 
-def first_difference(count: int) -> np.ndarray:
-    """d/ds by finite differences on `count` >= 3 uniform samples of [0, 1]: central inside,
-    second-order one-sided at both ends (error O(h^2), h = 1 / (count - 1))."""
-    if count < 3:
-        raise ValueError("first_difference needs at least 3 samples")
-    h = 1.0 / (count - 1)
-    d = np.zeros((count, count))
-    for i in range(1, count - 1):
-        d[i, i - 1], d[i, i + 1] = -0.5, 0.5
-    d[0, :3] = [-1.5, 2.0, -0.5]
-    d[-1, -3:] = [0.5, -2.0, 1.5]
-    return d / h
-
-
 def _motion_along_s_h(problem, kin, basis, c, w, weights_sym, com_x, cost_pts, cost_idx, layout, p_sym) -> dict:
-    """The conditional cost's motion terms on the cost grid (lifted), along both axes.
+    """The conditional cost's motion terms along s_h on every s_v row of the cost grid (lifted).
 
-    Along s_h, as in the 1-D NLP on every s_v row: u = W dPhi/ds_h at the
-    cost points and y = x_com there are variables tied by equalities, and
-    x_com' and x_com'' are finite differences of y along s_h. Along s_v
-    (a person whose vertical force changes moves the robot along s_v too):
-    u_v = W dPhi/ds_v, lifted the same way, and x_com along s_v by first
-    differences of y within each s_h column; these enter with the same
-    weights and taper: w_0 mean((1 - s_h^2) (dx_com/ds_v)^2) +
-    w_2 mean((1 - s_h^2) ||dq/ds_v||^2).
+    As in the 1-D NLP: u = W dPhi/ds_h at the cost points and y = x_com there
+    are variables tied by equalities; x_com' and x_com'' are finite
+    differences of y along s_h within each row.
     """
     weights = [layout.symbol(p_sym, f"conditional.{k}") for k in ("com_velocity", "com_acceleration",
                                                                   "joint_velocity")]
@@ -244,11 +224,9 @@ def _motion_along_s_h(problem, kin, basis, c, w, weights_sym, com_x, cost_pts, c
     d1, d2 = costs.difference_matrices(n_h)
     # cost points are ordered (s_h slowest, s_v fastest): differences along s_h act on kron(D, I)
     d1, d2 = (ca.DM(np.kron(m, np.eye(n_v))) for m in (d1, d2))
-    d1_v = ca.DM(np.kron(np.eye(n_h), first_difference(n_v)))
     u_direct = ca.mtimes(w, ca.DM(basis.derivative(cost_pts, 0).T))
-    uv_direct = ca.mtimes(w, ca.DM(basis.derivative(cost_pts, 1).T))
-    u_sym, y_sym, uv_sym = ca.MX.sym("u", r * n_c), ca.MX.sym("y", n_c), ca.MX.sym("u_v", r * n_c)
-    u, u_v = ca.reshape(u_sym, r, n_c), ca.reshape(uv_sym, r, n_c)
+    u_sym, y_sym = ca.MX.sym("u", r * n_c), ca.MX.sym("y", n_c)
+    u = ca.reshape(u_sym, r, n_c)
     coords = [f"c{k}" for k in range(r)]
     blocks = [
         ("lift_velocity", cons.ConstraintBlock(ca.vec(u - u_direct), np.zeros(r * n_c), np.zeros(r * n_c),
@@ -256,18 +234,11 @@ def _motion_along_s_h(problem, kin, basis, c, w, weights_sym, com_x, cost_pts, c
                                                 for k in coords])),
         ("lift_com", cons.ConstraintBlock(y_sym - com_x[cost_idx], np.zeros(n_c), np.zeros(n_c),
                                           [f"lift_com[{cons.where(p)}]" for p in cost_pts])),
-        ("lift_velocity_v", cons.ConstraintBlock(ca.vec(u_v - uv_direct), np.zeros(r * n_c), np.zeros(r * n_c),
-                                                 [f"lift_velocity_v[{k}, {cons.where(p)}]" for p in cost_pts
-                                                  for k in coords])),
     ]
     q_direct = ca.mtimes(ca.DM(c), ca.mtimes(w, ca.DM(basis(cost_pts).T)))
     y_direct = kin.function.map(n_c)(q_direct)[0][0, :].T
-    fill = ca.Function("lift_motion", [weights_sym], [ca.vertcat(ca.vec(u_direct), y_direct, ca.vec(uv_direct))])
+    fill = ca.Function("lift_motion", [weights_sym], [ca.vertcat(ca.vec(u_direct), y_direct)])
     xd, xdd = ca.mtimes(d1, y_sym), ca.mtimes(d2, y_sym)
     cost = costs.motion_cost(cost_pts[:, 0], xd, xdd, ca.mtimes(ca.DM(c), u), weights)
-    taper = ca.DM(1.0 - cost_pts[:, 0] ** 2)
-    xd_v = ca.mtimes(d1_v, y_sym)
-    qd_v2 = ca.sum1(ca.mtimes(ca.DM(c), u_v) ** 2).T
-    cost = cost + (weights[0] * ca.dot(taper, xd_v**2) + weights[2] * ca.dot(taper, qd_v2)) / n_c
-    return {"cost": cost, "x": ca.vertcat(u_sym, y_sym, uv_sym), "blocks": blocks, "fill": fill,
+    return {"cost": cost, "x": ca.vertcat(u_sym, y_sym), "blocks": blocks, "fill": fill,
             "com_x_velocity": xd, "com_x_acceleration": xdd}
