@@ -267,13 +267,8 @@ def wrapper_source(info: dict, specs: list[dict]) -> str:
     return "".join(parts)
 
 
-_EXAMPLE = """\
-/* main.c: standalone example of the exported manifold {base}.
- *
- * For a few measured hand forces: s = s_of_f(f), then q = q_of_s(s); prints
- * f, the status, s and q (all {nq} entries, %.17g), one line per force, and
- * finally shows that a NaN force is refused (status 1, output untouched).
- *
+#: what both examples (1-D and 2-D) share: how to build, includes, work arrays, printing
+_EXAMPLE_COMMON = """\
  * Build against the shared library (in this folder):
  *     gcc -O2 -o example main.c -L. -l{base} -Wl,-rpath,'$ORIGIN' -lm
  * or compile everything into the program:
@@ -293,7 +288,16 @@ static void print_vector(const char* label, const casadi_real* x, int n) {{
   printf(" %s=", label);
   for (i = 0; i < n; ++i) printf(i ? " %.17g" : "%.17g", x[i]);
 }}
+"""
 
+_EXAMPLE = """\
+/* main.c: standalone example of the exported manifold {base}.
+ *
+ * For a few measured hand forces: s = s_of_f(f), then q = q_of_s(s); prints
+ * f, the status, s and q (all {nq} entries, %.17g), one line per force, and
+ * finally shows that a NaN force is refused (status 1, output untouched).
+ *
+""" + _EXAMPLE_COMMON + """
 int main(void) {{
   const casadi_real forces[] = {{-20.0, 0.0, 37.5, 100.0, 150.0, 200.0, 250.0}};
   const int n_forces = (int) (sizeof forces / sizeof forces[0]);
@@ -337,26 +341,7 @@ _EXAMPLE_2D = """\
  * the status, s_h, s_v and q (all {nq} entries, %.17g), one line per force, and
  * finally shows that a NaN force is refused (status 1, outputs untouched).
  *
- * Build against the shared library (in this folder):
- *     gcc -O2 -o example main.c -L. -l{base} -Wl,-rpath,'$ORIGIN' -lm
- * or compile everything into the program:
- *     gcc -O2 -o example main.c {base}.c {base}_casadi.c -lm
- */
-#include <math.h>
-#include <stdio.h>
-
-#include "{base}.h"
-
-/* work arrays sized for every function (CasADi calling convention) */
-static casadi_int iw[{macro}_SZ_IW + 1];
-static casadi_real w[{macro}_SZ_W + 1];
-
-static void print_vector(const char* label, const casadi_real* x, int n) {{
-  int i;
-  printf(" %s=", label);
-  for (i = 0; i < n; ++i) printf(i ? " %.17g" : "%.17g", x[i]);
-}}
-
+""" + _EXAMPLE_COMMON + """
 int main(void) {{
   const casadi_real forces[][2] = {{{{0.0, 0.0}}, {{100.0, {fv_low}}}, {{150.0, 0.0}}, {{200.0, {fv_high}}},
                                     {{250.0, {fv_beyond}}}}};
