@@ -69,9 +69,14 @@ def surface_figure(maps: dict[str, ForceBoxMap], band: tuple[float, float], path
     names = list(maps)
     vmax = max(float(np.abs(m.zmp).max()) for m in maps.values())
     norm = TwoSlopeNorm(vmin=-vmax, vcenter=0.0, vmax=vmax)
-    cols = len(names) + 1
-    fig, axes = plt.subplots(1, cols, figsize=(2.6 * cols, 2.9), squeeze=False)
-    fig.subplots_adjust(left=0.08, right=0.93, bottom=0.2, top=0.82, wspace=0.36)
+    panels = len(names) + 1
+    cols = min(panels, 4)
+    rows = -(-panels // cols)
+    fig, grid = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.6 * rows + 0.3), squeeze=False)
+    fig.subplots_adjust(left=0.08, right=0.9, bottom=0.1 + 0.04 / rows, top=0.9, wspace=0.4, hspace=0.55)
+    axes = [list(grid.ravel())]
+    for ax in axes[0][panels:]:
+        ax.set_visible(False)
     mesh = None
     for ax, name in zip(axes[0], names):
         m = maps[name]
@@ -81,8 +86,9 @@ def surface_figure(maps: dict[str, ForceBoxMap], band: tuple[float, float], path
         ax.set_title(f"{name}\n{100 * m.inside:.0f}% of the box in band", fontsize=8)
         ax.set_xlabel("horizontal force f_h [N]", fontsize=7)
         ax.tick_params(labelsize=7)
-    axes[0][0].set_ylabel("vertical force f_v [N] (up > 0)", fontsize=7)
-    ax = axes[0][-1]
+    for ax in axes[0][:len(names)]:
+        ax.set_ylabel("vertical force f_v [N] (up > 0)", fontsize=7)
+    ax = axes[0][len(names)]
     for name in names:
         m = maps[name]
         j = int(np.argmin(np.abs(m.f_v)))
@@ -94,7 +100,7 @@ def surface_figure(maps: dict[str, ForceBoxMap], band: tuple[float, float], path
     ax.set_ylabel("static ZMP x [m]", fontsize=7)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=6)
-    cbar = fig.colorbar(mesh, cax=fig.add_axes((0.945, 0.2, 0.01, 0.62)))
+    cbar = fig.colorbar(mesh, cax=fig.add_axes((0.925, 0.25, 0.012, 0.5)))
     cbar.set_label("static ZMP x [m]", fontsize=7)
     cbar.ax.tick_params(labelsize=6)
     fig.text(0.01, 0.02, f"black: band edges {band[0]:+g} / {band[1]:+g} m; posture q(s) of the manifold for "
