@@ -282,3 +282,22 @@ def test_compare_maps_a_2d_problem_against_its_1d_manifold(tmp_path, capsys):
     for name in ("force_box_maps.png", "report.md", "talos_sts_2d_functional_2d.json", "talos_sts_2d_functional_1d.json"):
         assert (tmp_path / "c" / name).stat().st_size > 0
     assert cli_main(["compare", SURFACE, "--variants", "pointwise", "--out", str(tmp_path / "d")]) == 2
+
+
+def test_metrics_of_a_2d_manifold_use_its_slice_at_zero_vertical_force(surface_solved):
+    """The comparison metrics (and sweeps) of a 2-D manifold: the f_v = 0 slice, checked against
+    eq. 1 evaluated by hand at those points."""
+    from stsopt.analysis.evaluate import evaluate_dense
+    from stsopt.analysis.metrics import evaluate, manifold_metrics
+
+    _, _, manifold = surface_solved
+    e = evaluate(manifold, dense=41, force_samples=11)
+    s_v0 = manifold.s_of_force(0.0, 0.0)[1]
+    pts = np.column_stack([e.s_dense, np.full(41, s_v0)])
+    d = evaluate_dense(manifold, pts)
+    hx, hz = d["hands"][:, :, 0].mean(axis=1), d["hands"][:, :, 2].mean(axis=1)
+    np.testing.assert_allclose(e.zmp_own, zmp_full(d["com"][:, 0], hx, hz, e.s_dense * manifold.f_max, 0.0,
+                                                   manifold.load_robot().mass), atol=1e-12)
+    lo, hi = manifold.band
+    assert np.all(e.zmp_own >= lo - 1e-3) and np.all(e.zmp_own <= hi + 1e-3)
+    assert manifold_metrics(manifold, e).mean_tolerated_force > 0.0

@@ -127,17 +127,32 @@ class ManifoldEvaluation:
 
 
 def evaluate(manifold: Manifold, dense: int = 401, force_samples: int = 201) -> ManifoldEvaluation:
-    """Evaluate a manifold on a dense s grid and a force grid (numeric Pinocchio)."""
+    """Evaluate a manifold on a dense s grid and a force grid (numeric Pinocchio).
+
+    A 2-D manifold is evaluated on its slice at zero vertical force (s_h along the grid).
+    """
     problem = manifold.payload["problem"]
     robot = manifold.load_robot()
     mass = robot.mass
     s_dense = np.linspace(0.0, 1.0, dense)
-    ev = evaluate_dense(manifold, s_dense)
+    forces = np.linspace(0.0, manifold.f_max, force_samples)
+    if manifold.dims == 2:  # the slice at f_v = 0: s_h along the dense grid, s_v of zero vertical force
+
+        def points(s):
+            return np.column_stack([s, np.full(len(s), manifold.s_of_force(0.0, 0.0)[1])])
+
+        ev = evaluate_dense(manifold, points(s_dense))
+        grid = static_zmp(manifold, ev, forces[None, :], np.zeros((1, len(forces))))
+        own = static_zmp(manifold, ev, s_dense * manifold.f_max, np.zeros(dense))
+    else:
+        def points(s):
+            return s
+
+        ev = evaluate_dense(manifold, s_dense)
+        grid = static_zmp(manifold, ev, forces[None, :])
+        own = static_zmp(manifold, ev, s_dense * manifold.f_max)
     hands = ev["hands"]
     cx, hz = ev["com"][:, 0], hands[:, :, 2].mean(axis=1)
-    forces = np.linspace(0.0, manifold.f_max, force_samples)
-    grid = static_zmp(manifold, ev, forces[None, :])
-    own = static_zmp(manifold, ev, s_dense * manifold.f_max)
     defaults = default_positions(manifold)["hands"]
     disp = np.linalg.norm(hands - defaults[None], axis=2).max(axis=1)
     conditional = manifold.variant == "conditional" or problem.get("cost", {}).get("kind") == "conditional"
@@ -145,7 +160,7 @@ def evaluate(manifold: Manifold, dense: int = 401, force_samples: int = 201) -> 
                  else problem["sampling"]["manifold_samples"])
     s_samples = np.linspace(0.0, 1.0, n_samples)
     return ManifoldEvaluation(
-        s_samples=s_samples, q_samples=manifold.active(s_samples), s_dense=s_dense,
+        s_samples=s_samples, q_samples=manifold.active(points(s_samples)), s_dense=s_dense,
         q_dense=ev["active"], forces=forces, zmp_grid=grid, zmp_own=own, zmp_a=cx,
         zmp_b=hz / (mass * GRAVITY), hand_displacement=disp, com=ev["com"])
 
