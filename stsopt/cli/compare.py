@@ -60,6 +60,9 @@ def cmd_compare(args) -> int:
     out = Path(args.out)
     render = not args.no_render
     if sweep is not None:
+        if problem.dims == 2:
+            raise StsoptError(f"--set {sweep[0]}=...: a comparison sweep is for 1-D problems; for a 2-D problem "
+                              f"(force.vertical) use `stsopt sweep` with the same --set")
         if args.reuse:
             raise StsoptError("--from cannot be combined with a sweep (each value needs its own solve)")
         key, values = sweep
