@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "stsopt"
 
 #: the data flow, lowest first; a module may import its own room and lower ones
 ROOMS = ["version", "errors", "files", "problem", "model", "manifold", "nlp", "solver", "analysis",
-         "report", "bench", "export", "sim", "cli"]
+         "report", "bench", "export", "sim", "view", "cli"]
 
 
 def _module_name(path: Path) -> str:
@@ -93,7 +93,7 @@ def test_no_module_is_a_scroll():
     assert not long, long
 
 
-@pytest.mark.parametrize("module", ["stsopt", "stsopt.report.compare", "stsopt.sim", "stsopt.cli"])
+@pytest.mark.parametrize("module", ["stsopt", "stsopt.report.compare", "stsopt.sim", "stsopt.view", "stsopt.cli"])
 def test_importing_keeps_the_matplotlib_backend(module):
     code = (f"import matplotlib; matplotlib.use('svg'); import {module}; "
             "import sys; b = matplotlib.get_backend().lower(); sys.exit(0 if b == 'svg' else b)")
@@ -109,3 +109,13 @@ def test_public_api_imports():
         assert hasattr(stsopt, name), name
     nlp_methods = ["active_at", "add_cost", "add_constraint", "with_values", "evaluate"]
     assert all(hasattr(stsopt.ManifoldNLP, m) for m in nlp_methods)
+
+
+def test_importing_the_cli_loads_no_viewer_or_physics():
+    """`import stsopt.cli` (every command's parser) and `import stsopt.view` stay light: viser, MuJoCo,
+    imageio and Pinocchio's visualizers load only in the commands that need them."""
+    code = ("import sys, stsopt, stsopt.cli, stsopt.view; "
+            "heavy = [m for m in ('viser', 'mujoco', 'imageio', 'pinocchio.visualize') if m in sys.modules]; "
+            "sys.exit(','.join(heavy) or 0)")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr or run.stdout

@@ -23,12 +23,13 @@ from stsopt.cli.simulate import add_simulate_parser
 from stsopt.cli.solve import add_solve_parser
 from stsopt.cli.sweep import add_sweep_parser
 from stsopt.cli.verify import add_verify_parser
+from stsopt.cli.view import add_view_parser
 from stsopt.errors import InfeasibleError, SolverError, StsoptError
 from stsopt.version import __version__
 
 #: The commands in the order `stsopt --help` lists them.
 COMMANDS = [add_solve_parser, add_verify_parser, add_compare_parser, add_bench_parser, add_export_parser,
-            add_simulate_parser, add_sweep_parser, add_run_parser]
+            add_simulate_parser, add_view_parser, add_sweep_parser, add_run_parser]
 EXIT_INTERRUPTED = 130
 EXIT_BAD_INPUT = 2
 

@@ -71,6 +71,8 @@ class Robot:
         self.urdf_path = str(getattr(loader, "df_path", ""))
         self.package_root = str(getattr(loader, "model_path", ""))
         self.model = wrapper.model
+        #: Pinocchio visual geometry (meshes of the URDF), for the viewer (`stsopt.view`)
+        self.visual_model = getattr(wrapper, "visual_model", None)
         self.data = self.model.createData()
         root = self.model.joints[1].shortname() if self.model.njoints > 1 else ""
         if root != "JointModelFreeFlyer":

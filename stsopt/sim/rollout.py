@@ -252,8 +252,8 @@ def apply_hand_forces(sim: SimModel, data, human: HumanForce, t: float, mujoco) 
 class Recorder:
     """The time series of a rollout at the monitor rate (the keys are listed in `rollout`)."""
 
-    SCALARS = ("t", "force", "force_measured", "s", "cop_margin", "zmp_static", "zmp_reference", "pitch",
-               "pitch_ref", "base_z", "base_z_ref", "mid_x")
+    SCALARS = ("t", "force", "force_vertical", "force_measured", "s", "cop_margin", "zmp_static", "zmp_reference",
+               "pitch", "pitch_ref", "base_z", "base_z_ref", "mid_x")
 
     def __init__(self, size: int, n_active: int, n_soles: int, nq: int, mass: float):
         self.mass = mass
@@ -270,6 +270,7 @@ class Recorder:
         mid_x = float(m.mid[0])
         rec["t"][k] = t
         rec["force"][k] = f_total[0]
+        rec["force_vertical"][k] = f_total[2]
         rec["force_measured"][k] = setpoints.measured
         rec["s"][k] = setpoints.command.s
         rec["q_cmd"][k] = setpoints.command.q
@@ -310,7 +311,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         settings: simulation settings.
         posture: s -> active joint values for the controller (default `manifold.active`).
         record: keep the time series (`result.series`): `t` [s], `force` (applied
-            total fx) and `force_measured` [N], `s`, `q_cmd` and `q_act` (active
+            total fx), `force_vertical` (applied total fz, up) and `force_measured` [N], `s`, `q_cmd` and `q_act` (active
             joints) [rad], `cop` (x, y relative to the soles' midpoint) [m], `cop_margin` [m],
             `zmp_static` (stsopt's static ZMP of the simulated state) and `zmp_reference`
             (of the commanded posture) [m], `pitch` and `pitch_ref` [rad], `base_z` and
