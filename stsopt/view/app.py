@@ -103,7 +103,8 @@ class ManifoldLane(Lane):
         self.com = scene.add_icosphere(f"{root}/com", radius=0.035, color=RED)
         self.com_floor = scene.add_cylinder(f"{root}/com_floor", radius=0.02, height=0.004, color=RED,
                                             wxyz=(1.0, 0.0, 0.0, 0.0))
-        self.zmp = scene.add_cylinder(f"{root}/zmp", radius=0.035, height=0.006, color=GREEN)
+        self.zmp_inside = scene.add_cylinder(f"{root}/zmp", radius=0.035, height=0.006, color=GREEN)
+        self.zmp_outside = scene.add_cylinder(f"{root}/zmp_outside", radius=0.035, height=0.006, color=RED)
         self._path_fv = None
         self.posture = None
 
@@ -123,8 +124,9 @@ class ManifoldLane(Lane):
         self.viz.display(p.q)
         self.com.position = tuple(p.com)
         self.com_floor.position = (float(p.com[0]), float(p.com[1]), 0.002)
-        self.zmp.position = (p.zmp, 0.0, 0.003)
-        self.zmp.color = GREEN if p.margin >= 0 else RED
+        for marker, shown in ((self.zmp_inside, p.inside), (self.zmp_outside, not p.inside)):
+            marker.position = (p.zmp, 0.0, 0.003)
+            marker.visible = shown
         self.arrows(p.hands, p.force)
         self.hand_path(f_v)
         if self.readout is not None:
@@ -193,6 +195,7 @@ class Viewer:
         self.stopped = threading.Event()
         server = self.server
         server.scene.set_up_direction("+z")
+        server.scene.configure_default_lights(True, cast_shadow=False)  # shadows triple a software renderer's frame time
         n = len(manifolds) + len(recordings)
         middle = 0.5 * LANE_SPACING * (n - 1)
         server.initial_camera.position = (middle + 0.3, -2.6 - 0.9 * (n - 1), 1.2)  # from the robots' right side

@@ -19,6 +19,9 @@ from stsopt.analysis.evaluate import default_positions
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.zmp import zmp_full, zmp_simplified
 
+#: a ZMP this far outside the band still counts as on its edge [m] (the solver's constraint tolerance)
+EDGE_TOLERANCE = 1e-5
+
 
 @dataclass
 class Posture:
@@ -46,16 +49,21 @@ class Posture:
     hand_displacement: float
     joints: list[tuple[str, float, float, float]]
 
+    @property
+    def inside(self) -> bool:
+        """The ZMP is inside the band (up to `EDGE_TOLERANCE`: a manifold's ZMP often sits on an edge)."""
+        return self.margin >= -EDGE_TOLERANCE
+
     def readout(self, band: tuple[float, float], radius: float | None = None) -> str:
         """The readout panel as Markdown: s, ZMP and margin, hand displacement, joints against limits."""
         s = self.s if isinstance(self.s, tuple) else (self.s,)
         s_text = ", ".join(f"{v:.3f}" for v in s)
         lo, hi = band
-        state = "inside" if self.margin >= 0 else "**outside**"
+        state = "inside" if self.inside else "**outside**"
         lines = [f"s = {s_text} &nbsp; f = {self.force[0]:.0f} N" + (f", fv = {self.force[1]:.0f} N"
                                                                    if len(s) == 2 else ""),
                  f"ZMP {self.zmp * 100:+.1f} cm, band [{lo * 100:+.1f}, {hi * 100:+.1f}] cm, margin "
-                 f"{self.margin * 100:+.1f} cm ({state})",
+                 f"{self.margin * 100 + 0.0:+.1f} cm ({state})",
                  f"hand displacement {self.hand_displacement * 100:.1f} cm"
                  + (f" of {radius * 100:.0f} cm" if radius else ""),
                  "", "| joint | q [rad] | limits | used |", "|---|---|---|---|"]
