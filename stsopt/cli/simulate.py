@@ -169,6 +169,12 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--cell", metavar="M,h", help="cell of the time-series figure (default: the grid's middle cell)")
     p.add_argument("--render", action="store_true",
                    help="also render a frame strip of the first manifold at --cell (MuJoCo offscreen, MUJOCO_GL=egl)")
+    p.add_argument("--record", action="store_true",
+                   help="also save each manifold's rollout at --cell as DIR/rollout_LABEL.json (base pose and joint "
+                        "trajectories, hand forces fx and fz, s, CoP): stsopt view replays it")
+    p.add_argument("--video", action="store_true",
+                   help="also write each manifold's rollout at --cell as DIR/rollout_LABEL.mp4 (MuJoCo offscreen, "
+                        "MUJOCO_GL=egl; 25 fps, 640x480; hand force arrows, CoP and band, caption with t, f, s, margin)")
     p.add_argument("--no-frozen", action="store_true", help="leave out the frozen default-posture reference")
     p.add_argument("--settle", type=float, default=2.0, metavar="S",
                    help="time after the force returns to zero [s] (default 2)")
@@ -231,6 +237,13 @@ def cmd_simulate(args) -> int:
                            noise_std=args.noise, seed=args.seed, gains=parse_gains(args.gains),
                            timestep=args.timestep, integrator=args.integrator)
     members = None
+    if args.ensemble and (args.record or args.video):
+        raise StsoptError("--record and --video save the time-series cell of a grid; not with --ensemble")
+    if args.video:
+        from stsopt.view.video import video_unavailable
+
+        if video_unavailable():
+            raise StsoptError(f"--video: {video_unavailable()}")
     if args.ensemble:
         from stsopt.sim.ensemble import load_ensemble
 
@@ -315,6 +328,8 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
         half = 0.5 * settings.sole_size[0]
         edges = (-half, half)
     files.append(timeseries_figure(items, out / "timeseries.png", foot_edges=tuple(edges)).name)
+    if args.record or args.video:
+        files += _save_rollouts(args, items, out, series_settings, tuple(edges))
     if args.render:
         path, reason = render_strip(items[0][0], items[0][1], out / "frames.png", series_settings)
         if path is None:
@@ -335,6 +350,35 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
     print(f"\n{total} rollouts in {result.wall_time:.1f} s on {where}; "
           f"results in {out}/ ({', '.join(files)})")
     return _unstable_exit(sum(unstable.values()), total, settings)
+
+
+def file_label(label: str) -> str:
+    """A label as part of a file name: letters, digits, '-', '_' and '.'; anything else becomes '-'."""
+    return "".join(c if c.isalnum() or c in "-_." else "-" for c in label) or "manifold"
+
+
+def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
+    """`--record` and `--video`: DIR/rollout_LABEL.json and .mp4 of each (manifold, rollout) of `items`."""
+    from stsopt.sim import sim_model_for
+    from stsopt.sim.recording import save_recording
+
+    files = []
+    for manifold, result in items:
+        stem = f"rollout_{file_label(result.label)}"
+        if args.record:
+            files.append(save_recording(out / f"{stem}.json", manifold, result, sim_model_for(manifold, settings),
+                                        foot_edges).name)
+        if args.video:
+            from stsopt.view.video import rollout_video
+
+            path, reason, stats = rollout_video(manifold, result, out / f"{stem}.mp4", settings, foot_edges)
+            if path is None:
+                _progress(f"[simulate] --video skipped: {reason}")
+                break
+            _progress(f"[simulate] {path.name}: {stats.frames} frames, rendered in {stats.render_time:.1f} s, "
+                      f"encoded in {stats.encode_time:.1f} s")
+            files.append(path.name)
+    return files
 
 
 def _unstable_exit(unstable: int, total: int, settings) -> int:
