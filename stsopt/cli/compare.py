@@ -33,6 +33,10 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
                                                       "conditional to report (default: all four); those without "
                                                       "a --from artifact are solved")
     p.add_argument("--no-render", action="store_true", help="skip the posture strip (MuJoCo rendering)")
+    p.add_argument("--video", action="store_true",
+                   help="also write DIR/sweep_VARIANT.mp4 per variant: q(s) for s from 0 to 1 and back in 4 s, "
+                        "with the static ZMP, band, foot edges, hand force arrows and a caption (MuJoCo offscreen, "
+                        "MUJOCO_GL=egl; not with a sweep)")
     p.set_defaults(func=cmd_compare)
     return p
 
@@ -59,6 +63,13 @@ def cmd_compare(args) -> int:
         problem = problem.with_overrides(fixed)
     out = Path(args.out)
     render = not args.no_render
+    if getattr(args, "video", False):
+        from stsopt.view.video import video_unavailable
+
+        if sweep is not None:
+            raise StsoptError("--video writes one sweep-over-s video per variant; not with a sweep of --set values")
+        if video_unavailable():
+            raise StsoptError(f"--video: {video_unavailable()}")
     if sweep is not None:
         if args.reuse:
             raise StsoptError("--from cannot be combined with a sweep (each value needs its own solve)")
@@ -71,6 +82,8 @@ def cmd_compare(args) -> int:
     with output_folder(out, inputs=[*args.reuse, *([args.problem] if args.problem else [])]):
         result = compare(problem, out, variants=variants, reuse=[Path(p) for p in args.reuse],
                          render=render, command=args.command_line, progress=log)
+        if getattr(args, "video", False):
+            _sweep_videos(result, out)
     rows = [{
         "variant": v, "jump": f"{r.metrics.max_jump:.4f} ({r.metrics.max_jump_joint})",
         "tol": f"{r.metrics.mean_tolerated_force:.1f}", "exc": f"{r.metrics.worst_excursion:.4f}",
@@ -86,6 +99,19 @@ def cmd_compare(args) -> int:
     # them is a finding of the comparison, not a failure of the command
     ok = all(r.report.passed for v, r in result.results.items() if v != "pointwise")
     return 0 if ok else EXIT_VERIFY_FAILED
+
+
+def _sweep_videos(result, out: Path) -> None:
+    """`--video`: DIR/sweep_VARIANT.mp4 of each variant (skipped with a message without a GL stack)."""
+    from stsopt.view.video import sweep_video
+
+    for variant, r in result.results.items():
+        path, reason, stats = sweep_video(r.manifold, out / f"sweep_{variant}.mp4", label=variant)
+        if path is None:
+            log(f"[compare] --video skipped: {reason}")
+            return
+        log(f"[compare] {path.name}: {stats.frames} frames, rendered in {stats.render_time:.1f} s, encoded in "
+            f"{stats.encode_time:.1f} s")
 
 
 def cmd_run(args) -> int:
