@@ -22,7 +22,7 @@ import numpy as np
 FPS = 25
 WIDTH, HEIGHT = 640, 480
 #: arrow length per newton of hand force [m/N]
-ARROW_SCALE = 1.0 / 200.0
+ARROW_SCALE = 1.0 / 150.0
 #: markers on the floor are drawn at this y [m], between the feet and the camera (the side view
 #: looks along +y): the CoP's x shows, its y (about 0) would hide under the sole boxes
 MARKER_Y = -0.19
@@ -79,7 +79,7 @@ class _Frames:
         scene.ngeom += 1
         return g
 
-    def arrow(self, start: np.ndarray, end: np.ndarray, rgba=(0.85, 0.1, 0.1, 1.0), width: float = 0.018):
+    def arrow(self, start: np.ndarray, end: np.ndarray, rgba=(0.85, 0.1, 0.1, 1.0), width: float = 0.022):
         mujoco = self.mujoco
         if np.linalg.norm(end - start) < 1e-4:
             return
