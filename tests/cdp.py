@@ -14,6 +14,7 @@ import re
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 import urllib.request
 
@@ -33,14 +34,23 @@ class Browser:
     """One headless Chromium with one page (software WebGL: SwiftShader)."""
 
     def __init__(self, path: str, width: int = 1000, height: int = 700):
-        from websockets.sync.client import connect
-
+        self.ws = self.stderr_drain = None
         self.profile = tempfile.mkdtemp(prefix="stsopt-chromium-")
         self.proc = subprocess.Popen(
             [path, "--headless", "--no-sandbox", "--disable-dev-shm-usage", "--use-angle=swiftshader",
              "--enable-unsafe-swiftshader", "--no-first-run", "--disable-extensions",
              f"--window-size={width},{height}", "--remote-debugging-port=0", f"--user-data-dir={self.profile}",
              "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            self._connect(width, height)
+        except BaseException:
+            self.close()
+            raise
+
+    def _connect(self, width: int, height: int) -> None:
+        from websockets.sync.client import connect
+
+        self.ws = self.stderr_drain = None
         port = None
         deadline = time.monotonic() + 30
         while port is None and time.monotonic() < deadline:
@@ -51,7 +61,8 @@ class Browser:
             port = int(found.group(1)) if found else None
         if port is None:
             raise RuntimeError("chromium did not report its DevTools port")
-        self.stderr_drain = subprocess.Popen(["cat"], stdin=self.proc.stderr, stdout=subprocess.DEVNULL)
+        self.stderr_drain = threading.Thread(target=self.proc.stderr.read, daemon=True)  # keep the pipe flowing
+        self.stderr_drain.start()
         pages = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10).read())
         page = next(p for p in pages if p.get("type") == "page")
         self.ws = connect(page["webSocketDebuggerUrl"], max_size=64 * 1024 * 1024, open_timeout=10)
@@ -99,16 +110,19 @@ class Browser:
         return base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
 
     def close(self) -> None:
-        try:
-            self.ws.close()
-        except Exception:  # noqa: BLE001 - the browser may be gone already
-            pass
+        if self.ws is not None:
+            try:
+                self.ws.close()
+            except Exception:  # noqa: BLE001 - the browser may be gone already
+                pass
         self.proc.terminate()
         try:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-        self.stderr_drain.wait(timeout=5)
+            self.proc.wait()
+        if self.stderr_drain is not None:
+            self.stderr_drain.join(timeout=5)
         shutil.rmtree(self.profile, ignore_errors=True)
 
 

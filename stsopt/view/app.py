@@ -5,14 +5,16 @@ apart, seen from the side), each with the robot's meshes (`pinocchio.visualize.V
 model) and overlays on the floor and in the air:
 
 - a manifold (`ManifoldLane`): the robot at q(s) for the force of the slider (two sliders, horizontal
-  and vertical, when a manifold is 2-D), the CoM (red) and its floor projection, the static ZMP
+  and vertical, when a manifold is 2-D), the CoM (red) with a line down to the floor, the static ZMP
   (green inside the band, red outside), the support band (green) and foot edges (black) on the
-  floor, the hand force arrows (red), the hand path over s (blue) and a readout of s, the ZMP and
+  floor, the hand force arrows (red), the mean hand path over s (blue) and a readout of s, the ZMP and
   its margin, the hand displacement and the joints against their limits;
 - a recording (`ReplayLane`, `stsopt simulate --record`): the simulated robot at the time of the time
   slider (play/pause), the applied hand forces (horizontal and vertical), the CoP from the contact
   forces (orange), the static ZMP of the simulated state, the band and the foot edges.
 
+The CoM, ZMP, CoP and hand path are drawn in the sagittal plane y = `MARKER_Y` (-0.4 m, between the
+robot and the initial camera; at their own y they would hide inside the legs and hands).
 Every lane takes the same force (or time); "show" picks all lanes or one. Nothing here parses
 command lines: `stsopt.cli.view` does.
 """
@@ -30,6 +32,10 @@ import numpy as np
 LANE_SPACING = 1.6
 #: length of the force arrows per newton [m/N] (200 N: 0.4 m)
 ARROW_SCALE = 0.002
+#: the CoM, ZMP, CoP and hand path are drawn in the sagittal plane y = MARKER_Y [m], between the robot
+#: and the initial camera (at their real y they hide inside the legs and hands); the band and the foot
+#: edges on the floor reach it
+MARKER_Y = -0.4
 #: colours (RGB 0-255)
 RED, GREEN, BLUE, ORANGE, BLACK = (220, 40, 40), (40, 170, 60), (40, 90, 230), (245, 140, 0), (20, 20, 20)
 BAND_COLOR = (90, 200, 110)
@@ -73,9 +79,10 @@ class Lane:
         """The support band (green) and the foot edges (black) on the floor, around x = `x0` [m]."""
         lo, hi = band
         scene, root = self.server.scene, self.root
-        self.band = scene.add_box(f"{root}/band", dimensions=(hi - lo, 0.42, 0.002), color=BAND_COLOR,
-                                  opacity=0.55, position=(x0 + 0.5 * (lo + hi), 0.0, 0.001))
-        edges = np.array([[[x0 + e, -0.25, 0.003], [x0 + e, 0.25, 0.003]] for e in foot_edges])
+        y0, y1 = MARKER_Y - 0.08, 0.25
+        self.band = scene.add_box(f"{root}/band", dimensions=(hi - lo, y1 - y0, 0.002), color=BAND_COLOR,
+                                  opacity=0.55, position=(x0 + 0.5 * (lo + hi), 0.5 * (y0 + y1), 0.001))
+        edges = np.array([[[x0 + e, y0, 0.003], [x0 + e, y1, 0.003]] for e in foot_edges])
         self.edges = scene.add_line_segments(f"{root}/foot_edges", edges, BLACK, thickness=0.008)
 
     def arrows(self, hands: np.ndarray, force: tuple[float, float]):
@@ -100,9 +107,7 @@ class ManifoldLane(Lane):
         self.manifold = manifold
         self.floor(manifold.band, self.view.foot_edges)
         scene, root = server.scene, self.root
-        self.com = scene.add_icosphere(f"{root}/com", radius=0.035, color=RED)
-        self.com_floor = scene.add_cylinder(f"{root}/com_floor", radius=0.02, height=0.004, color=RED,
-                                            wxyz=(1.0, 0.0, 0.0, 0.0))
+        self.com = scene.add_icosphere(f"{root}/com", radius=0.03, color=RED)
         self.zmp_inside = scene.add_cylinder(f"{root}/zmp", radius=0.035, height=0.006, color=GREEN)
         self.zmp_outside = scene.add_cylinder(f"{root}/zmp_outside", radius=0.035, height=0.006, color=RED)
         self._path_fv = None
@@ -114,6 +119,7 @@ class ManifoldLane(Lane):
         if key == self._path_fv:
             return
         path = self.view.hand_path(f_v)
+        path[:, 1] = MARKER_Y
         self.server.scene.add_spline_catmull_rom(f"{self.root}/hand_path", path, color=BLUE, thickness=0.008)
         self._path_fv = key
 
@@ -122,10 +128,12 @@ class ManifoldLane(Lane):
         p = self.view.at(f_h, f_v)
         self.posture = p
         self.viz.display(p.q)
-        self.com.position = tuple(p.com)
-        self.com_floor.position = (float(p.com[0]), float(p.com[1]), 0.002)
+        cx, cz = float(p.com[0]), float(p.com[2])
+        self.com.position = (cx, MARKER_Y, cz)
+        drop = np.array([[[cx, MARKER_Y, cz], [cx, MARKER_Y, 0.0]]])
+        self.server.scene.add_line_segments(f"{self.root}/com_drop", drop, RED, thickness=0.004)
         for marker, shown in ((self.zmp_inside, p.inside), (self.zmp_outside, not p.inside)):
-            marker.position = (p.zmp, 0.0, 0.003)
+            marker.position = (p.zmp, MARKER_Y, 0.003)
             marker.visible = shown
         self.arrows(p.hands, p.force)
         self.hand_path(f_v)
@@ -161,8 +169,8 @@ class ReplayLane(Lane):
         hands = np.array([self.viz.data.oMf[h].translation for h in self.hand_ids])
         mid = float(S["mid_x"][k])
         cop_x, cop_y = S["cop"][k]
-        self.cop.position = (mid + cop_x, cop_y, 0.004)
-        self.zmp.position = (mid + float(S["zmp_static"][k]), 0.0, 0.005)
+        self.cop.position = (mid + cop_x, MARKER_Y, 0.004)
+        self.zmp.position = (mid + float(S["zmp_static"][k]), MARKER_Y, 0.005)
         self.arrows(hands, (float(S["force_x"][k]), float(S["force_z"][k])))
         if self.readout is not None:
             verdict = "success" if rec.success else ("fell" if rec.fell else "failure") + (
@@ -195,11 +203,12 @@ class Viewer:
         self.stopped = threading.Event()
         server = self.server
         server.scene.set_up_direction("+z")
-        server.scene.configure_default_lights(True, cast_shadow=False)  # shadows triple a software renderer's frame time
+        server.scene.configure_default_lights(True, cast_shadow=False)  # shadows: 3x the frame time in software
         n = len(manifolds) + len(recordings)
         middle = 0.5 * LANE_SPACING * (n - 1)
-        server.initial_camera.position = (middle + 0.3, -2.6 - 0.9 * (n - 1), 1.2)  # from the robots' right side
-        server.initial_camera.look_at = (middle + 0.1, 0.0, 0.65)
+        # from the robots' right side, the lanes in the left two thirds of the window (the panel is right)
+        server.initial_camera.position = (middle + 0.2 + 0.25 * n, -2.4 - 0.9 * (n - 1), 1.0)
+        server.initial_camera.look_at = (middle + 0.2 + 0.25 * n, 0.0, 0.6)
         server.scene.add_grid("/floor_grid", width=1.6 + LANE_SPACING * n, height=2.0, cell_size=0.25,
                               position=(middle, 0.0, 0.0))
         self.manifold_lanes = [ManifoldLane(server, i, label, m) for i, (label, m) in enumerate(manifolds)]
@@ -232,8 +241,9 @@ class Viewer:
             self.which = gui.add_dropdown("show", ["all, side by side"] + [lane.label for lane in self.lanes],
                                           initial_value="all, side by side")
             self.which.on_update(lambda _: self.select(self.which.value))
-        for lane in self.lanes:
-            lane.readout = gui.add_markdown("")
+        for k, lane in enumerate(self.lanes):  # one folder each, the first one open
+            with gui.add_folder(lane.label, expand_by_default=k == 0):
+                lane.readout = gui.add_markdown("")
         self.refresh()
         self.player = threading.Thread(target=self._play_loop, name="stsopt-view-play", daemon=True)
         self.player.start()

@@ -63,7 +63,7 @@ class Posture:
         lines = [f"s = {s_text} &nbsp; f = {self.force[0]:.0f} N" + (f", fv = {self.force[1]:.0f} N"
                                                                    if len(s) == 2 else ""),
                  f"ZMP {self.zmp * 100:+.1f} cm, band [{lo * 100:+.1f}, {hi * 100:+.1f}] cm, margin "
-                 f"{self.margin * 100 + 0.0:+.1f} cm ({state})",
+                 f"{round(self.margin * 100, 1) + 0.0:+.1f} cm ({state})",
                  f"hand displacement {self.hand_displacement * 100:.1f} cm"
                  + (f" of {radius * 100:.0f} cm" if radius else ""),
                  "", "| joint | q [rad] | limits | used |", "|---|---|---|---|"]

@@ -3,8 +3,9 @@
 `rollout_video` renders a rollout recorded with `record=True` (`stsopt.sim.rollout`) from the side:
 the simulated robot, the hand forces as red arrows (horizontal and vertical components), the support
 band (green) and the foot edges (black) on the floor, the CoP from the contact forces (orange disc,
-drawn in front of the feet at its x) and a caption with the label, t, f, s and the CoP margin. The file is encoded to a temporary name in
-the target's folder and renamed when complete, so no partial MP4 is ever seen.
+drawn in front of the feet at its x) and a caption with the label, t, f, s and the CoP margin. The
+file is encoded to a temporary name in the target's folder and renamed when complete, so no partial
+MP4 is ever seen. Shadows and reflections are off: 0.06 s a 640 x 480 frame instead of 0.22 s.
 
 `sweep_video` does the same for a manifold without physics: q(s) for s from 0 to 1 and back.
 """
@@ -55,7 +56,7 @@ def video_unavailable() -> str:
 class _Frames:
     """A MuJoCo renderer with the side camera and the marker geoms of one frame."""
 
-    def __init__(self, sim, width: int, height: int, lookat_z: float = 0.5, distance: float = 3.0):
+    def __init__(self, sim, width: int, height: int, lookat_z: float = 0.6, distance: float = 3.2):
         from stsopt.model.mujoco import import_mujoco, side_camera
 
         self.mujoco = mujoco = import_mujoco()
@@ -240,7 +241,7 @@ def sweep_video(manifold, path: str | Path, seconds: float = 4.0, fps: int = FPS
     view = PostureView(manifold)
     mj = build_mujoco(view.robot)
     try:
-        frames = _Frames(mj, width, height, lookat_z=0.62, distance=2.7)
+        frames = _Frames(mj, width, height)
     except Exception as exc:  # noqa: BLE001 - the GL stack is optional
         return None, f"MuJoCo offscreen rendering unavailable ({type(exc).__name__}: {str(exc)[:120]})", None
     n = max(2, round(seconds * fps))
@@ -266,7 +267,7 @@ def sweep_video(manifold, path: str | Path, seconds: float = 4.0, fps: int = FPS
             s = p.s if isinstance(p.s, tuple) else (p.s,)
             image = _caption(image, [f"{label or manifold.label}: q(s) for f = s f_max",
                                      f"s = {', '.join(f'{v:.3f}' for v in s)}   f = {f:5.1f} N   ZMP margin "
-                                     f"{p.margin * 100 + 0.0:+.1f} cm"])
+                                     f"{round(p.margin * 100, 1) + 0.0:+.1f} cm"])
             render[0] += time.perf_counter() - t0
             yield image
 
