@@ -51,6 +51,7 @@ nav:
   - Benchmark: bench.md
   - Export to C: export.md
   - Physics check in MuJoCo: simulation.md
+  - Viewer and videos: viewer.md
   - Command line: cli.md
   - Bad input and errors: errors.md
   - Reproducing the paper: reproduction.md
@@ -66,4 +67,5 @@ nav:
       - stsopt.bench: api/bench.md
       - stsopt.export: api/export.md
       - stsopt.sim: api/sim.md
+      - stsopt.view: api/view.md
       - stsopt.errors, stsopt.files: api/errors.md

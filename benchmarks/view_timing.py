@@ -51,16 +51,22 @@ def page(artifacts, shots: Path | None) -> None:
     try:
         opened = time.monotonic()
         browser.open(f"http://127.0.0.1:{port}/")
+        loaded = time.monotonic()
+        while "ZMP" not in (browser.evaluate("document.body.innerText") or ""):  # the panel's readout
+            time.sleep(0.05)
+        panel = time.monotonic()
         while True:
-            png = browser.screenshot()
+            shot = time.monotonic()
+            png = browser.screenshot()  # a screenshot waits for the next frame: seconds in software WebGL
             if _robot_pixels(png) > 3000:
                 break
             if time.monotonic() - opened > 120:
                 raise SystemExit("no robot on the canvas after 120 s")
         painted = time.monotonic()
-        print(f"server ready {ready:.2f} s after the command; robot painted {painted - opened:.2f} s after opening "
-              f"the page ({painted - started:.2f} s after the command); load {os.getloadavg()[0]:.1f} on "
-              f"{os.cpu_count()} CPUs")
+        print(f"server ready {ready:.2f} s after the command; page loaded {loaded - opened:.2f} s, readout shown "
+              f"{panel - opened:.2f} s, robot on the canvas {shot - opened:.2f}-{painted - opened:.2f} s after "
+              f"opening it (the screenshot that showed it started and ended then; "
+              f"{painted - started:.2f} s after the command); load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
         if shots:
             browser.evaluate("document.querySelectorAll('[class*=Notification] button').forEach(b => b.click())")
             time.sleep(2.0)

@@ -20,10 +20,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 #: pages the site must have; every other docs/*.md must be built too (mkdocs.yml warns on pages left out of nav)
-NAV_PAGES = ["index", "method", "problem", "scripting", "tutorial", "metrics", "bench", "export", "cli",
+NAV_PAGES = ["index", "method", "problem", "scripting", "tutorial", "metrics", "bench", "export", "viewer", "cli",
              "reproduction"]
 API_MODULES = ["stsopt", "problem", "model", "manifold", "nlp", "solver", "analysis", "report", "bench", "export",
-               "sim", "errors"]
+               "sim", "view", "errors"]
 
 
 class _Links(HTMLParser):
