@@ -264,3 +264,56 @@ def test_sweep_video(tmp_path, manifold):
     middle = frames[len(frames) // 2 - 1]  # near s = 1
     assert _red(frames[0]) <= 3 and _red(middle) >= 20  # f = 0 at s = 0: no arrows
     assert np.abs(middle.astype(int) - frames[0].astype(int)).mean() > 1.0  # the posture moved
+
+
+def test_the_page_replays_a_recording(tmp_path, manifold, short_rollout):
+    """Server side: the time slider picks the recorded step, play advances it, the readout follows."""
+    from stsopt.view.app import Viewer
+
+    path = save_recording(tmp_path / "rollout.json", manifold, short_rollout, sim_model_for(manifold, SHORT),
+                          (-0.1, 0.1))
+    rec = load_recording(path)
+    viewer = Viewer([("m", manifold)], [("replay", rec)], port=0)
+    try:
+        lane = viewer.replay_lanes[0]
+        assert viewer.time is not None and viewer.time.max == pytest.approx(rec.duration, abs=0.01)
+        viewer.time.value = 0.5
+        viewer.refresh()
+        k = rec.index_at(0.5)
+        assert lane.k == k and rec.series["t"][k] <= 0.5 < rec.series["t"][k + 1]
+        np.testing.assert_allclose(lane.viz.data.oMi[1].translation, rec.series["q"][k][:3], atol=1e-9)
+        assert f"fx = {rec.series['force_x'][k]:.0f} N" in lane.readout.content
+        assert f"fz = {rec.series['force_z'][k]:.0f} N" in lane.readout.content
+        viewer.time.value = 0.0
+        viewer.toggle_play()
+        import time
+
+        time.sleep(0.6)
+        viewer.toggle_play()
+        assert 0.1 < viewer.time.value <= rec.duration  # it played
+    finally:
+        viewer.close()
+
+
+def test_view_serves_the_page_and_stops_on_ctrl_c(small_artifact):
+    """Without a browser: the page answers over HTTP and Ctrl-C (SIGINT) exits 0 with one line."""
+    import signal
+    import urllib.request
+
+    proc = subprocess.Popen([sys.executable, "-m", "stsopt.cli", "view", str(small_artifact), "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("[view] http://127.0.0.1:"), line + proc.stderr.read()
+        url = line.split()[1]
+        page = urllib.request.urlopen(url, timeout=10).read().decode()
+        assert "<html" in page.lower() and "script" in page.lower()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+        assert proc.stderr.read().strip() == "[view] stopped"
+        assert proc.stdout.read() == ""  # viser's banner and "Server stopped" are kept off stdout
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
