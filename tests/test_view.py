@@ -317,3 +317,11 @@ def test_view_serves_the_page_and_stops_on_ctrl_c(small_artifact):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_video_flags_refuse_what_they_cannot_do(tmp_path, small_artifact, capsys):
+    assert main(["compare", "--set", "basis.n=4,5", "--video", "--out", str(tmp_path / "c")]) == 2
+    assert "not with a sweep" in capsys.readouterr().err
+    assert main(["simulate", str(small_artifact), "--ensemble", "quick", "--video", "--out", str(tmp_path / "s")]) == 2
+    assert "not with --ensemble" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists() and not (tmp_path / "s").exists()

@@ -362,9 +362,13 @@ def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
     from stsopt.sim import sim_model_for
     from stsopt.sim.recording import save_recording
 
-    files = []
+    files, stems = [], set()
     for manifold, result in items:
-        stem = f"rollout_{file_label(result.label)}"
+        stem, k = f"rollout_{file_label(result.label)}", 1
+        while stem in stems:  # two labels that differ only in characters a file name cannot hold
+            k += 1
+            stem = f"rollout_{file_label(result.label)}-{k}"
+        stems.add(stem)
         if args.record:
             files.append(save_recording(out / f"{stem}.json", manifold, result, sim_model_for(manifold, settings),
                                         foot_edges).name)

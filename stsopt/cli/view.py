@@ -104,6 +104,11 @@ def cmd_view(args) -> int:
         import viser  # noqa: F401 - refuse before loading anything
     except ImportError:
         raise StsoptError("stsopt view needs the viser package: pip install viser") from None
+    try:
+        from pinocchio.visualize import ViserVisualizer  # noqa: F401 - in pin 4.1, not in older releases
+    except ImportError as exc:
+        raise StsoptError(f"stsopt view needs pinocchio.visualize.ViserVisualizer (pin 4.1 has it; "
+                          f"pip install -U pin): {' '.join(str(exc).split())}") from None
     if args.force is not None and not (math.isfinite(args.force) and args.force >= 0):
         raise StsoptError(f"--force {args.force:g}: expected a force >= 0 [N]")
     check_port(args.host, args.port)

@@ -111,7 +111,7 @@ def is_recording(path: str | Path) -> bool:
             head = fh.read(200)
     except OSError:
         return False
-    return f'"format":"{FORMAT}"'.encode() in head.replace(b" ", b"")
+    return f'"format":"{FORMAT}"'.encode() in b"".join(head.split())
 
 
 def load_recording(path: str | Path) -> Recording:
