@@ -198,6 +198,14 @@ class Viewer:
         with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: `stsopt view` prints its own line
             self.server = viser.ViserServer(host=host, port=port, verbose=False, label="stsopt view")
         self.port = int(self.server.get_port())
+        try:
+            self._build(manifolds, recordings, force)
+        except BaseException:  # a lane that cannot be built (or Ctrl-C while loading): no server left behind
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.server.stop()
+            raise
+
+    def _build(self, manifolds, recordings, force) -> None:
         self.lock = threading.RLock()
         self.playing = threading.Event()
         self.stopped = threading.Event()
@@ -273,15 +281,20 @@ class Viewer:
             self.playing.set()
 
     def _play_loop(self) -> None:
-        period = 1.0 / PLAY_FPS
+        """While playing, advance the time slider by the wall time passed (real time), `PLAY_FPS` a second."""
+        last = None
         while not self.stopped.is_set():
             if not self.playing.wait(timeout=0.2) or self.time is None:
+                last = None
                 continue
-            t = min(self.time.value + period, self.time.max)
+            now = time.monotonic()
+            step = 1.0 / PLAY_FPS if last is None else now - last
+            last = now
+            t = min(self.time.value + step, self.time.max)
             self.time.value = round(t, 2)  # on_update refreshes the lanes
             if t >= self.time.max:
                 self.playing.clear()
-            time.sleep(period)
+            time.sleep(max(0.0, 1.0 / PLAY_FPS - (time.monotonic() - now)))
 
     def close(self) -> None:
         """Stop the play loop and the server (idempotent)."""
