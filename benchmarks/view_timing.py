@@ -1,12 +1,13 @@
 """Time to first paint of `stsopt view` in headless Chromium, and the cost of a rollout video.
 
-    .venv/bin/python benchmarks/view_timing.py ARTIFACT... [--shots DIR] [--video-of ARTIFACT]
+    .venv/bin/python benchmarks/view_timing.py ARTIFACT... [--shots DIR [--value V]] [--video-of ARTIFACT]
 
 Page: starts `stsopt view ARTIFACT...` on a free port, opens it in headless Chromium (software WebGL,
 tests/cdp.py) and polls screenshots until the robot is on the canvas (dark pixels, as the browser
 test counts them). Reports the time from the command's start to its "ready" line, and from opening
 the page (and from the command's start) to the first screenshot with the robot. With --shots, saves
-the page at the initial force and after moving the force slider to f_max (docs/img/viewer_*.png).
+the page at the initial force and after moving the first slider (force, or time for recordings) to
+its end, or to --value (docs/img/viewer_*.png).
 
 Video: with --video-of, simulates that manifold at M = 150 N, h = 4 s (a 10 s rollout: 8 s of pull,
 2 s after) and writes its MP4 at 25 fps, 640 x 480, reporting render and encode times.
@@ -40,7 +41,7 @@ def _robot_pixels(png: bytes) -> int:
     return int((image[REGION].max(axis=2) < 80).sum())
 
 
-def page(artifacts, shots: Path | None) -> None:
+def page(artifacts, shots: Path | None, value: float | None = None) -> None:
     port = free_port()
     started = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "stsopt.cli", "view", *artifacts, "--port", str(port)],
@@ -72,8 +73,14 @@ def page(artifacts, shots: Path | None) -> None:
             time.sleep(2.0)
             shots.mkdir(parents=True, exist_ok=True)
             (shots / "viewer_before.png").write_bytes(browser.screenshot())
-            browser.evaluate("document.querySelector('[role=slider]').focus()")
-            browser.key("End", 35)
+            if value is None:  # the first slider (force, or time for recordings) to its end
+                browser.evaluate("document.querySelector('[role=slider]').focus()")
+                browser.key("End", 35)
+            else:  # typed into the number box of the first slider
+                browser.evaluate("(() => { const i = [...document.querySelectorAll('input')].find(i => "
+                                 "i.type === 'text' && /^-?[0-9.]+$/.test(i.value)); i.focus(); i.select(); })()")
+                browser.call("Input.insertText", text=f"{value:g}")
+                browser.key("Enter", 13)
             time.sleep(3.0)
             (shots / "viewer_after.png").write_bytes(browser.screenshot())
             print(f"screenshots in {shots}/")
@@ -111,12 +118,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("artifacts", nargs="*", metavar="ARTIFACT")
     parser.add_argument("--shots", type=Path)
+    parser.add_argument("--value", type=float, help="with --shots: set the first slider to this value (default: its end)")
     parser.add_argument("--video-of", metavar="ARTIFACT")
     args = parser.parse_args()
     if args.artifacts:
         if find_browser() is None:
             raise SystemExit("no Chromium: apt-get install chromium")
-        page(args.artifacts, args.shots)
+        page(args.artifacts, args.shots, args.value)
     if args.video_of:
         video(args.video_of)
 

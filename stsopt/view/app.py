@@ -30,8 +30,8 @@ import numpy as np
 
 #: distance between lanes along +x [m]
 LANE_SPACING = 1.6
-#: length of the force arrows per newton [m/N] (200 N: 0.4 m)
-ARROW_SCALE = 0.002
+#: length of the force arrows per newton of each hand's share [m/N] (200 N over two hands: 0.3 m each)
+ARROW_SCALE = 0.003
 #: the CoM, ZMP, CoP and hand path are drawn in the sagittal plane y = MARKER_Y [m], between the robot
 #: and the initial camera (at their real y they hide inside the legs and hands); the band and the foot
 #: edges on the floor reach it
