@@ -19,6 +19,9 @@ REQUIRED = ("robot", "joint_names", "coordinates", "coordination", "basis", "wei
             "default_posture", "nq", "problem", "variant", "f_max", "band", "hand_frames",
             "stsopt_version")
 
+#: Problem settings read from an artifact's `problem` table (verify, metrics, export): they must be stored.
+READ_SETTINGS = (("zmp", "model"), ("force", "vertical_ratio"), ("hands", "radius"), ("sampling", "manifold_samples"))
+
 
 def _fail(field: str, message: str) -> None:
     raise ArtifactError(f"manifold field {field}: {message}")
@@ -92,7 +95,7 @@ def _matrix(key: str, value: Any, shape: tuple[int | None, int | None]) -> np.nd
 
 def check_payload(payload: Any) -> None:
     """Check every field of a manifold payload; raise `ArtifactError` naming the first bad one."""
-    from stsopt.manifold.basis import Basis
+    from stsopt.manifold.basis import basis_from_dict
     from stsopt.problem.sections import VARIANTS
     from stsopt.problem.settings import problem_from_dict
 
@@ -129,10 +132,20 @@ def check_payload(payload: Any) -> None:
 
     basis = payload["basis"]
     if not isinstance(basis, dict) or not isinstance(basis.get("kind"), str) or not _is_number(basis.get("n")) \
-            or basis["n"] != int(basis["n"]) or not _is_number(basis.get("width", 0.0)):
-        _fail("basis", f"expected {{kind, n, width}}, got {basis!r}"[:200])
+            or basis["n"] != int(basis["n"]) or not _is_number(basis.get("width", 0.0)) \
+            or not _is_number(basis.get("n_vertical", 0)) or basis.get("n_vertical", 0) != int(basis.get("n_vertical", 0)):
+        _fail("basis", f"expected {{kind, n, width[, n_vertical]}}, got {basis!r}"[:200])
+    vertical = payload.get("vertical_range")
+    if vertical is not None:
+        if not (isinstance(vertical, list) and len(vertical) == 2 and all(_is_number(v) for v in vertical)
+                and vertical[0] < vertical[1]):
+            _fail("vertical_range", f"{vertical!r}: expected [fv_min, fv_max] with fv_min < fv_max [N]"[:200])
+        if not basis.get("n_vertical"):
+            _fail("basis.n_vertical", "is missing: a 2-D manifold (vertical_range) has a tensor-product basis")
+    elif basis.get("n_vertical"):
+        _fail("vertical_range", "is missing: a tensor-product basis (basis.n_vertical) needs it")
     try:
-        n = Basis(basis["kind"], int(basis["n"]), float(basis.get("width", 0.0))).n
+        n = basis_from_dict(basis).n
     except StsoptError as exc:
         raise ArtifactError(f"manifold field basis: {exc}") from None
     _matrix("weights", payload["weights"], (len(coordinates), n))
@@ -163,6 +176,9 @@ def check_payload(payload: Any) -> None:
 
     if not isinstance(payload["problem"], dict):
         _fail("problem", f"expected a table, got {type(payload['problem']).__name__}")
+    for section, key in READ_SETTINGS:  # read from the artifact by verify, metrics and export
+        if not isinstance(payload["problem"].get(section), dict) or key not in payload["problem"][section]:
+            _fail(f"problem.{section}.{key}", "is missing")
     try:
         problem_from_dict(payload["problem"], source="artifact problem")
     except StsoptError as exc:

@@ -2,7 +2,8 @@
 constraints into one NLP (paper eq. 8) that CasADi's `nlpsol` can solve.
 
 Decision variables: the coordinated control points W (r x n), stacked as
-x = vec(W) = [w_1; ...; w_n], so that q(s) = (phi(s) kron C) x = C W phi(s)^T.
+x = vec(W) = [w_1; ...; w_n], so that q(s) = (phi(s) kron C) x = C W phi(s)^T
+(with `joints.synergies`, C = P B and B is a variable too: `stsopt.nlp.synergies`).
 
 Compact structure (facts.md: the naive form is 40x slower): the kinematics
 are evaluated once per manifold sample; the ZMP for every force sample is then
@@ -22,7 +23,9 @@ import numpy as np
 from stsopt.nlp import constraints as cons
 from stsopt.nlp import costs
 from stsopt.nlp import parameters as params
-from stsopt.manifold.basis import Basis, uniform_samples
+from stsopt.nlp import surface
+from stsopt.nlp import synergies
+from stsopt.manifold.basis import Basis, basis_derivative, uniform_samples
 from stsopt.model.coordination import Coordination, build_coordination
 from stsopt.errors import ProblemError
 from stsopt.model.kinematics import SymbolicKinematics
@@ -68,8 +71,10 @@ class ManifoldNLP:
         hand_defaults: default hand positions (3 x n_hands) [m].
         structure: the settings that shape the NLP (`stsopt.nlp.parameters.structure_key`).
         label: a name for a user-made variant (stored in the artifact; default: the variant).
-        user_variables: variables added with `add_variable` (name, size, bounds, x0, offset).
+        user_variables: variables added with `add_variable` (name, size, bounds, x0, offset);
+            with learned synergies B comes first (`variable_slice("synergies")`).
         user_constraints: constraints added with `add_constraint_along_s` (serialized functions).
+        synergy: learned coordination (`joints.synergies`, `stsopt.nlp.synergies`), else None.
         build_time: wall time to build [s].
     """
 
@@ -109,6 +114,7 @@ class ManifoldNLP:
     label: str = ""
     user_variables: list = field(default_factory=list)
     user_constraints: list = field(default_factory=list)
+    synergy: synergies.Synergy | None = None
     _user_terms: object = 0
     _functions: dict = field(default_factory=dict, repr=False)
 
@@ -132,18 +138,23 @@ class ManifoldNLP:
         """
         weights = np.asarray(weights, dtype=float)
         x = weights.T.ravel()
+        n_user = sum(v["size"] for v in self.user_variables)
+        if user is not None and len(user) == self.x.numel():
+            tail = np.asarray(user, dtype=float)[len(user) - n_user:]
+        else:
+            tail = np.concatenate([np.zeros(0)] + [v["x0"] for v in self.user_variables])
         if self.lift_basis is not None:
             x = np.concatenate([x, (weights @ self.lift_basis.T).T.ravel()])
-        if self.lift_extra is not None:  # the conditional cost's lifted derivatives
-            x = np.concatenate([x, np.array(self.lift_extra(weights.T.ravel())).ravel()])
-        n_user = sum(v["size"] for v in self.user_variables)
-        if n_user:
-            if user is not None and len(user) == self.x.numel():
-                tail = np.asarray(user, dtype=float)[-n_user:]
-            else:
-                tail = np.concatenate([v["x0"] for v in self.user_variables])
-            x = np.concatenate([x, tail])
-        return x
+        if self.lift_extra is not None:  # the conditional cost's lifted derivatives (B first in the tail)
+            b = [tail[:self.synergy.size]] if self.synergy is not None else []
+            x = np.concatenate([x, np.array(self.lift_extra(weights.T.ravel(), *b)).ravel()])
+        return np.concatenate([x, tail])
+
+    def coordination_at(self, x) -> Coordination:
+        """C at the decision vector `x`: the fixed pairs, or the learned synergies' P B."""
+        if self.synergy is None:
+            return self.coordination
+        return self.synergy.learned(np.asarray(x, dtype=float)[self.variable_slice(synergies.VARIABLE)])
 
     def nlp_dict(self) -> dict:
         """`{"x", "p", "f", "g"}` for `casadi.nlpsol`."""
@@ -242,7 +253,8 @@ class ManifoldNLP:
             if name in self.rows and name in bounds:
                 lbg[self.rows[name]], ubg[self.rows[name]] = bounds[name]
         lbx, ubx = bounds["x"]
-        x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra)
+        b0 = [self.user_variables[0]["x0"]] if self.synergy is not None else []
+        x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra, b0)
         n_user = sum(v["size"] for v in self.user_variables)
         n_lift = self.x.numel() - r * n - n_user
         lbx = np.concatenate([lbx, np.full(n_lift, -np.inf), *[v["lower"] for v in self.user_variables]])
@@ -279,7 +291,8 @@ class ManifoldNLP:
         r, n = self.shape
         w = ca.reshape(self.w_sym, r, n)
         phi = basis_derivative(self.basis, float(s), derivative)
-        return ca.mtimes(ca.mtimes(ca.DM(self.coordination.matrix), w), ca.DM(phi.reshape(-1, 1)))
+        c = ca.DM(self.coordination.matrix) if self.synergy is None else self.synergy.c_expr
+        return ca.mtimes(ca.mtimes(c, w), ca.DM(phi.reshape(-1, 1)))
 
     def com_at(self, s: float) -> ca.MX:
         """World CoM position at s (3 x 1 MX) [m], from the symbolic kinematics."""
@@ -359,31 +372,6 @@ def _check_bounds(what: str, lower: np.ndarray, upper: np.ndarray) -> None:
         raise ProblemError(f"{what}: bounds [{lower[i]}, {upper[i]}] (row {i}) leave nothing; expected lower <= upper")
 
 
-def basis_derivative(basis, s: float, order: int) -> np.ndarray:
-    """phi(s), phi'(s) or phi''(s) as a vector of length n (the basis functions at one s)."""
-    if order == 0:
-        return basis(np.array([s]))[0]
-    if order == 1:
-        return basis.derivative(np.array([s]))[0]
-    if order != 2:
-        raise ValueError(f"derivative = {order}: expected 0, 1 or 2")
-    n = basis.n
-    if basis.kind == "bernstein":  # exact: B''_{k,m} = m (m - 1) (B_{k-2,m-2} - 2 B_{k-1,m-2} + B_{k,m-2})
-        m = n - 1
-        out = np.zeros(n)
-        if m >= 2:
-            lower = Basis("bernstein", m - 1)(np.array([s]))[0] if m - 1 >= 2 else np.ones(1)
-            for k in range(m - 1):
-                out[k] += lower[k]
-                out[k + 1] -= 2 * lower[k]
-                out[k + 2] += lower[k]
-            out *= m * (m - 1)
-        return out
-    h = 1e-4  # central difference of the exact first derivative (RBF; the table is piecewise linear)
-    lo, hi = max(s - h, 0.0), min(s + h, 1.0)
-    return (basis.derivative(np.array([hi]))[0] - basis.derivative(np.array([lo]))[0]) / (hi - lo)
-
-
 def _bounds(problem: Problem, coordination: Coordination, n: int, n_con: int) -> dict[str, tuple]:
     """Numeric bounds of the value-dependent rows and of the control points.
 
@@ -417,6 +405,11 @@ def _bounds(problem: Problem, coordination: Coordination, n: int, n_con: int) ->
 def _check_values(problem: Problem, mass: float) -> None:
     """Value checks that need the robot (the vertical force must not cancel the weight)."""
     f_max = problem.force.f_max
+    weight = mass * GRAVITY
+    if problem.force.vertical and max(abs(v) for v in problem.force.vertical) >= 0.9 * weight:
+        raise ProblemError(f"force.vertical = {problem.force.vertical}: a vertical force of "
+                           f"{max(abs(v) for v in problem.force.vertical):.0f} N nearly cancels the weight "
+                           f"{weight:.0f} N; expected |f_v| < 0.9 m g")
     if problem.zmp.model == "full" and abs(problem.force.vertical_ratio) * f_max >= 0.9 * mass * GRAVITY:
         raise ProblemError(f"force.vertical_ratio = {problem.force.vertical_ratio}: the vertical force "
                            f"{abs(problem.force.vertical_ratio) * f_max:.0f} N at f_max nearly cancels the weight "
@@ -440,6 +433,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     start = time.perf_counter()
     robot = load_robot(problem.robot)
     coordination = build_coordination(robot, problem.joints)
+    synergy = synergies.setup(coordination, problem, np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
+    coordination = coordination if synergy is None else synergy.coordination  # C0 = P B0, learned
     if samples is not None and problem.variant != "pointwise":
         raise ValueError("samples= is only meaningful for the pointwise variant")
     n_basis = problem.basis_size if samples is None else len(samples)
@@ -447,6 +442,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     hands = list(problem.robot.hands)
     kin = SymbolicKinematics(robot, coordination.joints, hands)
     _check_values(problem, kin.mass)
+    if problem.dims == 2:
+        return _build_surface(problem, robot, coordination, kin, start)
 
     m = problem.sampling
     cost_s = uniform_samples(problem.manifold_samples) if samples is None else np.asarray(samples, dtype=float)
@@ -477,7 +474,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     else:
         x = weights_sym
         v = ca.mtimes(w, ca.DM(phi.T))
-    q_samples = ca.mtimes(ca.DM(c), v)  # d x N
+    cm = ca.DM(c) if synergy is None else synergy.c_expr  # C = P B is an expression of B
+    q_samples = ca.mtimes(cm, v)  # d x N
     # One kinematics function, mapped over the samples: CasADi differentiates
     # it once, not N inlined copies.
     com, frames = kin.function.map(len(all_s))(q_samples)  # 3 x N, 3 x (n_hands N)
@@ -533,7 +531,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
                 sigma = layout.symbol(p_sym, "conditional.force_sigma")
                 weights = costs.conditional_weights(cost_s, force_frac, f_max, sigma)
             f = costs.conditional_cost(grid, band, weights, smoothing)
-            motion = _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx,
+            fill_inputs = [weights_sym] + ([synergy.b] if synergy else [])
+            motion = _motion_terms(problem, kin, basis, cm, w, fill_inputs, q_samples, com_x, cost_s, cost_idx,
                                    layout, p_sym, lifted)
             f = f + motion["cost"]
     else:
@@ -543,7 +542,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     x_default = np.tile(v_default, n)
     f_base = f  # the paper's cost, without solver-side terms
     if problem.variant != "pointwise":
-        f = f + layout.symbol(p_sym, "cost.regularization") * ca.sumsqr(weights_sym - ca.DM(x_default))
+        reg = ca.sumsqr(weights_sym - ca.DM(x_default)) if synergy is None else synergy.regularization(w)
+        f = f + layout.symbol(p_sym, "cost.regularization") * reg
 
     # Constraints --------------------------------------------------------
     # the robot's own default posture (not its projection onto the range of C)
@@ -561,10 +561,12 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     if motion is not None and motion["x"] is not None:
         x = ca.vertcat(x, motion["x"])
         named.extend(motion["blocks"])
+    if synergy is not None:
+        named.append(("unit_norm", synergy.unit_norm_block()))
     lbx, ubx = bounds["x"]
     if problem.limits.mode == "control_points":
         if "joint_limit" in bounds:
-            cw = ca.mtimes(ca.DM(c), w)
+            cw = ca.mtimes(cm, w)
             labels = [f"joint_limit[{j.name}, control point {k}]" for k in range(n) for j in coordination.joints]
             named.append(("joint_limit", cons.ConstraintBlock(ca.vec(cw), *bounds["joint_limit"], labels)))
     else:
@@ -581,9 +583,14 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     labels = [label for _, b in named for label in b.labels]
     n_lift = x.numel() - r * n
     lift_extra = motion["fill"] if motion is not None else None
-    x0 = _initial_guess(x_default, lbx, ubx, phi if lifted else None, n, r, lift_extra)
+    b0 = [synergy.b0.ravel(order="F")] if synergy is not None else []
+    x0 = _initial_guess(x_default, lbx, ubx, phi if lifted else None, n, r, lift_extra, b0)
     lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
     ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
+    variables = [synergy.variable(x.numel())] if synergy is not None else []
+    if variables:  # B: after the lifted variables, the first of the user variables
+        x = ca.vertcat(x, synergy.b)
+        lbx, ubx, x0 = (np.concatenate([a, variables[0][k]]) for a, k in ((lbx, "lower"), (ubx, "upper"), (x0, "x0")))
     return ManifoldNLP(
         problem=problem, robot=robot, coordination=coordination, basis=basis, kinematics=kin,
         x=x, f=f, g=g, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, x0=x0, labels=labels,
@@ -593,10 +600,30 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         expressions={k: motion[k] for k in ("com_x_velocity", "com_x_acceleration")} if motion else {},
         w_sym=weights_sym, f_base=f_base, p=p_sym, layout=layout, sample_s=all_s,
         p_value=layout.vector(params.parameter_values(problem, all_s)), rows=rows, x_default=x_default,
-        structure=params.structure_key(problem), build_time=time.perf_counter() - start)
+        structure=params.structure_key(problem), synergy=synergy, user_variables=variables,
+        build_time=time.perf_counter() - start)
 
 
-def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost_s, cost_idx, layout, p_sym,
+def _build_surface(problem, robot, coordination, kin, start: float) -> ManifoldNLP:
+    """The 2-D manifold's NLP (`stsopt.nlp.surface`)."""
+    n = surface.surface_basis(problem).n
+    v_default = coordination.coordinate_values(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
+    x_default = np.tile(v_default, n)
+    n_con = len(surface.surface_samples(problem)[1])
+    bounds = _bounds(problem, coordination, n, n_con)
+    parts = surface.build_surface(problem, robot, coordination, kin, bounds, x_default)
+    r = coordination.matrix.shape[1]
+    lbx, ubx = bounds["x"]
+    n_lift = parts["x"].numel() - r * n
+    x0 = _initial_guess(x_default, lbx, ubx, parts["lift_basis"], n, r, parts["lift_extra"])
+    return ManifoldNLP(
+        problem=problem, robot=robot, coordination=coordination, kinematics=kin,
+        lbx=np.concatenate([lbx, np.full(n_lift, -np.inf)]), ubx=np.concatenate([ubx, np.full(n_lift, np.inf)]),
+        x0=x0, x_default=x_default, structure=params.structure_key(problem),
+        build_time=time.perf_counter() - start, **parts)
+
+
+def _motion_terms(problem, kin, basis, cm, w, fill_inputs, q_samples, com_x, cost_s, cost_idx, layout, p_sym,
                   lifted: bool) -> dict:
     """The conditional cost's motion terms along s (see `ConditionalSettings`).
 
@@ -620,7 +647,6 @@ def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost
                                                                   "joint_velocity")]
     n_s = len(cost_s)
     r = w.shape[0]
-    cm = ca.DM(c)
     d1, d2 = (ca.DM(m) for m in costs.difference_matrices(n_s))
     u_direct = ca.mtimes(w, ca.DM(basis.derivative(cost_s).T))  # r x N, exact
     exact = problem.conditional.com_derivative == "exact"
@@ -649,7 +675,7 @@ def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost
         q_direct = ca.mtimes(cm, ca.mtimes(w, ca.DM(basis(cost_s).T)))
         y_direct = (com_velocity(q_direct, u_direct) if exact
                     else kin.function.map(n_s)(q_direct)[0][0, :].T)
-        out["fill"] = ca.Function("lift_motion", [weights_sym], [ca.vertcat(ca.vec(u_direct), y_direct)])
+        out["fill"] = ca.Function("lift_motion", fill_inputs, [ca.vertcat(ca.vec(u_direct), y_direct)])
     else:
         u = u_direct
         y = com_velocity(q_cost, u) if exact else com_x[cost_idx]
@@ -659,12 +685,13 @@ def _motion_terms(problem, kin, basis, c, w, weights_sym, q_samples, com_x, cost
     return out
 
 
-def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int, lift_extra=None) -> np.ndarray:
-    """The default posture at every control point (clipped to the bounds), lifted part consistent."""
+def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int, lift_extra=None, b0=()) -> np.ndarray:
+    """The default posture at every control point (clipped to the bounds), lifted part consistent
+    (b0: the initial B of learned synergies, which the conditional cost's lifted part depends on)."""
     w0 = np.clip(x_default, lbx, ubx)
     parts = [w0]
     if phi is not None:
         parts.append((w0.reshape(n, r).T @ phi.T).T.ravel())
     if lift_extra is not None:
-        parts.append(np.array(lift_extra(w0)).ravel())
+        parts.append(np.array(lift_extra(w0, *b0)).ravel())
     return np.concatenate(parts)

@@ -28,10 +28,17 @@ class ConstraintBlock:
     labels: list[str] = field(default_factory=list)
 
 
+def where(s) -> str:
+    """A sample's place for labels: `s=0.5000`, or `s=(0.5000, 0.2500)` on a 2-D manifold."""
+    if np.ndim(s) == 0:
+        return f"s={float(s):.4f}"
+    return "s=(" + ", ".join(f"{float(v):.4f}" for v in s) + ")"
+
+
 def zmp_band_block(zmp_own, s_values, band) -> ConstraintBlock:
     """ZMP at the own force f = s f_max inside the band, one row per sample."""
     n = len(s_values)
-    labels = [f"zmp_band[s={s:.4f}]" for s in s_values]
+    labels = [f"zmp_band[{where(s)}]" for s in s_values]
     return ConstraintBlock(ca.vec(zmp_own), np.full(n, band[0]), np.full(n, band[1]), labels)
 
 
@@ -46,9 +53,28 @@ def hand_radius_block(hand_positions, hand_defaults, hand_names, s_values, radiu
     for s, pos in zip(s_values, hand_positions):
         for h, name in enumerate(hand_names):
             rows.append(ca.sumsqr(pos[:, h] - hand_defaults[:, h]))
-            labels.append(f"hand_radius[{name}, s={s:.4f}]")
+            labels.append(f"hand_radius[{name}, {where(s)}]")
     n = len(rows)
     return ConstraintBlock(ca.vertcat(*rows), np.full(n, -np.inf), np.full(n, radius**2), labels)
+
+
+def hand_radius_rows(frames, samples: list[int], hand_defaults, hand_names, s_values, radius) -> ConstraintBlock:
+    """`hand_radius_block` with one vectorised expression (a gather, a difference, a column sum).
+
+    For many samples: one MX operation per step instead of one slice per
+    sample and hand (the generated C of 700 slices took gcc minutes).
+
+    Args:
+        frames: 3 x (n_hands N) hand positions, sample-major (columns i n_hands + h) [m].
+        samples: the samples (indices i) where the constraint holds, one per `s_values` entry.
+    """
+    nh = len(hand_names)
+    columns = [i * nh + h for i in samples for h in range(nh)]
+    defaults = np.tile(np.asarray(hand_defaults, dtype=float), (1, len(samples)))
+    rows = ca.sum1((frames[:, columns] - ca.DM(defaults)) ** 2).T
+    labels = [f"hand_radius[{name}, {where(s)}]" for s in s_values for name in hand_names]
+    n = len(labels)
+    return ConstraintBlock(rows, np.full(n, -np.inf), np.full(n, radius**2), labels)
 
 
 def joint_limits(coordination: Coordination, margin: float) -> tuple[np.ndarray, np.ndarray]:
@@ -65,12 +91,12 @@ def joint_limits(coordination: Coordination, margin: float) -> tuple[np.ndarray,
 def coordinate_bounds(coordination: Coordination, margin: float) -> tuple[np.ndarray, np.ndarray] | None:
     """Bounds on each coordinate v with C v inside the joint limits, or None.
 
-    Only possible when every row of C has one non-zero entry (each joint is
-    a signed copy of one coordinate); the bound is the intersection of the
+    Only possible for a fixed C whose rows have one non-zero entry each (each
+    joint is a signed copy of one coordinate; not for learned synergies); the bound is the intersection of the
     limits of all joints that copy the coordinate.
     """
     c = coordination.matrix
-    if np.any(np.count_nonzero(c, axis=1) != 1):
+    if coordination.learned or np.any(np.count_nonzero(c, axis=1) != 1):
         return None
     lo_q, hi_q = joint_limits(coordination, margin)
     lo = np.full(c.shape[1], -np.inf)
