@@ -325,3 +325,36 @@ def test_video_flags_refuse_what_they_cannot_do(tmp_path, small_artifact, capsys
     assert main(["simulate", str(small_artifact), "--ensemble", "quick", "--video", "--out", str(tmp_path / "s")]) == 2
     assert "not with --ensemble" in capsys.readouterr().err
     assert not (tmp_path / "c").exists() and not (tmp_path / "s").exists()
+
+
+@pytest.fixture(scope="module")
+def surface():
+    """The bundled 2-D problem's functional manifold (issue 14), solved without compiling (about 2 s)."""
+    problem = stsopt.load_problem("talos_sts_2d").with_overrides({"variant": "functional", "solver.compile": False})
+    nlp = stsopt.build(problem)
+    return stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp))
+
+
+def test_a_real_2d_manifold_in_the_viewer(surface):
+    """Issue 14's Manifold: the pair goes through s_of_force and configuration, the vertical force into eq. 1."""
+    from stsopt.view.app import Viewer
+
+    assert surface.dims == 2
+    lo, hi = surface.vertical_range
+    view = PostureView(surface)
+    p = view.at(120.0, hi)
+    assert p.s == pytest.approx(surface.s_of_force(120.0, hi)) and p.s[1] == pytest.approx(1.0)
+    np.testing.assert_allclose(p.q, surface.configuration(p.s), atol=1e-12)
+    mass = surface.load_robot().mass
+    assert p.zmp == pytest.approx(zmp_full(p.com[0], p.hands[:, 0].mean(), p.hands[:, 2].mean(), 120.0, hi, mass),
+                                  abs=1e-12)
+    assert not np.allclose(view.at(120.0, lo).q, p.q)  # the vertical force moves the posture
+    viewer = Viewer([("2-D", surface)], port=0)
+    try:
+        assert (viewer.vertical.min, viewer.vertical.max) == (lo, hi)
+        viewer.force.value, viewer.vertical.value = 120.0, hi
+        viewer.refresh()
+        assert viewer.manifold_lanes[0].posture.s == pytest.approx(p.s)
+        assert f"fv = {hi:.0f} N" in viewer.manifold_lanes[0].readout.content
+    finally:
+        viewer.close()

@@ -8,7 +8,7 @@ A recording is a JSON document (format `stsopt-rollout`, written atomically) wit
 - per time step at the monitor rate: `t` [s], the Pinocchio configuration `q` (free-flyer base pose
   x, y, z, qx, qy, qz, qw, then the joints, the simulated robot's), the applied total hand force
   `force_x` (horizontal, forward) and `force_z` (vertical, up) [N], the measured force [N], the
-  controller's `s`, the `cop` (x, y from the soles' midpoint) and `cop_margin` [m], the static ZMP
+  controller's `s` and `s_vertical` (s_v of a 2-D manifold; 0 for a 1-D one), the `cop` (x, y from the soles' midpoint) and `cop_margin` [m], the static ZMP
   of the simulated state `zmp_static` [m] and the soles' midpoint `mid_x` [m].
 """
 
@@ -28,7 +28,7 @@ from stsopt.manifold.manifold import Manifold
 FORMAT = "stsopt-rollout"
 FORMAT_VERSION = 1
 #: per-time-step series of a recording and their widths (1: a scalar per step)
-SERIES = {"t": 1, "q": None, "force_x": 1, "force_z": 1, "force_measured": 1, "s": 1, "cop": 2,
+SERIES = {"t": 1, "q": None, "force_x": 1, "force_z": 1, "force_measured": 1, "s": 1, "s_vertical": 1, "cop": 2,
           "cop_margin": 1, "zmp_static": 1, "mid_x": 1}
 #: decimals kept in the file (0.1 um, 1e-6 rad, 1e-6 N: far below what a replay can show)
 DECIMALS = 7
@@ -85,7 +85,8 @@ def recording_document(manifold: Manifold, result, sim, foot_edges) -> dict:
     q_default = manifold.load_robot().q_default
     q = np.array([pin_from_qpos(q_default, sim.qpos_of_pin, row) for row in S["qpos"]])
     series = {"t": S["t"], "q": q, "force_x": S["force"], "force_z": S.get("force_vertical", 0.0 * S["force"]),
-              "force_measured": S["force_measured"], "s": S["s"], "cop": S["cop"], "cop_margin": S["cop_margin"],
+              "force_measured": S["force_measured"], "s": S["s"],
+              "s_vertical": S.get("s_vertical", 0.0 * S["s"]), "cop": S["cop"], "cop_margin": S["cop_margin"],
               "zmp_static": S["zmp_static"], "mid_x": S["mid_x"]}
     finite = {k: np.where(np.isfinite(v), v, 0.0) for k, v in series.items()}  # NaN only before a first tick
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "label": result.label,

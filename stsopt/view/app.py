@@ -178,7 +178,8 @@ class ReplayLane(Lane):
             self.readout.content = (
                 f"**{self.label}** (M = {rec.peak:g} N, h = {rec.rise_time:g} s: {verdict})\n\n"
                 f"t = {S['t'][k]:.2f} s, fx = {S['force_x'][k]:.0f} N, fz = {S['force_z'][k]:.0f} N, "
-                f"s = {S['s'][k]:.3f}\n\nCoP {cop_x * 100:+.1f} cm, margin {S['cop_margin'][k] * 100:+.1f} cm; "
+                f"s = {S['s'][k]:.3f}" + (f", s_v = {S['s_vertical'][k]:.3f}" if rec.manifold.dims == 2 else "")
+                + f"\n\nCoP {cop_x * 100:+.1f} cm, margin {S['cop_margin'][k] * 100:+.1f} cm; "
                 f"static ZMP {S['zmp_static'][k] * 100:+.1f} cm")
 
 
