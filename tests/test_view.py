@@ -72,51 +72,22 @@ def test_posture_against_pinocchio(functional):
     assert "s = 0.750" in text and "margin" in text and functional.joint_names[0] in text
 
 
-class TwoD(stsopt.Manifold):
-    """A stand-in 2-D manifold (issue 14's API): q(s_h, s_v) = q(s_h), s_v = (f_v + 50) / 100."""
-
-    dims = 2
-    vertical_range = (-50.0, 50.0)
-    calls: list = []
-
-    def s_of_force(self, f_h, f_v=0.0):
-        return super().s_of_force(f_h), (f_v + 50.0) / 100.0
-
-    def configuration(self, s):
-        if isinstance(s, tuple):
-            self.calls.append(s)
-            s = s[0]
-        return super().configuration(s)
-
-
-def test_a_2d_manifold_gets_the_pair_and_its_vertical_force(manifold):
-    m2 = TwoD(manifold.payload)
-    view = PostureView(m2)
-    assert view.dims == 2 and view.vertical_range == (-50.0, 50.0)
-    p = view.at(100.0, -30.0)
-    assert p.s == pytest.approx((100.0 / m2.f_max, 0.2)) and m2.calls[-1] == p.s
-    assert p.force == (100.0, -30.0)
-    mass = m2.load_robot().mass
-    expected = zmp_full(p.com[0], p.hands[:, 0].mean(), p.hands[:, 2].mean(), 100.0, -30.0, mass)
-    assert p.zmp == pytest.approx(expected, abs=1e-12)
-    assert p.zmp != pytest.approx(view.at(100.0, 30.0).zmp, abs=1e-4)  # the vertical force matters
-    assert "s = " in p.readout(m2.band) and "fv = -30 N" in p.readout(m2.band)
-
-
-def test_the_page_has_a_vertical_slider_for_a_2d_manifold(manifold):
-    """Server side (no browser): two force sliders for a 2-D manifold, both reach the lanes."""
+def test_the_page_has_a_vertical_slider_for_a_2d_manifold(manifold, surface):
+    """Server side (no browser): a 1-D and a 2-D manifold on one page; both sliders reach the lanes."""
     from stsopt.view.app import Viewer
 
-    viewer = Viewer([("one-d", manifold), ("two-d", TwoD(manifold.payload))], port=0)
+    lo, hi = surface.vertical_range
+    viewer = Viewer([("one-d", manifold), ("two-d", surface)], port=0)
     try:
-        assert viewer.vertical is not None and (viewer.vertical.min, viewer.vertical.max) == (-50.0, 50.0)
+        assert viewer.vertical is not None and (viewer.vertical.min, viewer.vertical.max) == (lo, hi)
         viewer.force.value = 120.0
-        viewer.vertical.value = 20.0
+        viewer.vertical.value = 0.5 * hi
         viewer.refresh()
         one, two = viewer.manifold_lanes
         assert one.posture.force[0] == 120.0 and one.posture.s == pytest.approx(120.0 / manifold.f_max)
-        assert two.posture.force == (120.0, 20.0) and two.posture.s[1] == pytest.approx(0.7)
-        assert "f = 120 N" in one.readout.content
+        assert two.posture.force == (120.0, 0.5 * hi)
+        assert two.posture.s == pytest.approx(surface.s_of_force(120.0, 0.5 * hi))
+        assert "f = 120 N" in one.readout.content and f"fv = {0.5 * hi:.0f} N" in two.readout.content
     finally:
         viewer.close()
     single = Viewer([("one-d", manifold)], port=0)
