@@ -33,6 +33,10 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
                                                       "conditional to report (default: all four); those without "
                                                       "a --from artifact are solved")
     p.add_argument("--no-render", action="store_true", help="skip the posture strip (MuJoCo rendering)")
+    p.add_argument("--video", action="store_true",
+                   help="also write DIR/sweep_VARIANT.mp4 per variant: q(s) for s from 0 to 1 and back in 4 s, "
+                        "with the static ZMP, band, foot edges, hand force arrows and a caption (MuJoCo offscreen, "
+                        "MUJOCO_GL=egl; not with a sweep)")
     p.set_defaults(func=cmd_compare)
     return p
 
@@ -59,6 +63,16 @@ def cmd_compare(args) -> int:
         problem = problem.with_overrides(fixed)
     out = Path(args.out)
     render = not args.no_render
+    if getattr(args, "video", False):
+        from stsopt.view.video import video_unavailable
+
+        if sweep is not None:
+            raise StsoptError("--video writes one sweep-over-s video per variant; not with a sweep of --set values")
+        if problem.dims == 2:
+            raise StsoptError("--video: the sweep-over-s video is made for 1-D problems; this one is 2-D "
+                              "(force.vertical): use stsopt view on its artifacts")
+        if video_unavailable():
+            raise StsoptError(f"--video: {video_unavailable()}")
     if sweep is not None:
         if problem.dims == 2:
             raise StsoptError(f"--set {sweep[0]}=...: a comparison sweep is for 1-D problems; for a 2-D problem "
@@ -76,6 +90,8 @@ def cmd_compare(args) -> int:
     with output_folder(out, inputs=[*args.reuse, *([args.problem] if args.problem else [])]):
         result = compare(problem, out, variants=variants, reuse=[Path(p) for p in args.reuse],
                          render=render, command=args.command_line, progress=log)
+        if getattr(args, "video", False):
+            _sweep_videos(result, out)
     rows = [{
         "variant": v, "jump": f"{r.metrics.max_jump:.4f} ({r.metrics.max_jump_joint})",
         "tol": f"{r.metrics.mean_tolerated_force:.1f}", "exc": f"{r.metrics.worst_excursion:.4f}",
@@ -112,6 +128,19 @@ def _compare_surface(args, problem, out: Path, variants: list[str] | None) -> in
                  ("solve", "solve [s]"), ("verified", "verified")]))
     print(f"\nreport: {result['report']} (force-box maps, metrics.csv and artifacts in {out}/)")
     return 0 if result["verified"] else EXIT_VERIFY_FAILED
+
+
+def _sweep_videos(result, out: Path) -> None:
+    """`--video`: DIR/sweep_VARIANT.mp4 of each variant (skipped with a message without a GL stack)."""
+    from stsopt.view.video import sweep_video
+
+    for variant, r in result.results.items():
+        path, reason, stats = sweep_video(r.manifold, out / f"sweep_{variant}.mp4", label=variant)
+        if path is None:
+            log(f"[compare] --video skipped: {reason}")
+            return
+        log(f"[compare] {path.name}: {stats.frames} frames, rendered in {stats.render_time:.1f} s, encoded in "
+            f"{stats.encode_time:.1f} s")
 
 
 def cmd_run(args) -> int:
