@@ -364,13 +364,6 @@ class CopFeedbackController(ManifoldController):
         self.error = 0.0
         super().reset()
 
-    def s_vertical_target(self, vertical: float) -> tuple[float, bool]:
-        """(s_v before smoothing, outside the range) of a finite vertical force [N] (2-D manifolds)."""
-        lo, hi = self.vertical_range
-        if vertical < lo or vertical > hi:
-            return (0.0 if vertical < lo else 1.0), True
-        return (vertical - lo) / (hi - lo), False
-
     def target(self, obs: Observation, force: float) -> tuple[float, bool]:
         s, saturated = self.s_target(force)
         e = float(obs.cop[0]) - float(obs.zmp_reference)
