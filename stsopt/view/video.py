@@ -169,6 +169,16 @@ def write_mp4(path: str | Path, frames, fps: int) -> tuple[Path, float, int]:
     return path, encode, count
 
 
+def _encode(path, images, fps: int, frames, render: list[float]):
+    """Encode the generated `images` into `path`, close the renderer `frames`, and report
+    (path, "", VideoStats) with the render time accumulated in `render[0]` [s]."""
+    try:
+        out, encode, count = write_mp4(path, images, fps)
+    finally:
+        frames.close()
+    return out, "", VideoStats(frames=count, render_time=render[0], encode_time=encode, size=out.stat().st_size)
+
+
 def rollout_video(manifold, result, path: str | Path, settings=None, foot_edges=(-0.10, 0.10), fps: int = FPS,
                   width: int = WIDTH, height: int = HEIGHT) -> tuple[Path | None, str, VideoStats | None]:
     """The MP4 of a recorded rollout (see the module docstring).
@@ -222,11 +232,7 @@ def rollout_video(manifold, result, path: str | Path, settings=None, foot_edges=
             render[0] += time.perf_counter() - t0
             yield image
 
-    try:
-        out, encode, count = write_mp4(path, images(), fps)
-    finally:
-        frames.close()
-    return out, "", VideoStats(frames=count, render_time=render[0], encode_time=encode, size=out.stat().st_size)
+    return _encode(path, images(), fps, frames, render)
 
 
 def sweep_video(manifold, path: str | Path, seconds: float = 4.0, fps: int = FPS, width: int = WIDTH,
@@ -271,8 +277,4 @@ def sweep_video(manifold, path: str | Path, seconds: float = 4.0, fps: int = FPS
             render[0] += time.perf_counter() - t0
             yield image
 
-    try:
-        out, encode, count = write_mp4(path, images(), fps)
-    finally:
-        frames.close()
-    return out, "", VideoStats(frames=count, render_time=render[0], encode_time=encode, size=out.stat().st_size)
+    return _encode(path, images(), fps, frames, render)
