@@ -44,12 +44,11 @@ def evaluate_dense_casadi(manifold: Manifold, s: np.ndarray) -> dict[str, np.nda
     all values of s in one call: about 100 times faster than the Python loop
     over numeric Pinocchio, for sweeps that verify many manifolds. Checked
     against `evaluate_dense` in the tests. Returns `com`, `hands`,
-    `soles` and `active` (no full configurations).
+    `soles` and `active` (no full configurations). `s`: an array of values
+    (1-D manifold) or an (N, 2) array of points (s_h, s_v) (2-D).
     """
     s = np.asarray(s, dtype=float)
     active = manifold.active(s)
-    if active.ndim == 1:
-        active = active[None, :]
     fn, n_hands = _dense_kinematics(manifold)
     com, frames = fn.map(len(s))(active.T)
     com = np.array(com).T

@@ -153,7 +153,6 @@ def verify(manifold: Manifold, samples: int | None = None, tolerances: dict | No
         mid = vertical_samples // 2
         report.samples = samples * vertical_samples
         report.zmp_start, report.zmp_end = float(zmp[mid]), float(zmp[(samples - 1) * vertical_samples + mid])
-        report.zmp_excess_s, report.hand_excess_s = (float(s[np.argmax(zmp_exc)]), float(s[np.argmax(hand_exc)]))
     report.user_excess = user_constraint_excess(manifold, s, dense["active"]) if not two else {}
     report.passed = (report.zmp_excess <= tol["zmp"] and report.hand_excess <= tol["hand"]
                      and report.limit_violation <= tol["limits"] and report.sole_drift <= tol["sole"]
