@@ -116,6 +116,8 @@ def test_surface_settings_are_checked():
         ({"variant": "pointwise"}, "variant"),
         ({"force.vertical_ratio": 0.3}, "force.vertical_ratio"),
         ({"basis.n_vertical": 1}, "basis.n_vertical"),
+        ({"conditional.force_model": "profiles"}, "conditional.force_model"),
+        ({"joints.synergies": 2}, "joints.synergies"),
         ({"sampling.vertical_constraint_samples": 1}, "sampling.vertical_constraint_samples"),
     ]
     for overrides, field in cases:

@@ -96,8 +96,8 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
         z = ca.reshape(z_sym, r, n_u + n_s)
         u, v = z[:, :n_u], z[:, n_u:]
         x = ca.vertcat(weights_sym, z_sym)
-        lift = ca.vertcat(ca.vec(u - ca.mtimes(w, ca.DM(ca.sparsify(ca.DM(k_mat))))),
-                          ca.vec(v - ca.mtimes(u, ca.DM(ca.sparsify(ca.DM(m_mat))))))
+        lift = ca.vertcat(ca.vec(u - ca.mtimes(w, ca.sparsify(ca.DM(k_mat)))),
+                          ca.vec(v - ca.mtimes(u, ca.sparsify(ca.DM(m_mat)))))
         lift_basis = np.vstack([k_mat.T, phi])  # values of (u, v) = W lift_basis^T
         lift_labels = ([f"lift[{name}, control point {k} at s_v={sv:.4f}]" for sv in sv_values
                         for k in range(n_h) for name in coordination.coordinates]
@@ -112,10 +112,6 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
     hand_z = ca.mtimes(ca.reshape(frames[2, :], nh, n_s).T, ca.DM.ones(nh, 1)) / nh
 
     n_force, n_vf = problem.force_samples, problem.sampling.vertical_force_samples
-    profiles = params.uses_profile_weights(problem)
-    if profiles:
-        raise ValueError("conditional.force_model = 'profiles' is for 1-D manifolds; use 'gaussian' with "
-                         "force.vertical")
     layout = params.layout(n_force, n_s, 0, surface=True)
     p_sym = ca.MX.sym("p", layout.size)
     center, delta = layout.symbol(p_sym, "zmp.center"), layout.symbol(p_sym, "zmp.delta")

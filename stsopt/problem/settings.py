@@ -98,6 +98,9 @@ class Problem:
         if self.limits.mode != "control_points":
             _fail("limits.mode", self.limits.mode, "'control_points' with force.vertical (the convex hull "
                   "of the tensor-product control points)")
+        if self.cost_kind == "conditional" and self.conditional.force_model != "gaussian":
+            _fail("conditional.force_model", self.conditional.force_model, "'gaussian' with force.vertical "
+                  "(the profiles model estimates 1-D weights)")
         if self.joints.synergies:
             _fail("joints.synergies", self.joints.synergies, "0 with force.vertical (learned synergies are "
                   "for 1-D manifolds)")
