@@ -136,21 +136,16 @@ def evaluate(manifold: Manifold, dense: int = 401, force_samples: int = 201) -> 
     mass = robot.mass
     s_dense = np.linspace(0.0, 1.0, dense)
     forces = np.linspace(0.0, manifold.f_max, force_samples)
-    if manifold.dims == 2:  # the slice at f_v = 0: s_h along the dense grid, s_v of zero vertical force
+    vertical = None  # a 2-D manifold: its slice at f_v = 0 (s_h along the grid, s_v of zero vertical force)
+    if manifold.dims == 2:
+        s_v0, vertical = manifold.s_of_force(0.0, 0.0)[1], 0.0
 
-        def points(s):
-            return np.column_stack([s, np.full(len(s), manifold.s_of_force(0.0, 0.0)[1])])
+    def points(s):
+        return s if vertical is None else np.column_stack([s, np.full(len(s), s_v0)])
 
-        ev = evaluate_dense(manifold, points(s_dense))
-        grid = static_zmp(manifold, ev, forces[None, :], np.zeros((1, len(forces))))
-        own = static_zmp(manifold, ev, s_dense * manifold.f_max, np.zeros(dense))
-    else:
-        def points(s):
-            return s
-
-        ev = evaluate_dense(manifold, s_dense)
-        grid = static_zmp(manifold, ev, forces[None, :])
-        own = static_zmp(manifold, ev, s_dense * manifold.f_max)
+    ev = evaluate_dense(manifold, points(s_dense))
+    grid = static_zmp(manifold, ev, forces[None, :], vertical)
+    own = static_zmp(manifold, ev, s_dense * manifold.f_max, vertical)
     hands = ev["hands"]
     cx, hz = ev["com"][:, 0], hands[:, :, 2].mean(axis=1)
     defaults = default_positions(manifold)["hands"]
