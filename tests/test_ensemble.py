@@ -269,14 +269,15 @@ import sys
 from distributed import LocalCluster
 from stsopt.cli import main
 if __name__ == "__main__":
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=2, processes=True, dashboard_address=None) as cluster:
         sys.exit(main(sys.argv[1:] + ["--scheduler", cluster.scheduler_address]))
 """
 
 
 def test_dask_local_cluster_gives_the_same_results_csv(tmp_path, functional, robust):
-    """`--scheduler` on a LocalCluster of 2 workers (in a subprocess: the cluster's threads and
-    processes stay out of the test process) gives the results.csv of --jobs 1."""
+    """`--scheduler` on a LocalCluster of 2 workers with 2 threads each (the default of `dask worker`
+    is several threads, which share a worker's manifolds) gives the results.csv of --jobs 1 (in a
+    subprocess: the cluster's threads and processes stay out of the test process)."""
     import subprocess
     import sys
 

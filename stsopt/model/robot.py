@@ -9,6 +9,7 @@ root is placed so that this holds for any joint configuration.
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +56,12 @@ class ActiveJoint:
 class Robot:
     """A loaded robot with the frames and default posture of a problem.
 
+    The robot is a *model*: nothing in it changes after construction, so one
+    `Robot` is shared by every manifold, NLP and thread of a process (it is
+    cached by `load_robot`). Pinocchio's scratch `Data` is never shared:
+    methods that run kinematics take a `data` argument or use this thread's
+    own (`thread_data`), as in Crocoddyl's model/data split.
+
     Args:
         settings: the problem's `[robot]` table.
     """
@@ -73,7 +80,7 @@ class Robot:
         self.model = wrapper.model
         #: Pinocchio visual geometry (meshes of the URDF), for the viewer (`stsopt.view`)
         self.visual_model = getattr(wrapper, "visual_model", None)
-        self.data = self.model.createData()
+        self._thread_local = threading.local()
         root = self.model.joints[1].shortname() if self.model.njoints > 1 else ""
         if root != "JointModelFreeFlyer":
             raise RobotError(
@@ -162,16 +169,30 @@ class Robot:
             lower=float(self.model.lowerPositionLimit[jmodel.idx_q]),
             upper=float(self.model.upperPositionLimit[jmodel.idx_q]))
 
+    # Scratch data ---------------------------------------------------------
+    def create_data(self):
+        """A new Pinocchio `Data` of this model, owned by the caller."""
+        return self.model.createData()
+
+    def thread_data(self):
+        """This thread's own Pinocchio `Data` (made on first use): kinematics in two threads never
+        write into the same buffers."""
+        data = getattr(self._thread_local, "data", None)
+        if data is None:
+            data = self._thread_local.data = self.model.createData()
+        return data
+
     # Numeric placement ----------------------------------------------------
     def _ground_anchor_placement(self):
         """World placement of the anchor sole: flat, the soles' midpoint at the origin."""
         pin = self.pin
         q = self.q_default.copy()
         q[:7] = pin.SE3ToXYZQUAT(pin.SE3.Identity())
-        pin.framesForwardKinematics(self.model, self.data, q)
-        anchor = self.data.oMf[self.anchor_frame]
+        data = self.create_data()
+        pin.framesForwardKinematics(self.model, data, q)
+        anchor = data.oMf[self.anchor_frame]
         other_id = [f for f in self.sole_frames if f != self.anchor_frame][0]
-        other_in_anchor = anchor.actInv(self.data.oMf[other_id])
+        other_in_anchor = anchor.actInv(data.oMf[other_id])
         tilt = float(np.linalg.norm(pin.log3(other_in_anchor.rotation)))
         height = float(other_in_anchor.translation[2])
         tol = self.settings.sole_tolerance
@@ -185,13 +206,18 @@ class Robot:
         midpoint[2] = 0.0  # both soles on the ground plane z = 0 (checked above)
         return pin.SE3(np.eye(3), -midpoint)
 
-    def place_root(self, q: np.ndarray) -> np.ndarray:
-        """Configuration `q` with its free-flyer root moved so the anchor sole is on the ground."""
+    def place_root(self, q: np.ndarray, data=None) -> np.ndarray:
+        """Configuration `q` with its free-flyer root moved so the anchor sole is on the ground.
+
+        Args:
+            data: Pinocchio scratch data to use (default: this thread's, `thread_data`).
+        """
         pin = self.pin
+        data = self.thread_data() if data is None else data
         q = np.array(q, dtype=float).copy()
         q[:7] = pin.SE3ToXYZQUAT(pin.SE3.Identity())
-        pin.framesForwardKinematics(self.model, self.data, q)
-        base_in_world = self.ground_anchor * self.data.oMf[self.anchor_frame].inverse()
+        pin.framesForwardKinematics(self.model, data, q)
+        base_in_world = self.ground_anchor * data.oMf[self.anchor_frame].inverse()
         q[:7] = pin.SE3ToXYZQUAT(base_in_world)
         return q
 

@@ -130,7 +130,7 @@ class PostureReference:
         """The default posture with `active` joint values, its root placed on the feet."""
         q = self.default.copy()
         q[self.iq] = active
-        return self.robot.place_root(q)
+        return self.robot.place_root(q, self.data)
 
     def posture(self, active: np.ndarray) -> Posture:
         """The `Posture` of a command (active joint values)."""
