@@ -25,6 +25,7 @@ from stsopt.nlp import costs
 from stsopt.nlp import parameters as params
 from stsopt.nlp import surface
 from stsopt.nlp import synergies
+from stsopt.nlp.derived import DerivedFunctions
 from stsopt.manifold.basis import Basis, basis_derivative, uniform_samples
 from stsopt.model.coordination import Coordination, build_coordination
 from stsopt.errors import ProblemError
@@ -116,7 +117,7 @@ class ManifoldNLP:
     user_constraints: list = field(default_factory=list)
     synergy: synergies.Synergy | None = None
     _user_terms: object = 0
-    _functions: dict = field(default_factory=dict, repr=False)
+    _functions: DerivedFunctions = field(default_factory=DerivedFunctions, repr=False, compare=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -156,16 +157,25 @@ class ManifoldNLP:
             return self.coordination
         return self.synergy.learned(np.asarray(x, dtype=float)[self.variable_slice(synergies.VARIABLE)])
 
+    def derived(self) -> dict:
+        """The cache of what is derived from this NLP's current symbols (functions, solvers, hashes).
+
+        Keyed by the symbol objects themselves (`stsopt.nlp.derived`): after `nlp.f = ...`,
+        `add_cost` or `dataclasses.replace(nlp, f=...)` it is a new, empty store, so nothing derived
+        from the old expressions is used again.
+        """
+        return self._functions.store((self.x, self.p, self.f, self.g, self.f_base, self._user_terms))
+
     def nlp_dict(self) -> dict:
         """`{"x", "p", "f", "g"}` for `casadi.nlpsol`."""
         return {"x": self.x, "p": self.p, "f": self.f, "g": self.g}
 
     def function(self) -> ca.Function:
         """The NLP as one `casadi.Function` (x, p) -> (f, g); its serialization is the structure."""
-        if "nlp" not in self._functions:
-            self._functions["nlp"] = ca.Function("nlp", [self.x, self.p], [self.f, self.g],
-                                                 ["x", "p"], ["f", "g"])
-        return self._functions["nlp"]
+        store = self.derived()
+        if "nlp" not in store:
+            store["nlp"] = ca.Function("nlp", [self.x, self.p], [self.f, self.g], ["x", "p"], ["f", "g"])
+        return store["nlp"]
 
     def evaluate(self, x, p=None) -> tuple[float, np.ndarray]:
         """NLP objective (with regularization and user terms) and constraints at `x`
@@ -176,10 +186,11 @@ class ManifoldNLP:
     def cost(self, x) -> float:
         """The problem's own cost at `x`: the paper's standard or robust cost [m^2],
         without the regularization (user cost terms are included)."""
-        if "cost" not in self._functions:
+        store = self.derived()
+        if "cost" not in store:
             base = self.f_base if self.f_base is not None else self.f
-            self._functions["cost"] = ca.Function("cost_eval", [self.x, self.p], [base + self._user_terms])
-        return float(self._functions["cost"](np.asarray(x, dtype=float), self.p_value))
+            store["cost"] = ca.Function("cost_eval", [self.x, self.p], [base + self._user_terms])
+        return float(store["cost"](np.asarray(x, dtype=float), self.p_value))
 
     def violations(self, x) -> np.ndarray:
         """Per-row violation of the constraints at `x` (0 when satisfied)."""
@@ -203,7 +214,6 @@ class ManifoldNLP:
         self.f = self.f + term
         self._user_terms = self._user_terms + term
         self.extra_terms.append(name)
-        self._functions = {}  # a new store: NLPs made by with_values keep theirs
 
     def add_constraint(self, expr: ca.MX, lower, upper, name: str = "user") -> None:
         """Add user constraint rows `lower <= expr <= upper` (MX of `self.x` and `self.p`)."""
@@ -218,7 +228,6 @@ class ManifoldNLP:
         self.ubg = np.concatenate([self.ubg, np.broadcast_to(np.asarray(upper, float), (n,))])
         self.labels += [f"{name}[{i}]" for i in range(n)]
         self.extra_terms.append(name)
-        self._functions = {}  # a new store: NLPs made by with_values keep theirs
 
     def with_values(self, problem: Problem | dict) -> "ManifoldNLP":
         """The same NLP for another problem that differs only in values.
@@ -273,10 +282,11 @@ class ManifoldNLP:
         conditional cost's `com_x_velocity` and `com_x_acceleration` at the cost samples."""
         if name not in self.expressions:
             raise KeyError(f"no expression {name!r} in this NLP (expressions: {', '.join(self.expressions) or 'none'})")
-        key = f"expr:{name}"
-        if key not in self._functions:
-            self._functions[key] = ca.Function(name, [self.x, self.p], [self.expressions[name]])
-        return np.array(self._functions[key](np.asarray(x, dtype=float), self.p_value)).ravel()
+        store, expr = self.derived().setdefault("expressions", {}), self.expressions[name]
+        known = store.get(name)
+        if known is None or known[0] is not expr:  # the expression itself may have been replaced
+            known = store[name] = (expr, ca.Function(name, [self.x, self.p], [expr]))
+        return np.array(known[1](np.asarray(x, dtype=float), self.p_value)).ravel()
 
     # Symbolic helpers for research terms ----------------------------------
     def active_at(self, s: float, derivative: int = 0) -> ca.MX:
@@ -325,7 +335,6 @@ class ManifoldNLP:
         self.ubx = np.concatenate([self.ubx, upper])
         self.x0 = np.concatenate([self.x0, start])
         self.extra_terms.append(f"variable:{name}")
-        self._functions = {}
         return sym
 
     def variable_slice(self, name: str) -> slice:

@@ -14,9 +14,11 @@ compiler flags: the NLP's structure itself, user terms included. The
 problem's numbers are parameters `p` and bounds (`stsopt.nlp.parameters`),
 so changing a value reuses the library; any change of structure gets its own.
 After every compiled solve, `check_compiled` evaluates the library at
-the returned point against the uncompiled NLP and raises
-`CompiledMismatchError` when they disagree, so a stale or foreign
-library can never report success.
+the returned point (f, g and the gradient of f) against a function built
+then from the NLP's current expressions and raises `CompiledMismatchError`
+when they disagree: a stale or foreign library that differs there is caught.
+It is a check at one point, not a proof; the cache key (the serialized
+current NLP) is what keeps libraries and NLPs paired.
 
 **Policy** (`solver.compile`): `true` compiles now (blocking, bounded by
 `$STSOPT_COMPILE_TIMEOUT`, default 600 s) and solves compiled; `"auto"`
@@ -298,26 +300,40 @@ def _lock_is_live(lock: Path) -> bool:
 
 
 def check_compiled(nlp: ManifoldNLP, compiled: CompiledNLP, x: np.ndarray, rtol: float = CHECK_RTOL) -> None:
-    """Raise `CompiledMismatchError` unless the library's f and g at `x`
-    equal the uncompiled NLP's (to `rtol`, relative to the values' scale)."""
+    """Raise `CompiledMismatchError` unless the library's f, g and gradient of f at `x` equal
+    those of a function built here from the NLP's current fields (to `rtol`, relative to the
+    values' scale).
+
+    The reference is made from `nlp.x`, `nlp.p`, `nlp.f` and `nlp.g` now, not taken from any
+    cache, so a library (or a cached solver) of older expressions cannot pass.
+    """
     x = np.asarray(x, dtype=float)
+    reference = ca.Function("nlp_check", [nlp.x, nlp.p], [nlp.f, nlp.g, ca.gradient(nlp.f, nlp.x)])
+    f_s, g_s, grad_s = (np.array(v, dtype=float).ravel() for v in reference(x, nlp.p_value))
+    f_s = float(f_s[0])
     f_c = float(compiled.functions["nlp_f"](x, nlp.p_value))
     g_c = np.array(compiled.functions["nlp_g"](x, nlp.p_value)).ravel()
-    f_s, g_s = nlp.evaluate(x)
-    if g_c.shape != g_s.shape:
-        agree, dg = False, float("inf")
-    else:
-        # non-finite values agree when both are the same (the solver reports Invalid_Number_Detected)
-        scale_g = 1.0 + float(np.max(np.abs(g_s[np.isfinite(g_s)]), initial=0.0))
-        agree = (bool(np.isclose(f_c, f_s, rtol=rtol, atol=rtol, equal_nan=True))
-                 and bool(np.all(np.isclose(g_c, g_s, rtol=0.0, atol=rtol * scale_g, equal_nan=True))))
-        finite = np.isfinite(g_c) & np.isfinite(g_s)
-        dg = float(np.max(np.abs(g_c[finite] - g_s[finite]), initial=0.0))
-    if not agree:
+    grad_out = compiled.functions["nlp_grad_f"](x, nlp.p_value)
+    grad_c = np.array(grad_out[1] if isinstance(grad_out, (list, tuple)) else grad_out).ravel()
+
+    def close(a: np.ndarray, b: np.ndarray) -> tuple[bool, float]:
+        """Agreement of two vectors to rtol of their scale (equal non-finite entries agree), and the gap."""
+        if a.shape != b.shape:
+            return False, float("inf")
+        scale = 1.0 + float(np.max(np.abs(b[np.isfinite(b)]), initial=0.0))
+        finite = np.isfinite(a) & np.isfinite(b)
+        gap = float(np.max(np.abs(a[finite] - b[finite]), initial=0.0))
+        return bool(np.all(np.isclose(a, b, rtol=0.0, atol=rtol * scale, equal_nan=True))), gap
+
+    agree_g, dg = close(g_c, g_s)
+    agree_grad, dgrad = close(grad_c, grad_s)
+    agree_f = bool(np.isclose(f_c, f_s, rtol=rtol, atol=rtol, equal_nan=True))
+    if not (agree_f and agree_g and agree_grad):
         raise CompiledMismatchError(
             f"compiled library {compiled.library} disagrees with the NLP it was used for "
-            f"(objective {f_c:.10g} vs {f_s:.10g}, largest constraint difference {dg:.3g}); the result is "
-            f"discarded. Delete the library (or the cache folder {compiled.library.parent}) and solve again")
+            f"(objective {f_c:.10g} vs {f_s:.10g}, largest constraint difference {dg:.3g}, largest gradient "
+            f"difference {dgrad:.3g}); the result is discarded. Delete the library (or the cache folder "
+            f"{compiled.library.parent}) and solve again")
 
 
 def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | str, name: str = "stsopt",
@@ -364,8 +380,10 @@ def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | s
         info.update({"compiled": True, "compile_time": lib.compile_time, "compiled_now": lib.compiled,
                      "library": str(lib.library)})
     # one nlpsol per NLP structure, options and library: sweeps reuse it (with_values shares the store)
-    store = nlp._functions.setdefault("nlpsol", {})
-    key = (name, plugin, json.dumps(options, sort_keys=True, default=str), str(lib.library) if lib else "")
+    # keyed by the structure hash too: a store of the current symbols (ManifoldNLP.derived) holds it
+    store = nlp.derived().setdefault("nlpsol", {})
+    key = (nlp_hash(nlp), name, plugin, json.dumps(options, sort_keys=True, default=str),
+           str(lib.library) if lib else "")
     if key not in store:
         if lib is None:
             store[key] = ca.nlpsol(name, plugin, nlp.nlp_dict(), options)
@@ -376,7 +394,7 @@ def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | s
 
 def nlp_hash(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS) -> str:
     """`structure_hash` of `nlp`'s function, remembered with the NLP."""
-    store = nlp._functions.setdefault("hash", {})
+    store = nlp.derived().setdefault("hash", {})
     if flags not in store:
         store[flags] = structure_hash(nlp.function(), flags)
     return store[flags]
