@@ -59,6 +59,77 @@ def test_with_values_equals_a_fresh_build(small, base, change, rng):
     assert moved.problem == fresh.problem
 
 
+#: One case per entry of the value registry (`stsopt.nlp.parameters.VALUE_FIELDS`): the base
+#: settings under which the field has an effect, and a new value for it.
+CONDITIONAL = {"variant": "conditional", "conditional.manifold_samples": 7, "conditional.force_samples": 6}
+PROFILES = {**CONDITIONAL, "conditional.force_model": "profiles"}
+SURFACE = {"force.vertical": [-60.0, 60.0], "zmp.model": "full", "basis.n_vertical": 2,
+           "sampling.vertical_samples": 2, "sampling.vertical_constraint_samples": 3,
+           "sampling.vertical_force_samples": 2}
+SYNERGIES = {"joints.synergies": 2}
+REGISTRY_CASES = {
+    "name": ({}, "renamed"),
+    "zmp.center": ({}, 0.004),
+    "zmp.delta": ({}, 0.037),
+    "zmp.foot_edges": ({}, [-0.12, 0.09]),
+    "force.f_max": ({}, 163.0),
+    "force.vertical_ratio": ({"zmp.model": "full"}, 0.2),
+    "force.vertical": (SURFACE, [-40.0, 80.0]),
+    "cost.force_weights": ({}, [1.0, 2.0, 0.5, 0.0, 3.0]),
+    "cost.regularization": ({}, 3e-3),
+    "cost.smoothing": ({"cost.smoothing": 0.002}, 0.0007),
+    "hands.radius": ({}, 0.07),
+    "limits.margin": ({}, 0.05),
+    "conditional.force_sigma": (CONDITIONAL, 35.0),
+    "conditional.com_velocity": (CONDITIONAL, 0.5),
+    "conditional.com_acceleration": (CONDITIONAL, 0.05),
+    "conditional.joint_velocity": (CONDITIONAL, 0.01),
+    "conditional.latency": (PROFILES, 0.12),
+    "conditional.profile_peaks": (PROFILES, [120.0, 180.0]),
+    "conditional.profile_rise_times": (PROFILES, [1.5, 3.0]),
+    "joints.highlight": ({}, "leg_left_4_joint"),
+    "joints.synergy_seed": (SYNERGIES, 5),
+    "joints.synergy_starts": (SYNERGIES, 2),
+    "solver.name": ({}, "sqpmethod"),
+    "solver.options": ({}, {"ipopt.max_iter": 77}),
+    "solver.tolerance": ({}, 1e-5),
+    "solver.compile": ({}, True),
+}
+
+
+def test_every_registry_entry_has_a_case():
+    from stsopt.nlp.parameters import VALUE_FIELDS
+
+    assert set(REGISTRY_CASES) == set(VALUE_FIELDS)
+
+
+@pytest.mark.parametrize("field", sorted(REGISTRY_CASES))
+def test_each_registry_value_through_with_values_equals_a_fresh_build(small, field, rng):
+    """`with_values({field: new})` gives the NLP a fresh build of the changed problem gives: same
+    parameters, bounds, initial guess (for learned synergies: the start B of the new seed), f and g."""
+    base, value = REGISTRY_CASES[field]
+    p0 = small.with_overrides(base)
+    built = stsopt.build(p0)
+    moved = built.with_values({field: value})
+    fresh = stsopt.build(p0.with_overrides({field: value}))
+    assert moved.structure == fresh.structure and moved.problem == fresh.problem
+    for name in ("lbx", "ubx", "lbg", "ubg", "x0", "x_default", "p_value", "force_samples", "force_weights"):
+        np.testing.assert_allclose(getattr(moved, name), getattr(fresh, name), rtol=0, atol=1e-15, err_msg=name)
+    np.testing.assert_allclose(moved.coordination.matrix, fresh.coordination.matrix, rtol=0, atol=1e-15)
+    for _ in range(2):
+        x = _random_x(fresh, rng)
+        f_m, g_m = moved.evaluate(x)
+        f_f, g_f = fresh.evaluate(x)
+        assert f_m == pytest.approx(f_f, rel=1e-12, abs=1e-15)
+        np.testing.assert_allclose(g_m, g_f, rtol=1e-12, atol=1e-15)
+    changed = [k for k in ("p_value", "lbx", "ubx", "lbg", "ubg", "x0")
+               if not np.array_equal(getattr(built, k), getattr(fresh, k))]
+    from stsopt.nlp.parameters import VALUE_SETTINGS
+
+    if set(VALUE_SETTINGS[field]) & {"parameter", "bound"} - {"solve"} and field != "name":
+        assert changed, f"{field} should change the parameters or bounds of this case"
+
+
 def test_values_are_parameters_not_constants(small):
     """The NLP function's serialization (the compile-cache key) does not see the values."""
     a = stsopt.build(small).function().serialize()

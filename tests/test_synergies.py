@@ -154,6 +154,12 @@ def test_structure_key_and_with_values(base):
     assert "synergy_starts" not in nlp.structure["joints"]
     same = nlp.with_values({"zmp.delta": 0.04, "joints.synergy_starts": 5})
     assert same.x.numel() == nlp.x.numel() and same.synergy is nlp.synergy
+    reseeded = nlp.with_values({"joints.synergy_seed": 5})  # the same symbols, the new seed's start B
+    assert reseeded.synergy.b is nlp.synergy.b
+    assert np.abs(reseeded.synergy.b0 - nlp.synergy.b0).max() > 0.1
+    np.testing.assert_array_equal(reseeded.x0[reseeded.variable_slice("synergies")],
+                                  stsopt.build(base.with_overrides({"joints.synergies": 2, "joints.synergy_seed": 5})).x0[
+                                      nlp.variable_slice("synergies")])
     with pytest.raises(ProblemError, match="joints.synergies"):
         nlp.with_values({"joints.synergies": 3})
     fixed = stsopt.build(base)

@@ -256,25 +256,36 @@ class ManifoldNLP:
                                f"build the problem instead")
         _check_values(problem, self.kinematics.mass)
         r, n = self.shape
-        bounds = _bounds(problem, self.coordination, n, len(self.constraint_samples))
+        # the start of learned synergies depends on joints.synergy_seed: drawn again for the new value
+        synergy = self.synergy
+        if synergy is not None and problem.joints.synergy_seed != self.problem.joints.synergy_seed:
+            synergy = synergy.with_seed(problem.joints.synergy_seed)
+        coordination = synergy.coordination if synergy is not None else self.coordination
+        user_variables, x_default = list(self.user_variables), self.x_default
+        if synergy is not None:  # B is the first of the variables; the default posture in C0's coordinates
+            user_variables[0] = synergy.variable(self.user_variables[0]["offset"])
+            q_active = np.array([self.robot.q_default[j.idx_q] for j in coordination.joints])
+            x_default = np.tile(coordination.coordinate_values(q_active), n)
+        bounds = _bounds(problem, coordination, n, len(self.constraint_samples))
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
         for name in ("zmp_band", "hand_radius", "joint_limit"):
             if name in self.rows and name in bounds:
                 lbg[self.rows[name]], ubg[self.rows[name]] = bounds[name]
         lbx, ubx = bounds["x"]
-        b0 = [self.user_variables[0]["x0"]] if self.synergy is not None else []
-        x0 = _initial_guess(self.x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra, b0)
-        n_user = sum(v["size"] for v in self.user_variables)
+        b0 = [user_variables[0]["x0"]] if synergy is not None else []
+        x0 = _initial_guess(x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra, b0)
+        n_user = sum(v["size"] for v in user_variables)
         n_lift = self.x.numel() - r * n - n_user
-        lbx = np.concatenate([lbx, np.full(n_lift, -np.inf), *[v["lower"] for v in self.user_variables]])
-        ubx = np.concatenate([ubx, np.full(n_lift, np.inf), *[v["upper"] for v in self.user_variables]])
-        x0 = np.concatenate([x0, *[v["x0"] for v in self.user_variables]])
+        lbx = np.concatenate([lbx, np.full(n_lift, -np.inf), *[v["lower"] for v in user_variables]])
+        ubx = np.concatenate([ubx, np.full(n_lift, np.inf), *[v["upper"] for v in user_variables]])
+        x0 = np.concatenate([x0, *[v["x0"] for v in user_variables]])
         values = params.parameter_values(problem, self.sample_s)
         return dataclasses.replace(
             self, problem=problem, p_value=self.layout.vector(values), lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx,
-            x0=x0, force_samples=np.linspace(0.0, problem.force.f_max, len(self.force_samples)),
+            x0=x0, force_samples=np.linspace(0.0, 1.0, len(self.force_samples)) * problem.force.f_max,
             force_weights=values["cost.force_weights"], rows=dict(self.rows), labels=list(self.labels),
-            extra_terms=list(self.extra_terms), user_variables=list(self.user_variables),
+            extra_terms=list(self.extra_terms), user_variables=user_variables, synergy=synergy,
+            coordination=coordination, x_default=x_default,
             user_constraints=list(self.user_constraints), build_time=0.0, _functions=self._functions)
 
     def value_of(self, name: str, x) -> np.ndarray:

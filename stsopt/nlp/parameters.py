@@ -30,11 +30,20 @@ Parameters (in this order in `p`):
 
 Bounds: the ZMP band at the own force, the hand radius and the joint limits
 (with `limits.margin`).
+
+**One registry.** `PARAMETERS` declares each block once (name, size, value
+function, the problem fields it carries) and `VALUE_SETTINGS` says, for every
+problem field that is not structure, where its value goes (`parameter`,
+`bound`, `start`, `solve`, `figure`, `label`). The layout of `p`, its values,
+`VALUE_FIELDS` (what `ManifoldNLP.with_values` accepts) and
+`COMPARE_IGNORED` (what `stsopt compare --from` does not compare) are all
+derived from these two tables, the way CasADi's Opti declares a parameter once.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -42,16 +51,127 @@ import numpy as np
 from stsopt.nlp import costs
 from stsopt.problem.settings import Problem
 
-#: Problem fields that are values, not structure: changing them keeps the NLP
-#: functions (parameters, bounds, or not part of the NLP at all).
-VALUE_FIELDS = (
-    "name", "zmp.center", "zmp.delta", "zmp.foot_edges", "force.f_max", "force.vertical_ratio", "force.vertical",
-    "cost.force_weights", "cost.regularization", "cost.smoothing", "hands.radius", "limits.margin",
-    "conditional.force_sigma", "conditional.com_velocity", "conditional.com_acceleration",
-    "conditional.joint_velocity", "conditional.latency", "conditional.profile_peaks",
-    "conditional.profile_rise_times", "joints.synergy_starts", "joints.synergy_seed",
-    "solver.name", "solver.options", "solver.tolerance", "solver.compile",
+
+@dataclass(frozen=True)
+class Counts:
+    """The sample counts that size the parameter blocks of one NLP."""
+
+    force_samples: int
+    manifold_samples: int
+    weight_terms: int = 0
+    surface: bool = False
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One block of the NLP parameter vector `p`.
+
+    Attributes:
+        name: block name (`ParameterLayout.slice`).
+        sources: the problem fields whose values it carries (empty: set by the NLP's samples).
+        size: block size for the NLP's sample counts.
+        value: the block's numeric value for a problem and the NLP's s samples
+            (1-D s values, or (N, 2) points (s_h, s_v) of a 2-D manifold).
+        unit: unit of the entries, for the docs.
+    """
+
+    name: str
+    sources: tuple[str, ...]
+    size: Callable[[Counts], int]
+    value: Callable[[Problem, np.ndarray], object]
+    unit: str = "-"
+
+
+def _one(_counts: Counts) -> int:
+    return 1
+
+
+def _surface(points: np.ndarray) -> bool:
+    return np.asarray(points).ndim == 2
+
+
+def _force_weights(problem: Problem, _points) -> np.ndarray:
+    return np.array(problem.cost.force_weights or np.ones(problem.force_samples), dtype=float)
+
+
+def _regularization(problem: Problem, _points) -> float:
+    return problem.cost.regularization if problem.variant != "pointwise" else 0.0  # a table has no smoothness
+
+
+def _profile_weights(problem: Problem, _points) -> np.ndarray:
+    return profile_weight_matrix(problem).ravel() if uses_profile_weights(problem) else np.zeros(0)
+
+
+def _samples_s(_problem: Problem, points: np.ndarray) -> np.ndarray:
+    points = np.asarray(points, dtype=float)
+    return points[:, 0] if _surface(points) else points
+
+
+def _vertical(problem: Problem, points) -> np.ndarray:
+    return np.asarray(problem.force.vertical if _surface(points) else [], dtype=float)
+
+
+def _samples_sv(_problem: Problem, points: np.ndarray) -> np.ndarray:
+    points = np.asarray(points, dtype=float)
+    return points[:, 1] if _surface(points) else np.zeros(0)
+
+
+def _field(path: str) -> Callable[[Problem, object], float]:
+    section, key = path.split(".")
+    return lambda problem, _points: getattr(getattr(problem, section), key)
+
+
+#: The blocks of `p`, in this order.
+PARAMETERS: tuple[Parameter, ...] = (
+    Parameter("zmp.center", ("zmp.center",), _one, _field("zmp.center"), "m"),
+    Parameter("zmp.delta", ("zmp.delta",), _one, _field("zmp.delta"), "m"),
+    Parameter("force.f_max", ("force.f_max",), _one, _field("force.f_max"), "N"),
+    Parameter("force.vertical_ratio", ("force.vertical_ratio",), _one, _field("force.vertical_ratio")),
+    Parameter("cost.force_weights", ("cost.force_weights",), lambda c: c.force_samples, _force_weights),
+    Parameter("cost.regularization", ("cost.regularization",), _one, _regularization, "1/rad^2"),
+    Parameter("cost.smoothing", ("cost.smoothing",), _one, _field("cost.smoothing"), "m"),
+    Parameter("conditional.force_sigma", ("conditional.force_sigma",), _one, _field("conditional.force_sigma"), "N"),
+    Parameter("conditional.com_velocity", ("conditional.com_velocity",), _one,
+              _field("conditional.com_velocity")),
+    Parameter("conditional.com_acceleration", ("conditional.com_acceleration",), _one,
+              _field("conditional.com_acceleration")),
+    Parameter("conditional.joint_velocity", ("conditional.joint_velocity",), _one,
+              _field("conditional.joint_velocity")),
+    Parameter("conditional.weights", ("force.f_max", "conditional.latency", "conditional.profile_peaks",
+                                      "conditional.profile_rise_times", "conditional.force_sigma"),
+              lambda c: c.weight_terms, _profile_weights),
+    Parameter("samples.s", (), lambda c: c.manifold_samples, _samples_s),
+    Parameter("force.vertical", ("force.vertical",), lambda c: 2 if c.surface else 0, _vertical, "N"),
+    Parameter("samples.sv", (), lambda c: c.manifold_samples if c.surface else 0, _samples_sv),
 )
+
+#: Where the value of each problem field that is not structure goes:
+#: `parameter` (a block of `p`), `bound` (lbg/ubg/lbx/ubx), `start` (the initial guess or the
+#: starts of a solve), `solve` (how the solver runs; not part of the NLP), `figure` (figures
+#: only) and `label` (names).
+VALUE_SETTINGS: dict[str, tuple[str, ...]] = {
+    **{source: ("parameter",) for par in PARAMETERS for source in par.sources},
+    "zmp.center": ("parameter", "bound"), "zmp.delta": ("parameter", "bound"),
+    "hands.radius": ("bound",), "limits.margin": ("bound",),
+    "joints.synergy_seed": ("start",), "joints.synergy_starts": ("start",),
+    "solver.name": ("solve",), "solver.options": ("solve",), "solver.tolerance": ("solve",),
+    "solver.compile": ("solve",),
+    "zmp.foot_edges": ("figure",), "joints.highlight": ("figure",),
+    "name": ("label",),
+}
+
+#: Structural settings that change how a problem is posed to the solver, not the problem itself
+#: (a lifted NLP and the direct one have the same optimum; a table solved entry by entry or jointly).
+FORMULATION_SETTINGS = ("solver.lifted", "solver.pointwise")
+
+#: Problem fields that are values, not structure: `with_values` changes them without a new build.
+VALUE_FIELDS: tuple[str, ...] = ("name",) + tuple(sorted(k for k in VALUE_SETTINGS if k != "name"))
+
+#: Settings a `--from` artifact may differ in from the problem (`stsopt compare`): its name and
+#: variant, how it was solved and what only the figures use.
+COMPARE_IGNORED: tuple[str, ...] = tuple(sorted(
+    {"variant", *FORMULATION_SETTINGS,
+     *(k for k, roles in VALUE_SETTINGS.items() if set(roles) & {"label", "solve", "figure"})}))
 
 
 def structure_key(problem: Problem) -> dict:
@@ -132,45 +252,23 @@ def profile_weight_matrix(problem: Problem) -> np.ndarray:
 
 def layout(force_samples: int, manifold_samples: int, weight_terms: int = 0,
            surface: bool = False) -> ParameterLayout:
-    """The parameter layout for `force_samples` force and `manifold_samples` s samples.
+    """The parameter layout for `force_samples` force and `manifold_samples` s samples (from `PARAMETERS`).
 
     Args:
         weight_terms: size of `conditional.weights` (cost samples x force
             samples with the `profiles` force model, else 0).
         surface: a 2-D manifold (adds `force.vertical` and `samples.sv`).
     """
-    names = ("zmp.center", "zmp.delta", "force.f_max", "force.vertical_ratio", "cost.force_weights",
-             "cost.regularization", "cost.smoothing", "conditional.force_sigma", "conditional.com_velocity",
-             "conditional.com_acceleration", "conditional.joint_velocity", "conditional.weights", "samples.s",
-             "force.vertical", "samples.sv")
-    sizes = (1, 1, 1, 1, force_samples, 1, 1, 1, 1, 1, 1, weight_terms, manifold_samples,
-             2 if surface else 0, manifold_samples if surface else 0)
-    return ParameterLayout(names, sizes)
+    counts = Counts(force_samples, manifold_samples, weight_terms, surface)
+    return ParameterLayout(tuple(par.name for par in PARAMETERS), tuple(int(par.size(counts)) for par in PARAMETERS))
 
 
 def parameter_values(problem: Problem, s_values: np.ndarray) -> dict[str, np.ndarray]:
-    """The numeric value of each parameter block for `problem`.
+    """The numeric value of each parameter block for `problem` (from `PARAMETERS`).
 
     Args:
         s_values: s at each manifold sample of the NLP (its `samples.s`), or
             (N, 2) points (s_h, s_v) of a 2-D manifold.
     """
-    s_values = np.asarray(s_values, dtype=float)
-    surface = s_values.ndim == 2
-    n_f = problem.force_samples
-    weights = np.array(problem.cost.force_weights or np.ones(n_f), dtype=float)
-    regularization = problem.cost.regularization if problem.variant != "pointwise" else 0.0
-    return {
-        "zmp.center": problem.zmp.center, "zmp.delta": problem.zmp.delta,
-        "force.f_max": problem.force.f_max, "force.vertical_ratio": problem.force.vertical_ratio,
-        "cost.force_weights": weights, "cost.regularization": regularization,
-        "cost.smoothing": problem.cost.smoothing, "conditional.force_sigma": problem.conditional.force_sigma,
-        "conditional.com_velocity": problem.conditional.com_velocity,
-        "conditional.com_acceleration": problem.conditional.com_acceleration,
-        "conditional.joint_velocity": problem.conditional.joint_velocity,
-        "conditional.weights": (profile_weight_matrix(problem).ravel() if uses_profile_weights(problem)
-                                else np.zeros(0)),
-        "samples.s": s_values[:, 0] if surface else s_values,
-        "force.vertical": np.asarray(problem.force.vertical if surface else [], dtype=float),
-        "samples.sv": s_values[:, 1] if surface else np.zeros(0),
-    }
+    points = np.asarray(s_values, dtype=float)
+    return {par.name: par.value(problem, points) for par in PARAMETERS}

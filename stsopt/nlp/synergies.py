@@ -18,6 +18,7 @@ the same problem. Units: joint values [rad].
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
@@ -77,6 +78,13 @@ class Synergy:
         expr = ca.sum1(self.c_expr**2).T - 1.0
         return ConstraintBlock(expr, np.zeros(self.rank), np.zeros(self.rank),
                                [f"unit_norm[{name}]" for name in self.coordination.coordinates])
+
+    def with_seed(self, seed: int) -> "Synergy":
+        """The same symbols with the initial B drawn for `joints.synergy_seed = seed` (`setup`'s draw)."""
+        b0 = random_start(self.pairs, self.rank, np.random.default_rng(seed))
+        start = Coordination(joints=list(self.coordination.joints), coordinates=list(self.coordination.coordinates),
+                             matrix=self.pairs @ b0, learned=True)
+        return dataclasses.replace(self, b0=b0, coordination=start)
 
     def variable(self, offset: int) -> dict:
         """B as an entry of `ManifoldNLP.user_variables` (bounds -1 <= B <= 1: implied by the unit norms)."""
@@ -144,8 +152,9 @@ def setup(coordination: Coordination, problem: Problem, q_default: np.ndarray) -
     pairs = np.asarray(coordination.matrix, dtype=float)
     b_sym = ca.MX.sym("B", pairs.shape[1] * rank)
     c_expr = ca.mtimes(ca.DM(pairs), ca.reshape(b_sym, pairs.shape[1], rank))
-    b0 = random_start(pairs, rank, np.random.default_rng(problem.joints.synergy_seed))
-    start = Coordination(joints=list(coordination.joints), coordinates=[f"synergy_{k + 1}" for k in range(rank)],
-                         matrix=pairs @ b0, learned=True)
-    return Synergy(pairs=pairs, rank=rank, b=b_sym, c_expr=c_expr, b0=b0,
-                   v_default=coordination.coordinate_values(q_default), coordination=start)
+    names = [f"synergy_{k + 1}" for k in range(rank)]
+    placeholder = Coordination(joints=list(coordination.joints), coordinates=names,
+                               matrix=np.zeros((pairs.shape[0], rank)), learned=True)
+    unseeded = Synergy(pairs=pairs, rank=rank, b=b_sym, c_expr=c_expr, b0=np.zeros((pairs.shape[1], rank)),
+                       v_default=coordination.coordinate_values(q_default), coordination=placeholder)
+    return unseeded.with_seed(problem.joints.synergy_seed)

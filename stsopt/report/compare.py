@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from stsopt.nlp.parameters import COMPARE_IGNORED
 from stsopt.version import __version__
 from stsopt.report import figures
 from stsopt.errors import StsoptError, close_matches
@@ -100,9 +101,9 @@ def _highlight(problem: Problem, results: dict[str, VariantResult], names: list[
 
 
 #: Settings that may differ between a `--from` artifact and the problem: how it was solved, its
-#: name and variant, and what only the figures use.
-IGNORED_SETTINGS = ("name", "variant", "solver.compile", "solver.options", "solver.name", "solver.lifted",
-                    "solver.pointwise", "joints.highlight", "zmp.foot_edges")
+#: name and variant, and what only the figures use (derived from the one registry of values,
+#: `stsopt.nlp.parameters.COMPARE_IGNORED`).
+IGNORED_SETTINGS = COMPARE_IGNORED
 
 
 def _flat(data: dict, prefix: str = "") -> dict[str, Any]:
