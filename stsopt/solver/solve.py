@@ -227,7 +227,17 @@ def _json_stats(stats: dict) -> dict:
 
 def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, progress=None,
           warm_start: "Solution | None" = None) -> Solution:
-    """Solve `nlp` with the problem's solver and options.
+    """Solve `nlp` with the problem's solver and options: the one solve path of stsopt.
+
+    Every entry point (`stsopt.solve`, `solve_problem`, `stsopt solve`, sweeps,
+    `compare`, `bench`) comes here, so the same NLP gives the same manifold
+    whichever way it was asked for:
+
+    - learned synergies (`joints.synergies > 0`) and no `x0`: the
+      `joints.synergy_starts` multi-start (`solve_synergies`);
+    - a pointwise table with `solver.pointwise = "independent"` and no user
+      terms: one small NLP per table entry, as a lookup table is built;
+    - otherwise one solve of this NLP.
 
     Compiled functions are used according to `solver.compile` (see
     `stsopt.solver.compiled`); a compiled result is always checked against the
@@ -235,16 +245,44 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
 
     Args:
         nlp: the built problem.
-        x0: initial guess (default: the default posture at every control point).
+        x0: initial guess (default: the default posture at every control point);
+            given, it starts one solve of this NLP (no multi-start, no table entries).
         options: extra solver options, on top of the problem's `solver.options`.
         progress: callable taking one line of text (compilation notices).
         warm_start: a solution of a neighbouring problem of the same
             structure: its x and multipliers start the solver (with
-            `WARM_START_OPTIONS` for IPOPT, under the user's options).
+            `WARM_START_OPTIONS` for IPOPT, under the user's options). Not used
+            by the multi-start and the table entries (`stats["warm_start"]` says so).
 
     Raises:
         CompiledMismatchError: the compiled library disagrees with the NLP.
     """
+    problem = nlp.problem
+    route = solve_route(nlp, x0)
+    if route == "once":
+        return _solve_once(nlp, x0, options, progress, warm_start)
+    solution = _solve_synergies(nlp, options, progress) if route == "synergies" else _solve_table(nlp, options, progress)
+    if warm_start is not None:
+        solution.stats["warm_start"] = f"not used: {problem.variant} {route} solve"
+    return solution
+
+
+def solve_route(nlp: ManifoldNLP, x0=None) -> str:
+    """How `solve` solves `nlp`: `"synergies"` (multi-start), `"table"` (entry by entry) or `"once"`."""
+    problem = nlp.problem
+    if x0 is not None:
+        return "once"
+    if problem.joints.synergies and nlp.synergy is not None:
+        return "synergies"
+    if (problem.variant == "pointwise" and problem.solver.pointwise == "independent" and nlp.basis.kind == "table"
+            and nlp.basis.n > 1 and not nlp.extra_terms):
+        return "table"
+    return "once"
+
+
+def _solve_once(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress,
+                warm_start: "Solution | None") -> Solution:
+    """One `nlpsol` solve of `nlp` (the primitive under `solve`)."""
     settings = nlp.problem.solver
     user = dict(settings.options)
     user.update(options or {})
@@ -321,7 +359,7 @@ def table_entry(single: ManifoldNLP, s: float) -> ManifoldNLP:
 
 def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
                   progress=None) -> tuple[ManifoldNLP, Solution]:
-    """Build and solve `problem`; the pointwise table as the paper does it when asked.
+    """Build and solve `problem` (`build`, then `solve`: the same path as every other entry point).
 
     With `variant = "pointwise"` and `solver.pointwise = "independent"`
     (default) every table entry is its own NLP (one posture, the force of its
@@ -330,19 +368,31 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
     returned NLP is the joint table problem, used to evaluate the result.
     """
     check_solver_name(problem.solver.name)
-    if problem.joints.synergies:
-        return solve_synergies(problem, options=options, progress=progress)
     nlp = build(problem)
-    if problem.variant != "pointwise" or problem.solver.pointwise == "joint":
-        return nlp, solve(nlp, options=options, progress=progress)
+    return nlp, solve(nlp, options=options, progress=progress)
+
+
+def _derived_nlp(nlp: ManifoldNLP, key: str, problem: Problem, make) -> ManifoldNLP:
+    """An auxiliary NLP of `nlp` (a table entry, the fixed pairs), built once per structure
+    (kept with `nlp`'s derived functions, so a sweep builds it once) and moved to `problem`'s values."""
+    store = nlp.derived()
+    if key not in store:
+        store[key] = make()
+        return store[key]
+    return store[key].with_values(problem)
+
+
+def _solve_table(nlp: ManifoldNLP, options: dict[str, Any] | None, progress) -> Solution:
+    """The pointwise table entry by entry (`solver.pointwise = "independent"`)."""
+    problem = nlp.problem
     columns, iterations, build_time, solve_time = [], 0, nlp.build_time, 0.0
     statuses = []
-    single = build(problem, samples=nlp.cost_samples[:1])
+    single = _derived_nlp(nlp, "table_entry", problem, lambda: build(problem, samples=nlp.cost_samples[:1]))
     build_time += single.build_time
     compiled = []
     warnings: list[str] = []
     for s in nlp.cost_samples:
-        sol = solve(table_entry(single, float(s)), options=options, progress=progress)
+        sol = _solve_once(table_entry(single, float(s)), None, options, progress, None)
         columns.append(sol.weights[:, 0])
         iterations += max(sol.iterations, 0)
         build_time += sol.build_time - single.build_time
@@ -358,7 +408,7 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
     failed = [(s, st) for s, st, ok in statuses if not ok]
     status = "Solve_Succeeded" if not failed else f"{failed[0][1]} (at s = {failed[0][0]:.4f})"
     settings = problem.solver
-    return nlp, Solution(
+    return Solution(
         nlp_objective=nlp_objective, x=x, weights=weights, status=status, solver_success=not failed,
         feasible=violation <= settings.tolerance, iterations=iterations, objective=objective,
         max_violation=violation, build_time=build_time, solve_time=solve_time,
@@ -370,6 +420,12 @@ def solve_problem(problem: Problem, options: dict[str, Any] | None = None,
 
 def solve_synergies(problem: Problem, options: dict[str, Any] | None = None,
                     progress=None) -> tuple[ManifoldNLP, Solution]:
+    """Build and solve a problem with learned synergies (`solve_problem` does the same)."""
+    nlp = build(problem)
+    return nlp, solve(nlp, options=options, progress=progress)
+
+
+def _solve_synergies(nlp: ManifoldNLP, options: dict[str, Any] | None, progress) -> Solution:
     """Learned synergies (`joints.synergies = r`): C = P B and W solved jointly by IPOPT from
     `joints.synergy_starts` starts; the best one is kept (converged and feasible first, then the
     lowest NLP objective).
@@ -382,10 +438,11 @@ def solve_synergies(problem: Problem, options: dict[str, Any] | None = None,
     """
     from stsopt.nlp import synergies
 
+    problem = nlp.problem
     t0 = time.perf_counter()
-    fixed_nlp = build(problem.with_overrides({"joints.synergies": 0}))
-    fixed = solve(fixed_nlp, options=options, progress=progress)
-    nlp = build(problem)
+    fixed_problem = problem.with_overrides({"joints.synergies": 0})
+    fixed_nlp = _derived_nlp(nlp, "fixed_pairs", fixed_problem, lambda: build(fixed_problem))
+    fixed = _solve_once(fixed_nlp, None, options, progress, None)
     syn, k_b = nlp.synergy, nlp.variable_slice(synergies.VARIABLE)
     rng = np.random.default_rng(problem.joints.synergy_seed)
     n = nlp.basis.n
@@ -399,7 +456,7 @@ def solve_synergies(problem: Problem, options: dict[str, Any] | None = None,
             w = np.linalg.lstsq(syn.pairs @ b, syn.pairs @ v_default, rcond=None)[0]
         x0 = nlp.x0.copy()
         x0[k_b] = b.ravel(order="F")
-        sol = solve(nlp, x0=nlp.complete(w, user=x0), options=options, progress=progress)
+        sol = _solve_once(nlp, nlp.complete(w, user=x0), options, progress, None)
         spent += sol.solve_time
         results.append(sol)
     i_best = min(range(len(results)), key=lambda i: (not results[i].success, not results[i].feasible,
@@ -416,7 +473,7 @@ def solve_synergies(problem: Problem, options: dict[str, Any] | None = None,
     stats = {**best.stats, "starts": starts, "best_start": i_best,
              "fixed_pairs_objective": fixed.objective, "fixed_pairs_solve_time": fixed.solve_time,
              "wall_time": time.perf_counter() - t0}
-    return nlp, dataclasses.replace(
+    return dataclasses.replace(
         best, x=x, weights=w, objective=nlp.cost(x), nlp_objective=nlp.evaluate(x)[0], max_violation=violation,
         feasible=violation <= problem.solver.tolerance, worst=nlp.worst_constraints(x), multipliers={},
         build_time=nlp.build_time + fixed_nlp.build_time, solve_time=spent,
