@@ -8,9 +8,10 @@ come from the package (``stsopt.load_problem("talos_sts")``), not from
 is redirected to another temporary directory through ``STSOPT_TUTORIAL_OUT``,
 and nothing may be written into the working folder. A block that raises
 fails the test, naming the block. The output shown under each block (the
-```text block after it) must still look like what the block prints (numbers
-masked: they differ between machines); refresh it with
-``.venv/bin/python docs_ext/tutorial_outputs.py``.
+```text block after it) must still be what the block prints: the same text, and
+every number the same to two units of its last printed digit (0.5 % for larger
+numbers); only iteration counts, which vary with the BLAS of the machine, may
+differ by 20 %. Refresh it with ``.venv/bin/python docs_ext/tutorial_outputs.py``.
 """
 
 from __future__ import annotations
@@ -114,15 +115,52 @@ def test_every_block_runs(tutorial_run):
     assert not list(workdir.iterdir()), f"the examples wrote into the working folder: {list(workdir.iterdir())}"
 
 
+NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
+#: an iteration count: the integer after a solver status or under an `iter` heading
+ITERATIONS = re.compile(r"(?:Solve_Succeeded|Solved_To_Acceptable_Level)[,\s]*$")
+
+
 def _shape(text: str) -> list[str]:
     """Text with every number (and its sign: -0.0 or 0.0) masked and blanks collapsed, per non-empty line."""
     lines = []
     for line in text.splitlines():
-        line = re.sub(r"[-+]?\d+", "#", line)
+        line = NUMBER.sub("#", line)
         line = re.sub(r"\s+", " ", line).strip()
         if line:
             lines.append(line)
     return lines
+
+
+def _numbers(text: str) -> list[tuple[str, bool]]:
+    """Every number of `text` as printed, with whether it is an iteration count."""
+    return [(m.group(), bool(ITERATIONS.search(text[max(0, m.start() - 40):m.start()])))
+            for m in NUMBER.finditer(text)]
+
+
+def _number_differences(shown: str, printed: str) -> list[str]:
+    """`shown vs printed` for each number that differs by more than the tolerance of the module docstring."""
+    out = []
+    for (a, iterations), (b, _) in zip(_numbers(shown), _numbers(printed)):
+        x, y = float(a), float(b)
+        if iterations:
+            tol = max(2.0, 0.2 * abs(y))
+        else:
+            decimals = len(a.split("e")[0].partition(".")[2])
+            unit = 10.0 ** (-decimals) * (10.0 ** int(a.split("e")[1]) if "e" in a else 1.0)
+            tol = max(2 * unit, 0.005 * abs(y))
+        if abs(x - y) > tol * (1 + 1e-9):
+            out.append(f"{a} vs {b}")
+    return out
+
+
+def test_number_comparison_catches_a_stale_number():
+    shown = "delta 0.05  Solve_Succeeded    24      0.0213  tolerated 134.4  (62,)"
+    assert _number_differences(shown, shown) == []
+    assert _number_differences(shown, shown.replace("0.0213", "0.0216")) == ["0.0213 vs 0.0216"]
+    assert _number_differences(shown, shown.replace("134.4", "137.0")) == ["134.4 vs 137.0"]
+    assert _number_differences(shown, shown.replace("(62,)", "(63,)")) == []  # one unit of an integer
+    assert _number_differences(shown, shown.replace("(62,)", "(65,)")) == ["62 vs 65"]
+    assert _number_differences(shown, shown.replace("24 ", "27 ")) == []  # an iteration count: 20 %
 
 
 def test_shown_outputs_are_current(tutorial_run):
@@ -133,10 +171,12 @@ def test_shown_outputs_are_current(tutorial_run):
         if b.printed and b.shown is None:
             pytest.fail(f"python block {b.index} (line {b.line}) prints but the page shows no ```text output "
                         f"after it; run: .venv/bin/python docs_ext/tutorial_outputs.py", pytrace=False)
-        if b.shown is not None and _shape(b.shown) != _shape(b.printed):
+        stale = b.shown is not None and (_shape(b.shown) != _shape(b.printed)
+                                          or _number_differences(b.shown, b.printed))
+        if stale:
             pytest.fail(f"the output shown after python block {b.index} (line {b.line}) is stale; run: "
                         f".venv/bin/python docs_ext/tutorial_outputs.py\n--- shown\n{b.shown}--- printed now\n"
-                        f"{b.printed}", pytrace=False)
+                        f"{b.printed}--- numbers that differ: {_number_differences(b.shown, b.printed)}", pytrace=False)
 
 
 def test_problem_files_shown_are_the_shipped_ones():

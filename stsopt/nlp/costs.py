@@ -1,8 +1,8 @@
 """Cost terms: the standard ZMP cost (paper eq. 5), the robust cost (eq. 6) and
 the conditional robust cost with its motion terms along s (`conditional` variant).
 
-Both work on NumPy arrays and CasADi expressions (pass `xp=casadi` or
-`xp=numpy`-like namespace through `hinge`).
+They work on NumPy arrays and on CasADi expressions: `hinge` picks the NumPy
+or the CasADi functions from the type of its argument.
 """
 
 from __future__ import annotations

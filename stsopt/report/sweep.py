@@ -4,8 +4,11 @@
 combination of the values. Values that keep the NLP's structure (see
 `stsopt.nlp.parameters`) reuse the built NLP through
 `with_values`, so one compiled library
-serves the whole grid. The grid is walked in serpentine order, and each
-solve starts from its neighbour's solution (primal point). Every manifold is
+serves the whole grid. Each point is solved by `stsopt.solve`, the path of
+every other entry point (the synergy multi-start, the independent pointwise
+table). The grid is walked in serpentine order, and a single-NLP solve starts
+from its neighbour's solution (primal point and multipliers, IPOPT's warm
+start; the multi-start and the table entries start cold). Every manifold is
 verified densely (symbolic kinematics mapped over s, checked against numeric
 Pinocchio in the tests) and its mean tolerated force computed.
 
