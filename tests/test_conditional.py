@@ -94,8 +94,29 @@ def test_sigma_and_motion_weights_are_values_not_structure(problem):
     nlp = stsopt.build(p)
     wide = nlp.with_values({"conditional.force_sigma": 400.0, "conditional.com_velocity": 0.0})
     assert wide.structure == nlp.structure
+    # the default posture at every control point: one posture for every s, so the motion terms
+    # vanish and the cost is the weighted band violation of x_com + p_j z_hand / (m g) (numeric
+    # Pinocchio, the weights of the formula written out here)
+    import pinocchio as pin
+
     x = nlp.x0
-    assert nlp.cost(x) != wide.cost(x)
+    robot = nlp.robot
+    q = robot.place_root(robot.q_default)
+    data = robot.create_data()
+    com_x = float(pin.centerOfMass(robot.model, data, q)[0])
+    pin.framesForwardKinematics(robot.model, data, q)
+    hand_z = float(np.mean([data.oMf[robot.frame_id(h)].translation[2] for h in p.robot.hands]))
+    mass = sum(i.mass for i in robot.model.inertias)
+    s = np.linspace(0.0, 1.0, p.conditional.manifold_samples)
+    forces = np.linspace(0.0, p.force.f_max, p.conditional.force_samples)
+    zmp = com_x + forces * hand_z / (mass * 9.81)
+    lo, hi = p.zmp.band
+    violation = np.maximum(zmp - hi, 0.0) ** 2 + np.maximum(lo - zmp, 0.0) ** 2  # one row, the same for all s
+    for problem_nlp, sigma in ((nlp, p.conditional.force_sigma), (wide, 400.0)):
+        w = np.exp(-((forces[None, :] - s[:, None] * p.force.f_max) ** 2) / (2 * sigma**2))
+        w /= w.sum(axis=1, keepdims=True)
+        assert problem_nlp.cost(x) == pytest.approx(float(np.sum(w * violation[None, :])), rel=1e-6)
+    assert abs(nlp.cost(x) - wide.cost(x)) > 1e-3 * nlp.cost(x)  # sigma matters at this posture
     with pytest.raises(ProblemError, match="conditional.manifold_samples"):
         nlp.with_values({"conditional.manifold_samples": 13})
 
