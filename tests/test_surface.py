@@ -277,7 +277,7 @@ def test_compare_maps_a_2d_problem_against_its_1d_manifold(tmp_path, capsys):
     code = cli_main(["compare", SURFACE, "--variants", "functional", "--out", str(tmp_path / "c"),
                      *small])
     out = capsys.readouterr().out
-    assert code in (0, 1) and "force box in band" in out
+    assert code == 0 and "force box in band" in out  # both manifolds solved and verified
     rows = {r["manifold"]: r for r in csv.DictReader(open(tmp_path / "c" / "metrics.csv"))}
     assert set(rows) == {"functional 2-D", "functional 1-D"}
     assert float(rows["functional 2-D"]["in_band"]) > float(rows["functional 1-D"]["in_band"])
