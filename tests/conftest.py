@@ -20,8 +20,8 @@ DEFAULT_PROBLEM = ROOT / "problems" / "talos_sts.toml"
 
 
 @pytest.fixture(scope="session", autouse=True)
-def compile_cache(tmp_path_factory):
-    """Compiled NLP libraries go to a per-run folder, not the user's cache; no background
+def session_compile_cache(tmp_path_factory):
+    """Compiled NLP libraries go to per-run folders, not the user's cache; no background
     compiles (they would compete for the CI machine's two cores) unless a test asks."""
     import os
 
@@ -35,6 +35,21 @@ def compile_cache(tmp_path_factory):
             os.environ.pop(key, None)
         else:
             os.environ[key] = old
+
+
+@pytest.fixture(autouse=True)
+def isolated_compile_cache(tmp_path_factory, monkeypatch):
+    """Each test starts with an empty compile cache of its own, so whether a `solver.compile = "auto"`
+    solve runs compiled never depends on which tests ran before (it does not: nothing is cached).
+    Tests that share compiled libraries ask for `compile_cache`."""
+    monkeypatch.setenv("STSOPT_CACHE", str(tmp_path_factory.mktemp("cache-")))
+
+
+@pytest.fixture
+def compile_cache(session_compile_cache, monkeypatch):
+    """The run's shared compile cache (libraries compiled once per run), for the tests that compile."""
+    monkeypatch.setenv("STSOPT_CACHE", str(session_compile_cache))
+    return session_compile_cache
 
 
 @pytest.fixture(scope="session")
@@ -66,7 +81,9 @@ def rng():
 
 
 def _solve(problem, variant):
-    nlp = stsopt.build(problem.with_variant(variant))
+    # uncompiled, whatever the cache holds when the session fixture first runs: the same numbers
+    # in every test order
+    nlp = stsopt.build(problem.with_variant(variant).with_overrides({"solver.compile": False}))
     solution = stsopt.solve(nlp)
     return nlp, solution, stsopt.Manifold.from_solution(nlp, solution)
 

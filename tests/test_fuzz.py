@@ -5,8 +5,10 @@ Every run must exit 0, or exit 2 with one line `stsopt: error: ...` (exit 3 `inf
 `not converged` and exit 1 for a failed dense check are also one line), never with a traceback
 or CasADi chatter, never change its input file and never leave a partial output behind.
 
-Bounded: `MAX_EXAMPLES` per test and a `BUDGET` of seconds for the whole module (examples past it
-pass without running), so the module takes about a minute at most; the commands run in-process
+Bounded: `MAX_EXAMPLES` per test and a `BUDGET` of seconds for the whole module, a third for each
+fuzz test (examples past its share are not run, and counted); `test_fuzz_ran_enough_examples`
+fails when a fuzz test ran fewer than `MIN_EXAMPLES`, so a slow machine cannot turn the fuzzing into
+a pass that checked nothing. The module takes about a minute at most; the commands run in-process
 (`stsopt.cli.main`) on the small functional problem (`SMALL`) without compiling.
 """
 
@@ -41,19 +43,31 @@ MAX_EXAMPLES = int(os.environ.get("STSOPT_FUZZ_EXAMPLES", "300"))
 FUZZ = settings(max_examples=MAX_EXAMPLES, deadline=None, database=None, derandomize=not os.environ.get("STSOPT_FUZZ_RANDOM"),
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
                                        HealthCheck.data_too_large])
+#: The fewest examples each fuzz test must run (measured here: 60-300 per test in the budget).
+MIN_EXAMPLES = int(os.environ.get("STSOPT_FUZZ_MIN_EXAMPLES", "15"))
+FUZZ_TESTS = ("problem_file", "artifact", "command_line")
 RAN = {"examples": 0, "skipped": 0, "start": None}  # the clock starts at the first fuzz example
+#: per fuzz test: examples run, examples skipped past its share of the budget, its clock
+PER_TEST = {name: {"examples": 0, "skipped": 0, "start": None} for name in FUZZ_TESTS}
 #: Set once an example failed: Hypothesis then replays and shrinks it, which must draw the same data,
 #: so the budget no longer skips examples.
 FAILING = {"any": False}
 
 
-def over_budget() -> bool:
-    """True when the module's time is spent (never while a failure is being shrunk)."""
+def over_budget(test: str) -> bool:
+    """True when fuzz test `test`'s share of the module's time is spent (never while a failure is
+    being shrunk); otherwise the example counts as run."""
+    now = time.monotonic()
+    mine = PER_TEST[test]
     if RAN["start"] is None:
-        RAN["start"] = time.monotonic()
-    if FAILING["any"] or time.monotonic() - RAN["start"] <= BUDGET:
+        RAN["start"] = now
+    if mine["start"] is None:
+        mine["start"] = now
+    if FAILING["any"] or now - mine["start"] <= BUDGET / len(FUZZ_TESTS):
+        mine["examples"] += 1
         return False
     RAN["skipped"] += 1
+    mine["skipped"] += 1
     return True
 
 
@@ -161,7 +175,7 @@ def mutate_problem(mutations, data: dict) -> dict:
        text_op=st.sampled_from(["none", "none", "truncate", "duplicate_line", "binary"]),
        cut=st.floats(0.0, 1.0))
 def test_fuzz_problem_file(mutations, text_op, cut, capsys):
-    if over_budget():
+    if over_budget("problem_file"):
         return
     text = toml_text(mutate_problem(mutations, BASE_PROBLEM))
     lines = text.splitlines()
@@ -218,7 +232,7 @@ def _resign(document: dict) -> str:
 @FUZZ
 @given(data=st.data())
 def test_fuzz_artifact(artifact, data, capsys):
-    if over_budget():
+    if over_budget("artifact"):
         return
     document = json.loads(artifact.read_text())
     paths = [p for p in _paths(document["payload"]) if p]
@@ -273,7 +287,7 @@ def _base_commands(artifact: Path, out: Path) -> list[list[str]]:
 @FUZZ
 @given(data=st.data())
 def test_fuzz_command_line(artifact, data, capsys):
-    if over_budget():
+    if over_budget("command_line"):
         return
     with tempfile.TemporaryDirectory() as tmp:
         cwd = os.getcwd()
@@ -310,8 +324,14 @@ def test_fuzz_command_line(artifact, data, capsys):
             os.chdir(cwd)
 
 
-def test_fuzz_budget_report(capsys):
-    """Not a check: prints how many fuzz examples ran and how long the module took."""
+def test_fuzz_ran_enough_examples(capsys):
+    """Each fuzz test ran at least `MIN_EXAMPLES` examples (and the counts are printed)."""
     with capsys.disabled():
-        print(f"\nfuzz: {RAN['examples']} examples in {time.monotonic() - (RAN['start'] or time.monotonic()):.1f} s "
-              f"(budget {BUDGET:g} s, {RAN['skipped']} skipped past it; at most {MAX_EXAMPLES} per test)")
+        print(f"\nfuzz: {RAN['examples']} runs in {time.monotonic() - (RAN['start'] or time.monotonic()):.1f} s "
+              f"(budget {BUDGET:g} s, {RAN['skipped']} examples skipped past it; at most {MAX_EXAMPLES} per test): "
+              + ", ".join(f"{name} {c['examples']} run / {c['skipped']} skipped" for name, c in PER_TEST.items()))
+    if all(c["start"] is None for c in PER_TEST.values()):
+        pytest.skip("no fuzz test ran in this session (deselected)")
+    short = {name: c["examples"] for name, c in PER_TEST.items() if c["start"] is not None and c["examples"] < MIN_EXAMPLES}
+    assert not short, (f"fuzz tests ran fewer than {MIN_EXAMPLES} examples in their share of the "
+                       f"{BUDGET:g} s budget: {short}; raise STSOPT_FUZZ_BUDGET on a slow machine")

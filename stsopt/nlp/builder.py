@@ -503,7 +503,6 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     com_x = com[0, :].T
     hand_x = ca.mtimes(ca.reshape(frames[0, :], nh, len(all_s)).T, ca.DM.ones(nh, 1)) / nh
     hand_z = ca.mtimes(ca.reshape(frames[2, :], nh, len(all_s)).T, ca.DM.ones(nh, 1)) / nh
-    hand_cols = [frames[:, i * nh:(i + 1) * nh] for i in range(len(all_s))]
 
     # Parameters: the problem's numbers, passed at solve time ----------------
     n_force = problem.force_samples
@@ -571,8 +570,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     bounds = _bounds(problem, coordination, n, len(con_idx))
     named = [
         ("zmp_band", cons.zmp_band_block(zmp_at(con_idx, own_force(con_idx)), constraint_s, problem.zmp.band)),
-        ("hand_radius", cons.hand_radius_block([hand_cols[i] for i in con_idx], hand_defaults, hands,
-                                               constraint_s, problem.hands.radius)),
+        ("hand_radius", cons.hand_radius_rows(frames, con_idx, hand_defaults, hands, constraint_s,
+                                              problem.hands.radius)),
     ]
     if lifted:
         named.append(("lift", cons.ConstraintBlock(

@@ -42,27 +42,12 @@ def zmp_band_block(zmp_own, s_values, band) -> ConstraintBlock:
     return ConstraintBlock(ca.vec(zmp_own), np.full(n, band[0]), np.full(n, band[1]), labels)
 
 
-def hand_radius_block(hand_positions, hand_defaults, hand_names, s_values, radius) -> ConstraintBlock:
-    """||p_hand(s) - p_hand_default||^2 <= r^2 for each hand and sample [m^2].
-
-    Args:
-        hand_positions: list over samples of 3 x n_hands expressions [m].
-        hand_defaults: 3 x n_hands default positions [m].
-    """
-    rows, labels = [], []
-    for s, pos in zip(s_values, hand_positions):
-        for h, name in enumerate(hand_names):
-            rows.append(ca.sumsqr(pos[:, h] - hand_defaults[:, h]))
-            labels.append(f"hand_radius[{name}, {where(s)}]")
-    n = len(rows)
-    return ConstraintBlock(ca.vertcat(*rows), np.full(n, -np.inf), np.full(n, radius**2), labels)
-
-
 def hand_radius_rows(frames, samples: list[int], hand_defaults, hand_names, s_values, radius) -> ConstraintBlock:
-    """`hand_radius_block` with one vectorised expression (a gather, a difference, a column sum).
+    """||p_hand(s) - p_hand_default||^2 <= r^2 for each hand and sample [m^2], 1-D and 2-D alike.
 
-    For many samples: one MX operation per step instead of one slice per
-    sample and hand (the generated C of 700 slices took gcc minutes).
+    One vectorised expression (a gather, a difference, a column sum): one MX
+    operation per step instead of one slice per sample and hand (the
+    generated C of 700 slices took gcc minutes).
 
     Args:
         frames: 3 x (n_hands N) hand positions, sample-major (columns i n_hands + h) [m].
