@@ -85,7 +85,8 @@ def test_a_value_change_reuses_the_library_and_matches_uncompiled(small, compile
 
 
 def test_a_foreign_library_is_refused_loudly(small, compile_cache):
-    """A library that is not this NLP's (copied over its cache entry) must not report success."""
+    """A library that is not this NLP's, even with a forged seal for its name, must not report success
+    (the post-check behind the seal; a plain copy is caught by the seal: test_cache_safety.py)."""
     good = stsopt.build(small.with_overrides({"solver.compile": True}))
     stsopt.solve(good)  # makes sure its library exists
     other = stsopt.build(small.with_overrides({"solver.compile": True, "variant": "functional"}))
@@ -96,7 +97,9 @@ def test_a_foreign_library_is_refused_loudly(small, compile_cache):
     if target.exists():
         target.rename(backup)
     try:
-        shutil.copy(source, target)
+        data = source.read_bytes()
+        target.write_bytes(data[:data.rfind(compiled.SEAL)])
+        compiled.seal_library(target)  # forged: sealed for the target's name
         with pytest.raises(CompiledMismatchError, match="disagrees"):
             stsopt.solve(other)
     finally:
@@ -201,11 +204,9 @@ def test_a_stale_lock_of_a_dead_compile_does_not_block(small, tmp_path, monkeypa
 
     monkeypatch.setenv("STSOPT_BACKGROUND_COMPILE", "1")
     monkeypatch.setenv("STSOPT_CACHE", str(tmp_path))
-    dead = subprocess.Popen(["true"])
-    dead.wait()
     stale = tmp_path / "stsopt_nlp_0123456789abcdef01234567.building"
-    stale.write_text("a compile that died")
-    stale.with_suffix(".pid").write_text(str(dead.pid))
+    stale.write_text("a compile that died")  # nobody holds its lock
+    os.utime(stale, (time.time() - 3600, time.time() - 3600))
     proc = compiled.background_compile(stsopt.build(small.with_overrides({"basis.n": 3})))
     try:
         assert proc is not None and not stale.exists()

@@ -25,6 +25,7 @@ from stsopt.cli.sweep import add_sweep_parser
 from stsopt.cli.verify import add_verify_parser
 from stsopt.cli.view import add_view_parser
 from stsopt.errors import InfeasibleError, SolverError, StsoptError
+from stsopt.processes import terminate_on_signals
 from stsopt.version import __version__
 
 #: The commands in the order `stsopt --help` lists them.
@@ -86,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stsopt: error: no command given; expected one of {commands} (see stsopt --help)", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
+        terminate_on_signals()  # SIGTERM/SIGHUP clean up like Ctrl-C (compiler killed, staging removed)
         return args.func(args)
     except InfeasibleError as exc:
         print(f"stsopt: infeasible: {_one_line(exc)}", file=sys.stderr)

@@ -1,7 +1,11 @@
 """From CasADi functions to a compiled library: flags and prefix, the staging folder, C generation, the compiler.
 
 Everything is built in a temporary folder next to the output folder and moved
-into place with renames only (`move_into_place`). A previous export is
+into place with renames only (`move_into_place`). The temporary folder is held
+by its export (`stsopt.staging.OwnedFolder`); a later export into the same
+folder removes those of killed exports. CasADi generates into a private
+folder with a UTF-8 path (`stsopt.staging.generate_c`), never the working
+folder, whatever the output folder is called. A previous export is
 replaced file by file: only the files listed in its `export.json` (with their
 SHA-256) are replaced, the user's own files in the folder stay, and a listed
 file the user changed stops the export before any work (`check_out_dir`). The compiler is found and
@@ -11,6 +15,7 @@ run by the same helpers as the compiled NLP (`stsopt.solver.compiled`:
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import re
@@ -29,6 +34,7 @@ from stsopt.export.c_templates import example_source, public_header, wrapper_sou
 from stsopt.export.format import EXPORT_FORMAT, FUNCTIONS, METADATA, ExportError, export_files
 from stsopt.export.symbolic import SymbolicExport
 from stsopt.solver.compiled import compile_timeout, find_compiler, run_bounded
+from stsopt.staging import OwnedFolder, generate_c, remove_stale
 
 #: Compiler flags used when none are given.
 DEFAULT_CFLAGS = ("-O2",)
@@ -203,17 +209,32 @@ def file_digests(folder: Path, names) -> dict[str, str]:
     return {name: _sha256(folder / name) for name in names}
 
 
+#: staging folders of this process (folder -> its lock), released by `release_temp_dir`
+_STAGING: dict[Path, OwnedFolder] = {}
+
+
 def make_temp_dir(out: Path) -> Path:
-    """A new folder next to `out` (same file system, so it can be renamed into place)."""
+    """A new folder next to `out` (same file system, so it can be renamed into place), held by this
+    process until `release_temp_dir`; the staging folders of killed exports of `out` are removed first."""
+    remove_stale(out.parent, f".{glob.escape(out.name)}.*.tmp")
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+        owned = OwnedFolder(out.parent, prefix=f".{out.name}.", suffix=".tmp")
     except OSError as exc:
         raise ExportError(f"output folder {out}: cannot write in {out.parent} "
                           f"({exc.strerror or exc})") from None
+    tmp = owned.path
+    _STAGING[tmp] = owned
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp creates 0700
     return tmp
+
+
+def release_temp_dir(tmp: Path) -> None:
+    """Drop this process's lock of the staging folder `tmp` (moved into place or removed by then)."""
+    owned = _STAGING.pop(tmp, None)
+    if owned is not None:
+        owned.close(remove=False)
 
 
 def set_modes(folder: Path, names, library: str) -> None:
@@ -275,7 +296,7 @@ def generate_sources(folder: Path, base: str, info: dict, checked: SymbolicExpor
         gen = ca.CodeGenerator(f"{base}_casadi.c", {"with_header": True})
         for key in FUNCTIONS:
             gen.add(unchecked.functions[key])
-        gen.generate(str(folder) + os.sep)
+        generate_c(gen, folder)
     except RuntimeError as exc:
         last = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
         raise ExportError(f"casadi could not generate C for the manifold ({last})") from None

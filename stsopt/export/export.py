@@ -59,7 +59,8 @@ from stsopt.analysis.verify import verify
 from stsopt.export.c_templates import readme
 from stsopt.export.codegen import (DEFAULT_CFLAGS, check_out_dir, compile_library, compiler_version,
                                    file_digests, generate_sources, library_command, make_temp_dir,
-                                   move_into_place, normalise_prefix, parse_cflags, resolve_compiler, set_modes)
+                                   move_into_place, normalise_prefix, parse_cflags, release_temp_dir,
+                                   resolve_compiler, set_modes)
 from stsopt.export.format import (ARTIFACT, EXPORT_FORMAT, EXPORT_FORMAT_VERSION, METADATA, STATUS_NONFINITE_INPUT,
                                   STATUS_NONFINITE_RESULT, STATUS_OK, ExportError, export_files)
 from stsopt.export.library import ExportedManifold
@@ -179,6 +180,8 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        release_temp_dir(tmp)
     log(f"exported to {out}/ ({library}; largest deviation from the toolkit "
         f"{max(self_check.values()):.2g})")
     return ExportResult(out_dir=out, library=out / library, base=base, prefix=prefix, files=files,

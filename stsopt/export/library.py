@@ -4,6 +4,13 @@
 exported function becomes an `ExportedFunction` with CasADi's calling
 convention, and `ExportedManifold.casadi(name)` gives it as a
 `casadi.external` for use in CasADi expressions and solvers.
+
+Before `dlopen`, the library is checked to be a whole ELF file
+(`elf_damage`): a truncated library would crash the process with SIGBUS
+when its missing pages are touched. (Its SHA-256 in `export.json` is not
+required to match: the README's build line rebuilds it in place.) A library
+whose path is not UTF-8 is loaded from a private copy, so that
+`casadi.external` can be given its path.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ import atexit
 import ctypes
 import hashlib
 import shutil
+import struct
 import tempfile
 import threading
 from collections.abc import Sequence
@@ -22,30 +30,40 @@ import numpy as np
 
 from stsopt.errors import ArtifactError
 from stsopt.export.format import EXPORT_FORMAT, EXPORT_FORMAT_VERSION, FUNCTIONS, METADATA, EvaluationError
+from stsopt.staging import is_utf8_path, safe_temp_root
 
 _LOADED: dict[str, tuple[str, str]] = {}  # library path -> (content hash, path actually loaded)
 _LOADED_LOCK = threading.Lock()
 
 
 def _load_library_path(path: Path) -> str:
-    """Path to dlopen for `path`, a private copy if another build was loaded from that path.
+    """Path to dlopen for `path`, a private copy if another build was loaded from that path or `path`
+    is not UTF-8; `ArtifactError` when the file is not a whole ELF library.
 
     `dlopen` returns an already loaded library when the path matches, so a
     rebuilt export in the same folder would otherwise keep running the old code.
     """
     key = str(path.resolve())
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    data = path.read_bytes()
+    damage = elf_damage(data)
+    if damage:
+        raise ArtifactError(f"{path}: the library is damaged ({damage}); rebuild it with the README's build line "
+                            f"or export again")
+    digest = hashlib.sha256(data).hexdigest()
     with _LOADED_LOCK:
         known = _LOADED.get(key)
-        if known is None:
+        if known is None and is_utf8_path(key):
             _LOADED[key] = (digest, key)
             return key
+        if known is None:  # casadi.external cannot be given this path
+            known = ("", "")
         if known[0] == digest:
             return known[1]
         copy = _private_copy_dir() / digest[:16] / path.name
         if not copy.exists():
             copy.parent.mkdir(exist_ok=True)
-            shutil.copy2(path, copy)
+            copy.write_bytes(data)  # the bytes checked above
+            shutil.copymode(path, copy)
         _LOADED[key] = (digest, str(copy))
         return str(copy)
 
@@ -56,10 +74,36 @@ _COPY_DIR: list[Path] = []
 def _private_copy_dir() -> Path:
     """A temporary folder of this process for library copies, removed at exit."""
     if not _COPY_DIR:
-        folder = Path(tempfile.mkdtemp(prefix="stsopt-export-"))
+        folder = Path(tempfile.mkdtemp(prefix="stsopt-export-", dir=safe_temp_root()))
         atexit.register(shutil.rmtree, folder, True)  # the loaded copies stay mapped
         _COPY_DIR.append(folder)
     return _COPY_DIR[0]
+
+
+def elf_damage(data: bytes) -> str:
+    """Empty string when `data` is a whole ELF file (every segment and the section table inside it),
+    else what is wrong; only the sizes are checked, not the code."""
+    if len(data) < 64 or data[:4] != b"\x7fELF" or data[4] not in (1, 2) or data[5] not in (1, 2):
+        return "not an ELF shared library"
+    wide, order = data[4] == 2, "<" if data[5] == 1 else ">"
+    if wide:
+        phoff, shoff = struct.unpack_from(order + "QQ", data, 32)
+        phentsize, phnum, shentsize, shnum = struct.unpack_from(order + "HHHH", data, 54)
+    else:
+        phoff, shoff = struct.unpack_from(order + "II", data, 28)
+        phentsize, phnum, shentsize, shnum = struct.unpack_from(order + "HHHH", data, 42)
+    size = len(data)
+    if phoff + phentsize * phnum > size or shoff + shentsize * shnum > size:
+        return f"truncated: {size} bytes, its tables end beyond"
+    for k in range(phnum):
+        at = phoff + k * phentsize
+        if wide:
+            offset, filesz = struct.unpack_from(order + "Q", data, at + 8)[0], struct.unpack_from(order + "Q", data, at + 32)[0]
+        else:
+            offset, filesz = struct.unpack_from(order + "I", data, at + 4)[0], struct.unpack_from(order + "I", data, at + 16)[0]
+        if offset + filesz > size:
+            return f"truncated: {size} bytes, a segment ends at byte {offset + filesz}"
+    return ""
 
 
 class ExportedFunction:

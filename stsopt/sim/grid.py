@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -76,6 +77,20 @@ def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: 
     _WORKER["settings"] = settings if isinstance(settings, list) else [settings]
     _WORKER["controller"] = controller
     _WORKER["hook"] = hook
+
+
+def _pool_worker_init(parent: int, *initargs) -> None:
+    """Initializer of a local pool worker: it dies with its parent `parent` (the pid; kill -9
+    included, no orphans writing into a closed pipe), leaves Ctrl-C to the parent (which stops the
+    pool) and ends quietly on SIGTERM/SIGHUP; then `_worker_init(*initargs)`."""
+    from stsopt.processes import die_with_parent
+
+    die_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, signal.SIG_DFL)
+    _worker_init(*initargs)
 
 
 def _run_task(task: tuple) -> tuple[int, RolloutResult]:
@@ -243,8 +258,8 @@ def run_tasks(tasks: list[tuple], references: list, settings: SimSettings | list
         # fork (Linux): workers inherit the loaded modules and need no __main__ guard
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        initargs = (references, settings, controller, hook)
-        with ctx.Pool(processes=jobs, initializer=_worker_init, initargs=initargs) as pool:
+        initargs = (os.getpid(), references, settings, controller, hook)
+        with ctx.Pool(processes=jobs, initializer=_pool_worker_init, initargs=initargs) as pool:
             for index, result in pool.imap_unordered(_run_task, order, chunksize=1):
                 out[index] = result
                 if bar:

@@ -15,8 +15,22 @@ problem's numbers are parameters `p` and bounds (`stsopt.nlp.parameters`),
 so changing a value reuses the library; any change of structure gets its own.
 After every compiled solve, `check_compiled` evaluates the library at
 the returned point against the uncompiled NLP and raises
-`CompiledMismatchError` when they disagree, so a stale or foreign
-library can never report success.
+`CompiledMismatchError` when they disagree (a last line of defence behind
+the seal below: it compares f and g at one point, not every derivative).
+
+**Integrity.** Each library ends with a seal (`seal_library`): its own
+file name and the SHA-256 of the bytes before the seal. It is checked before
+every `dlopen` (`library_damage`); a truncated file (which would crash the
+process with SIGBUS), changed bytes (SIGSEGV, SIGILL) or another NLP's
+library copied under the name is removed and rebuilt with one line of
+progress. A library is built in a `.build-*` folder held by its builder
+(`stsopt.staging.OwnedFolder`) and renamed into place whole; the compiler runs
+under a supervisor that ends it when stsopt dies (`stsopt.processes`).
+Leftovers of killed runs are removed by the next compile.
+
+**Where.** `$STSOPT_CACHE` (an absolute, UTF-8 path), else
+`$XDG_CACHE_HOME/stsopt`, else `~/.cache/stsopt` (the home from `$HOME`, else
+the password database), else `<tmp>/stsopt-cache-<uid>` (`cache_dir`).
 
 **Policy** (`solver.compile`): `true` compiles now (blocking, bounded by
 `$STSOPT_COMPILE_TIMEOUT`, default 600 s) and solves compiled; `"auto"`
@@ -34,6 +48,7 @@ import json
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import tempfile
@@ -44,13 +59,20 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from stsopt.nlp.builder import ManifoldNLP
 from stsopt.errors import StsoptError
+from stsopt.nlp.builder import ManifoldNLP
+from stsopt.processes import supervised, terminate_on_signals
+from stsopt.staging import (OwnedFolder, create_locked_file, generate_c, is_held, is_utf8_path, printable_path,
+                            remove_stale)
 
 FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
 DEFAULT_FLAGS = ("-O1",)
-#: Bumped whenever the generated library's contents change for the same NLP.
-LIBRARY_FORMAT = 2
+#: Bumped whenever the generated library's contents change for the same NLP (3: the seal).
+LIBRARY_FORMAT = 3
+#: Start of the seal appended to every library: b"<SEAL> <file name> sha256=<64 hex>\n".
+SEAL = b"\nSTSOPT-LIBRARY-SEAL "
+#: Longest seal [bytes] (the file name is about 40).
+SEAL_MAX = 512
 #: Relative agreement required between compiled and uncompiled f and g.
 CHECK_RTOL = 1e-8
 
@@ -60,9 +82,60 @@ class CompiledMismatchError(StsoptError):
 
 
 def cache_dir() -> Path:
-    """`$STSOPT_CACHE` or `~/.cache/stsopt`."""
-    root = os.environ.get("STSOPT_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "stsopt")
-    return Path(root)
+    """The compile cache folder.
+
+    `$STSOPT_CACHE` when set (refused later by `cache_problem` when relative or not
+    UTF-8); else `$XDG_CACHE_HOME/stsopt` (when absolute); else `~/.cache/stsopt`
+    with the home from `$HOME`, or from the password database when `$HOME` is
+    empty, relative or unset; else `<tmp>/stsopt-cache-<uid>` (never `/.cache`).
+    """
+    given = os.environ.get("STSOPT_CACHE")
+    if given:
+        return Path(given)
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if os.path.isabs(xdg):
+        return Path(xdg) / "stsopt"
+    home = os.environ.get("HOME", "")
+    if not (os.path.isabs(home) and home.rstrip("/")):
+        try:
+            import pwd
+
+            home = pwd.getpwuid(os.getuid()).pw_dir
+        except (ImportError, KeyError, AttributeError):
+            home = ""
+    if os.path.isabs(home) and home.rstrip("/") and os.path.isdir(home):
+        return Path(home) / ".cache" / "stsopt"
+    return _temp_cache()
+
+
+def _temp_cache() -> Path:
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    return Path(tempfile.gettempdir()) / f"stsopt-cache-{uid}"
+
+
+def cache_problem(cache: Path) -> str:
+    """Empty string when `cache` can hold libraries, else why not (one clause, for a progress line).
+
+    Refused: a relative path (it would follow the working folder), a path that is
+    not UTF-8 (CasADi cannot be given it), a folder that cannot be created or
+    written, and a temporary fallback folder that another user owns or can write.
+    """
+    shown = printable_path(cache)
+    if not cache.is_absolute():
+        return f"$STSOPT_CACHE={shown!r} is a relative path; expected an absolute one (e.g. ~/.cache/stsopt)"
+    if not is_utf8_path(cache):
+        return f"{shown} is not a UTF-8 path (CasADi cannot load libraries from it); choose a plain name"
+    try:
+        cache.mkdir(parents=True, exist_ok=True, mode=0o700 if cache == _temp_cache() else 0o777)
+    except OSError as exc:
+        return f"cannot create {shown} ({exc.strerror})"
+    if not os.access(cache, os.W_OK | os.X_OK):
+        return f"{shown} is not writable"
+    if cache == _temp_cache():  # shared temporary folder: only a private folder of ours is trusted
+        st = os.lstat(cache)
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o022:
+            return f"{shown} belongs to another user or others can write it; set $STSOPT_CACHE"
+    return ""
 
 
 def compile_timeout() -> float:
@@ -93,6 +166,38 @@ def structure_hash(function: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS
 
 def library_path(digest: str, cache: Path | None = None) -> Path:
     return (Path(cache) if cache is not None else cache_dir()) / f"stsopt_nlp_{digest}.so"
+
+
+def seal_library(path: Path, name: str | None = None) -> None:
+    """Append the seal to the library `path`: the file name it is built for (default its own) and the
+    SHA-256 of its bytes. Trailing bytes are ignored by the dynamic loader."""
+    data = path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
+    with open(path, "ab") as fh:
+        fh.write(SEAL + (name or path.name).encode() + f" sha256={digest}\n".encode())
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def library_damage(path: Path) -> str:
+    """Empty string when the library `path` is whole and sealed for its name, else what is wrong
+    (`checksum`, `no checksum`, `built for NAME`, `unreadable: ...`)."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        return f"unreadable: {exc.strerror or exc}"
+    at = data.rfind(SEAL, max(0, len(data) - SEAL_MAX))
+    if at < 0 or not data.endswith(b"\n"):
+        return "no checksum"
+    try:
+        name, digest = data[at + len(SEAL):-1].decode("ascii").rsplit(" sha256=", 1)
+    except (UnicodeDecodeError, ValueError):
+        return "no checksum"
+    if name != path.name:
+        return f"built for {name}"
+    if hashlib.sha256(data[:at]).hexdigest() != digest:
+        return "checksum"
+    return ""
 
 
 @dataclass
@@ -135,13 +240,25 @@ class CompiledNLP:
         return {"grad_f": self.functions["nlp_grad_f"], "jac_g": self.functions["nlp_jac_g"],
                 "hess_lag": self.functions["nlp_hess_l"], "cache": {"nlp_grad": self.functions["nlp_grad"]}}
 
-def _load_or_discard(library: Path) -> "CompiledNLP | None":
-    """The cached library, or None after removing it when it cannot be loaded (it is rebuilt)."""
-    try:
-        return CompiledNLP.load(library)
-    except StsoptError:
-        library.unlink(missing_ok=True)  # stsopt's own cache entry, unusable: build it again
-        return None
+def _load_or_discard(library: Path) -> tuple["CompiledNLP | None", str]:
+    """(the cached library or None, what was wrong with it or "").
+
+    A damaged (`library_damage`) or unloadable entry is removed, never loaded: it is rebuilt.
+    """
+    if not library.exists():
+        return None, ""
+    damage = library_damage(library)
+    if not damage:
+        try:
+            return CompiledNLP.load(library), ""
+        except StsoptError as exc:
+            damage = str(exc).split("(", 1)[-1].rstrip(")")
+    library.unlink(missing_ok=True)  # stsopt's own cache entry, unusable: build it again
+    return None, damage
+
+
+def _damaged_line(library: Path, damage: str, then: str) -> str:
+    return f"compiled library {printable_path(library)} is damaged ({damage}); {then}"
 
 
 def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] = DEFAULT_FLAGS,
@@ -154,17 +271,20 @@ def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] =
     compiler = find_compiler()
     timeout = compile_timeout() if timeout is None else timeout
     library.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=library.parent, prefix=".build-") as tmp:
+    remove_stale(library.parent, ".build-*")  # folders of builds that were killed
+    with OwnedFolder(library.parent, prefix=".build-") as staging:
+        tmp = str(staging.path)
         try:
             oracle = ca.nlpsol("stsopt_codegen", "ipopt", function,
                                {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"})
             gen = ca.CodeGenerator("stsopt_nlp.c", {"with_header": False})
             for name in FUNCTIONS:
                 gen.add(oracle.get_function(name))
-            gen.generate(tmp + os.sep)
+            generate_c(gen, staging.path)
         except RuntimeError as exc:  # CasADi's code generation, not the user's solver options
             last = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
             raise StsoptError(f"generating C for the NLP functions failed ({last})") from None
+        _test_pause("STSOPT_TEST_PAUSE_BEFORE_COMPILE")
         source = Path(tmp) / "stsopt_nlp.c"
         out = Path(tmp) / library.name
         cmd = [compiler, *flags, "-fPIC", "-shared", str(source), "-o", str(out), "-lm"]
@@ -174,13 +294,24 @@ def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] =
                               f"(set $STSOPT_COMPILE_TIMEOUT to allow more)")
         if returncode != 0:
             raise StsoptError(f"compiling the NLP failed ({' '.join(cmd)}): {stderr.strip()[-400:]}")
+        seal_library(out, library.name)
         os.replace(out, library)
+
+
+def _test_pause(variable: str) -> None:
+    """Sleep `$variable` seconds (tests put a kill inside a window with it); nothing when unset."""
+    seconds = os.environ.get(variable)
+    if seconds:
+        time.sleep(float(seconds))
 
 
 def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -> tuple[int | None, str]:
     """Run a compiler command in its own process group; kill the whole group after `timeout` seconds.
 
     Used for every compiler call (the NLP library here, the C export in `stsopt.export.codegen`).
+    The command runs under `stsopt.processes.supervised`: when this process dies (kill -9
+    included) the compiler and its children die too; on any exception here (Ctrl-C,
+    SIGTERM/SIGHUP with `terminate_on_signals`) the group is killed before it propagates.
 
     Args:
         cmd: the command and its arguments.
@@ -193,8 +324,11 @@ def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -
     Raises:
         OSError: the command cannot be started.
     """
-    with tempfile.TemporaryFile(mode="w+") as err:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+    if shutil.which(cmd[0]) is None:
+        raise FileNotFoundError(2, "No such file or directory", cmd[0])
+    # the compiler's messages quote paths, which may hold bytes that are not UTF-8
+    with tempfile.TemporaryFile(mode="w+", encoding="utf-8", errors="backslashreplace") as err:
+        proc = subprocess.Popen(supervised(cmd), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
                                 cwd=cwd, start_new_session=True)
         try:
             code = proc.wait(timeout=timeout)
@@ -202,37 +336,32 @@ def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -
             os.killpg(proc.pid, signal.SIGKILL)  # the compiler's own children (cc1, as) too
             proc.wait()
             code = None
-        except BaseException:  # Ctrl-C: the compiler runs in its own session and would go on
-            os.killpg(proc.pid, signal.SIGKILL)
+        except BaseException:  # Ctrl-C, SIGTERM: the compiler runs in its own session and would go on
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
             proc.wait()
             raise
         err.seek(0)
         return code, err.read()
 
 
-def _cache_writable(cache: Path) -> str:
-    """Empty string when `cache` can hold libraries, else why not."""
-    try:
-        cache.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        return f"cannot create {cache} ({exc.strerror})"
-    if not os.access(cache, os.W_OK | os.X_OK):
-        return f"{cache} is not writable"
-    return ""
-
-
 def compile_nlp(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS, cache: Path | None = None,
                 progress=None) -> CompiledNLP:
     """Compile (or load from the cache) the NLP functions of `nlp`, waiting for the compiler."""
     cache = Path(cache) if cache is not None else cache_dir()
-    function = nlp.function()
-    library = library_path(nlp_hash(nlp, tuple(flags)), cache)
-    if library.exists() and (cached := _load_or_discard(library)) is not None:
-        return cached
-    problem = _cache_writable(cache)
+    problem = cache_problem(cache)
     if problem:
         raise StsoptError(f"compile cache: {problem}")
-    if progress:
+    function = nlp.function()
+    library = library_path(nlp_hash(nlp, tuple(flags)), cache)
+    cached, damage = _load_or_discard(library)
+    if cached is not None:
+        return cached
+    if damage and progress:
+        progress(_damaged_line(library, damage, "rebuilding"))
+    if progress and not damage:
         progress(f"compiling the NLP functions with {Path(find_compiler()).name} {' '.join(flags)} "
                  f"(once per NLP structure, cached in {cache}) ...")
     t0 = time.perf_counter()
@@ -248,6 +377,11 @@ def background_compile(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS,
     compile (of any NLP) is running in this cache (one at a time: each takes a
     core for 20-30 s), or background compiles are disabled
     (`$STSOPT_BACKGROUND_COMPILE=0`).
+
+    The compile holds the flock of its `.building` file (created and locked here,
+    handed to the child) until it ends: a `.building` whose lock can be taken is
+    a leftover of a compile that died and is removed; whatever pid a live
+    unrelated process has never matters.
     """
     if os.environ.get("STSOPT_BACKGROUND_COMPILE", "1") == "0":
         return None
@@ -258,43 +392,29 @@ def background_compile(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS,
         return None
     lock = library.with_suffix(".building")
     try:
-        for other in cache.glob("stsopt_nlp_*.building"):
-            if _lock_is_live(other):  # one background compile at a time (two cores); others later
-                return None
-            other.unlink(missing_ok=True)  # its process is gone: a stale lock of ours
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)  # only one process wins
+        remove_stale(cache, "stsopt_nlp_*.building")  # their compiles died
+        remove_stale(cache, ".build-*")
+        if any(is_held(other) for other in cache.glob("stsopt_nlp_*.building")):
+            return None  # one background compile at a time (two cores); others later
+        fd = create_locked_file(lock)  # only one process wins
     except OSError:
         return None
-    with os.fdopen(fd, "w") as fh:
-        fh.write(function.serialize())
-    log = open(library.with_suffix(".log"), "w")  # noqa: SIM115 - handed to the child
     try:
-        code = "import sys; from stsopt.solver.compiled import _background_main; sys.exit(_background_main())"
-        proc = subprocess.Popen([sys.executable, "-c", code, str(lock), str(library), "--", *flags],
-                                stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True)
+        os.write(fd, function.serialize().encode())
+        log = open(library.with_suffix(".log"), "w")  # noqa: SIM115 - handed to the child
+        try:
+            code = "import sys; from stsopt.solver.compiled import _background_main; sys.exit(_background_main())"
+            proc = subprocess.Popen([sys.executable, "-c", code, str(lock), str(library), str(fd), "--", *flags],
+                                    stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True,
+                                    pass_fds=(fd,))
+        finally:
+            log.close()
+    except BaseException:
+        lock.unlink(missing_ok=True)
+        raise
     finally:
-        log.close()
-    library.with_suffix(".pid").write_text(str(proc.pid))
+        os.close(fd)  # the child holds the lock now
     return proc
-
-
-def _lock_is_live(lock: Path) -> bool:
-    """A `.building` lock whose compile is still running: its process is alive and it is not
-    older than the compile time bound."""
-    try:
-        age = time.time() - lock.stat().st_mtime
-        pid = int(lock.with_suffix(".pid").read_text())
-    except (OSError, ValueError):
-        return age < 60 if "age" in locals() else False  # just created: its pid is being written
-    if age > compile_timeout() + 60:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def check_compiled(nlp: ManifoldNLP, compiled: CompiledNLP, x: np.ndarray, rtol: float = CHECK_RTOL) -> None:
@@ -344,22 +464,28 @@ def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | s
             info["compile_fallback"] = str(exc)
     elif compiled == "auto":
         cache = cache_dir()
+        reason = cache_problem(cache)
         library = library_path(nlp_hash(nlp), cache)
-        lib = _load_or_discard(library) if library.exists() else None
+        lib, damage = (None, "") if reason else _load_or_discard(library)
         if lib is None:
-            reason = _cache_writable(cache)
             if not reason:
                 try:
                     find_compiler()
                 except StsoptError as exc:
                     reason = str(exc).split(";")[0]
+            started = not reason and background_compile(nlp, cache=cache) is not None
             if reason:
                 info["compile_fallback"] = reason
-            elif background_compile(nlp, cache=cache) is not None:
+            if started:
                 info["background_compile"] = str(library)
-                if progress:
-                    progress(f"solving uncompiled; compiling the NLP functions in the background for the "
-                             f"next solve ({library.name})")
+            if damage:
+                info["damaged_library"] = damage
+            if progress and damage:
+                progress(_damaged_line(library, damage, "solving uncompiled and rebuilding it in the background"
+                                       if started else "removed; solving uncompiled"))
+            elif progress and started:
+                progress(f"solving uncompiled; compiling the NLP functions in the background for the "
+                         f"next solve ({library.name})")
     if lib is not None:
         info.update({"compiled": True, "compile_time": lib.compile_time, "compiled_now": lib.compiled,
                      "library": str(lib.library)})
@@ -383,12 +509,17 @@ def nlp_hash(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS) -> str:
 
 
 def _background_main(argv: list[str] | None = None) -> int:
-    """Entry point of the background compile (arguments: LOCK LIBRARY -- [FLAGS...])."""
+    """Entry point of the background compile (arguments: LOCK LIBRARY LOCK_FD -- [FLAGS...]).
+
+    LOCK_FD is the inherited descriptor of LOCK, whose flock this process holds while it runs.
+    """
     parser = argparse.ArgumentParser(prog="stsopt background compile")
     parser.add_argument("lock", type=Path, help="file holding the serialized NLP function (removed at the end)")
     parser.add_argument("library", type=Path)
+    parser.add_argument("lock_fd", type=int, help="open descriptor of LOCK (its flock is held)")
     parser.add_argument("flags", nargs="*")
     args = parser.parse_args(argv)
+    terminate_on_signals()  # SIGTERM/SIGHUP: the compiler group is killed and the staging removed
     try:
         if hasattr(os, "nice"):
             os.nice(5)
@@ -398,7 +529,10 @@ def _background_main(argv: list[str] | None = None) -> int:
     except (StsoptError, OSError, RuntimeError) as exc:
         print(f"stsopt background compile failed: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt as exc:
+        print(f"stsopt background compile stopped ({exc})", file=sys.stderr)
+        return 130
     finally:
         args.lock.unlink(missing_ok=True)
-        args.library.with_suffix(".pid").unlink(missing_ok=True)
+        os.close(args.lock_fd)
 
