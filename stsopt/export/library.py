@@ -95,12 +95,11 @@ def elf_damage(data: bytes) -> str:
     size = len(data)
     if phoff + phentsize * phnum > size or shoff + shentsize * shnum > size:
         return f"truncated: {size} bytes, its tables end beyond"
+    word, at_offset, at_filesz = ("Q", 8, 32) if wide else ("I", 4, 16)  # fields of a program header
     for k in range(phnum):
         at = phoff + k * phentsize
-        if wide:
-            offset, filesz = struct.unpack_from(order + "Q", data, at + 8)[0], struct.unpack_from(order + "Q", data, at + 32)[0]
-        else:
-            offset, filesz = struct.unpack_from(order + "I", data, at + 4)[0], struct.unpack_from(order + "I", data, at + 16)[0]
+        (offset,) = struct.unpack_from(order + word, data, at + at_offset)
+        (filesz,) = struct.unpack_from(order + word, data, at + at_filesz)
         if offset + filesz > size:
             return f"truncated: {size} bytes, a segment ends at byte {offset + filesz}"
     return ""
