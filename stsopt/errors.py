@@ -17,6 +17,14 @@ class StsoptError(Exception):
     exit_code = 2
 
 
+class InputError(StsoptError, ValueError):
+    """A value passed to a stsopt function is out of range or not what it takes (also a `ValueError`)."""
+
+
+class InputTypeError(InputError, TypeError):
+    """A value passed to a stsopt function has the wrong type (an `InputError`, also a `TypeError`)."""
+
+
 class ProblemError(StsoptError):
     """A problem description (TOML file or override) is invalid."""
 

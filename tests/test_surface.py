@@ -182,7 +182,9 @@ def test_surface_artifact_round_trip_and_api(surface_solved, tmp_path):
 def test_one_dimensional_api_is_unchanged(functional):
     assert functional.dims == 1 and functional.vertical_range is None
     assert functional.s_of_force(100.0) == pytest.approx(0.5)
-    assert functional.s_of_force(100.0, 50.0) == pytest.approx(0.5)
+    assert functional.s_of_force(100.0, 0.0) == pytest.approx(0.5)
+    with pytest.raises(InputError, match="f_v = 50.0: expected 0 for a 1-D manifold"):  # was ignored (issue 19)
+        functional.s_of_force(100.0, 50.0)
     assert isinstance(functional.s_of_force(100.0), float)
     assert functional.configuration(0.5).shape == (functional.load_robot().model.nq,)
 

@@ -9,11 +9,14 @@ at the own force, hand-displacement excess and joint-limit violation.
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from stsopt.manifold.manifold import Manifold
+from stsopt.checks import MAX_SAMPLES, expect_finite_number, expect_integer, expect_mapping, expect_type, shown
+from stsopt.errors import InputError, close_matches
+from stsopt.manifold.manifold import Manifold, load_manifold
 from stsopt.analysis.evaluate import default_positions, evaluate_dense, evaluate_dense_casadi, static_zmp
 
 #: Default tolerances: ZMP and hand excess [m], joint-limit violation [rad]
@@ -86,7 +89,7 @@ class VerifyReport:
         ]
 
 
-def verify(manifold: Manifold, samples: int | None = None, tolerances: dict | None = None,
+def verify(manifold: "Manifold | str | os.PathLike", samples: int | None = None, tolerances: dict | None = None,
            method: str = "pinocchio", vertical_samples: int = 41) -> VerifyReport:
     """Check the manifold's constraints at `samples` equally spaced values of s.
 
@@ -96,17 +99,22 @@ def verify(manifold: Manifold, samples: int | None = None, tolerances: dict | No
     / `zmp_end` the values at (0, 0.5) and (1, 0.5).
 
     Args:
-        samples: values of s (of s_h in 2-D); default 2001 (1-D), 201 (2-D).
-        vertical_samples: values of s_v (2-D only).
+        manifold: a `Manifold`, or the path of a manifold artifact (read with `load_manifold`).
+        samples: values of s (of s_h in 2-D), an integer in [2, 200001]; default 2001 (1-D), 201 (2-D).
+        tolerances: thresholds replacing `DEFAULT_TOLERANCES` by key (`zmp`, `hand`, `sole` [m],
+            `limits` [rad], `user`), each a finite number >= 0.
+        vertical_samples: values of s_v (2-D only), an integer in [2, 200001].
         method: `pinocchio` (numeric Pinocchio at every s: independent of the
             CasADi expressions the solver used) or `casadi` (the symbolic
             kinematics mapped over s in one call; fast, for sweeps).
+
+    Raises:
+        InputError: an argument of the wrong type or out of range, naming it.
+        ArtifactError: `manifold` is a path that does not hold a valid artifact.
     """
-    tol = dict(DEFAULT_TOLERANCES)
-    tol.update(tolerances or {})
+    manifold, samples, tol, vertical_samples = _check_verify_arguments(
+        manifold, samples, tolerances, method, vertical_samples)
     problem = manifold.payload["problem"]
-    if method not in ("pinocchio", "casadi"):
-        raise ValueError(f"method = {method!r}: expected 'pinocchio' or 'casadi'")
     two = manifold.dims == 2
     samples = samples or (201 if two else 2001)
     if two:
@@ -158,6 +166,30 @@ def verify(manifold: Manifold, samples: int | None = None, tolerances: dict | No
                      and report.limit_violation <= tol["limits"] and report.sole_drift <= tol["sole"]
                      and all(v <= tol["user"] for v in report.user_excess.values()))
     return report
+
+
+def _check_verify_arguments(manifold, samples, tolerances, method, vertical_samples):
+    """`verify`'s arguments checked: (the manifold, loaded if a path; samples; all tolerances; vertical samples).
+
+    Raises:
+        InputError: naming the argument, the value and what was expected.
+    """
+    if isinstance(manifold, (str, os.PathLike)):
+        manifold = load_manifold(manifold)
+    expect_type(manifold, Manifold, "manifold", "a Manifold or the path of a manifold artifact")
+    if samples is not None:
+        samples = expect_integer(samples, "samples", 2, MAX_SAMPLES, default="2001, 2-D: 201")
+    vertical_samples = expect_integer(vertical_samples, "vertical_samples", 2, MAX_SAMPLES, default=41)
+    if method not in ("pinocchio", "casadi"):
+        raise InputError(f"method = {shown(method)}: expected 'pinocchio' or 'casadi'")
+    tol = dict(DEFAULT_TOLERANCES)
+    if tolerances is not None:
+        for key, value in expect_mapping(tolerances, "tolerances", '{"zmp": 1e-3}').items():
+            if key not in DEFAULT_TOLERANCES:
+                raise InputError(f"tolerances key {key!r}: expected one of {', '.join(DEFAULT_TOLERANCES)} "
+                                 f"({close_matches(key, DEFAULT_TOLERANCES)})")
+            tol[key] = expect_finite_number(value, f"tolerances[{key!r}]", lower=0.0)
+    return manifold, samples, tol, vertical_samples
 
 
 def user_constraint_excess(manifold: Manifold, s: np.ndarray, active: np.ndarray) -> dict[str, float]:

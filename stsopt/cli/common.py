@@ -6,14 +6,13 @@ import argparse
 import math
 import sys
 
+from stsopt.checks import MAX_SAMPLES  # the largest --samples of a dense check, as for verify(samples=...)
 from stsopt.errors import StsoptError
 
 #: The bundled problem used when PROBLEM is omitted: the paper's Talos settings (problems/talos_sts.toml).
 DEFAULT_PROBLEM = "talos_sts"
 #: Exit code of a manifold that fails verification (2 and 3 come from `StsoptError.exit_code`).
 EXIT_VERIFY_FAILED = 1
-#: Largest `--samples` of a dense check: 200 001 values of s take about a minute to evaluate.
-MAX_SAMPLES = 200_001
 
 
 def default_problem_path() -> str:

@@ -9,7 +9,8 @@ payload field that does not fit the schema (`stsopt.manifold.schema`: NaN or
 infinity anywhere, empty lists, wrong sizes, an unknown variant, problem
 settings out of range), with an `ArtifactError` that names the field. The
 methods refuse strings, booleans, complex numbers, NaN and infinity for s and
-the force (`InputError`, also a `ValueError`).
+the force, s outside [0, 1] and arrays of the wrong shape (`InputError`, also
+a `ValueError`; `stsopt.checks`).
 """
 
 from __future__ import annotations
@@ -26,42 +27,13 @@ import numpy as np
 from stsopt.version import __version__
 from stsopt.manifold.basis import basis_from_dict
 from stsopt.manifold.schema import REQUIRED, check_against_robot, check_payload, find_nonfinite, fingerprint_parts
-from stsopt.errors import ArtifactError, RobotError, StsoptError
+from stsopt.checks import expect_integer, expect_type, real_values, shown
+from stsopt.errors import ArtifactError, InputError, InputTypeError, RobotError
 from stsopt.files import read_json_document, write_atomic
 
 FORMAT = "stsopt-manifold"
 FORMAT_VERSION = 1
 __all__ = ["FORMAT", "FORMAT_VERSION", "InputError", "Manifold", "REQUIRED", "canonical_json", "load_manifold"]
-
-
-class InputError(StsoptError, ValueError):
-    """A value passed to a `Manifold` method is not a finite real number (string, boolean, complex, NaN)."""
-
-
-def real_values(value, name: str) -> np.ndarray | float:
-    """`value` as a float or a float array; refuse strings, booleans, complex numbers, NaN and infinity.
-
-    Raises:
-        InputError: (also a `ValueError`) naming `name` and what was given.
-    """
-    if type(value) is float or (type(value) is int):
-        if not math.isfinite(value):
-            raise InputError(f"{name} = {value!r}: expected a finite real number")
-        return float(value)
-    if isinstance(value, (str, bytes)):
-        raise InputError(f"{name} = {value!r}: expected a real number or an array of them, got a string")
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected a real number or an array of them ({exc})") from None
-    if arr.dtype.kind not in "iuf":
-        what = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}.get(
-            arr.dtype.kind, f"{type(value).__name__} values")
-        raise InputError(f"{name} = {value!r}: expected a real number or an array of them, got {what}"[:300])
-    arr = arr.astype(float)
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected finite real numbers, got NaN or infinity")
-    return float(arr) if arr.ndim == 0 else arr
 
 
 class Manifold:
@@ -143,18 +115,24 @@ class Manifold:
         """Manifold position of a measured hand force [N], clamped to the unit interval or square.
 
         1-D: s = f_h / f_max (a float, or an array for an array of forces;
-        `f_v` is not used). 2-D: (s_h, s_v) with s_v = (f_v - fv_min) /
-        (fv_max - fv_min): a pair of floats, or an (N, 2) array for arrays.
+        `f_v` must be 0: a 1-D manifold has no vertical force). 2-D: (s_h, s_v)
+        with s_v = (f_v - fv_min) / (fv_max - fv_min): a pair of floats, or an
+        (N, 2) array for arrays.
 
         Raises:
             InputError: (a `ValueError`) a NaN or infinite force, a string, boolean or complex
-                number: the exported C function returns status 1 for these.
+                number (the exported C function returns status 1 for these); a nonzero `f_v`
+                for a 1-D manifold.
         """
         s = np.clip(np.asarray(real_values(force, "force"), dtype=float) / self.f_max, 0.0, 1.0)
+        vertical = np.asarray(real_values(f_v, "f_v"), dtype=float)
         if self.dims == 1:
+            if np.any(vertical != 0.0):
+                raise InputError(f"f_v = {shown(f_v)}: expected 0 for a 1-D manifold (it has no vertical force; "
+                                 f"a 2-D manifold is solved with force.vertical = [fv_min, fv_max])")
             return float(s) if s.ndim == 0 else s
         lo, hi = self.vertical_range
-        sv = np.clip((np.asarray(real_values(f_v, "f_v"), dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+        sv = np.clip((vertical - lo) / (hi - lo), 0.0, 1.0)
         if s.ndim == 0 and sv.ndim == 0:
             return float(s), float(sv)
         s, sv = np.broadcast_arrays(s, sv)
@@ -162,9 +140,18 @@ class Manifold:
 
     def _phi(self, s, derivative: int | None = None) -> tuple[np.ndarray, bool]:
         """Basis rows at `s` (or their derivative along s; along s_h or s_v, `derivative` 0 or 1, in 2-D)
-        and whether `s` was one point."""
+        and whether `s` was one point.
+
+        Raises:
+            InputError: `s` is not finite real numbers, not a number or a 1-D array (1-D; a pair or an
+                (N, 2) array in 2-D), or outside [0, 1] (up to `S_ROUNDING`).
+        """
         s = real_values(s, "s")
         if self.dims == 1:
+            if np.ndim(s) > 1:
+                raise InputError(f"s: expected a number or a 1-D array of them for a 1-D manifold, "
+                                 f"got shape {np.shape(s)}")
+            _check_unit_interval(np.atleast_1d(s), single=np.ndim(s) == 0)
             phi = self.basis(s) if derivative is None else self.basis.derivative(s)
             return phi, np.ndim(s) == 0
         pts = np.asarray(s, dtype=float)
@@ -175,10 +162,8 @@ class Manifold:
         else:
             raise InputError(f"s: expected an (s_h, s_v) pair or an (N, 2) array of them for a 2-D manifold, "
                              f"got shape {pts.shape}")
-        try:
-            phi = self.basis(pts) if derivative is None else self.basis.derivative(pts, derivative)
-        except ValueError as exc:
-            raise InputError(f"s: {exc}") from None
+        _check_unit_interval(pts, single)
+        phi = self.basis(pts) if derivative is None else self.basis.derivative(pts, derivative)
         return phi, single
 
     def coordinates(self, s) -> np.ndarray:
@@ -200,8 +185,11 @@ class Manifold:
         """d q_active / ds [rad per unit s]; shape (d,) or (len(s), d).
 
         Args:
-            axis: 2-D manifolds: 0 for d/ds_h, 1 for d/ds_v.
+            axis: 2-D manifolds: 0 for d/ds_h, 1 for d/ds_v; 1-D manifolds: 0.
         """
+        if self.dims == 1 and not (isinstance(axis, (int, np.integer)) and not isinstance(axis, bool) and axis == 0):
+            raise InputError(f"axis = {shown(axis)}: expected 0 for a 1-D manifold (1 is s_v of a 2-D manifold)")
+        axis = expect_integer(axis, "axis", 0, self.dims - 1)
         phi, single = self._phi(s, derivative=axis)
         out = phi @ self.weights.T @ self.coordination.T
         return out[0] if single else out
@@ -215,7 +203,8 @@ class Manifold:
         (len(s), nq) for an array.
 
         Raises:
-            InputError: (a `ValueError`) s is a string, boolean, complex, NaN or infinite.
+            InputError: (a `ValueError`) s is a string, boolean, complex, NaN or infinite, outside
+                [0, 1] or of the wrong shape.
         """
         robot = self.load_robot()
         phi, single = self._phi(s)
@@ -250,7 +239,13 @@ class Manifold:
     # Construction and files -----------------------------------------------
     @classmethod
     def from_solution(cls, nlp, solution) -> "Manifold":
-        """Manifold of a solved `ManifoldNLP`."""
+        """Manifold of a solved `ManifoldNLP`.
+
+        Raises:
+            InputError: `nlp` is not a `ManifoldNLP`, `solution` has no control points, or the
+                solution is not one of this NLP (`check_solution_of`).
+        """
+        check_solution_of(nlp, solution)
         problem = nlp.problem
         robot = nlp.robot
         # learned synergies (joints.synergies): C = P B at the solution, not the NLP's initial C
@@ -294,6 +289,64 @@ class Manifold:
         text = json.dumps(document, indent=1, allow_nan=False)
         write_atomic(path, text, error=ArtifactError)
         return path
+
+
+#: How far outside [0, 1] a value of s may be and still count as 0 or 1 (rounding of s = f / f_max);
+#: the same allowance as the basis' own check (`stsopt.manifold.basis._as_samples`), which clamps it.
+S_ROUNDING = 1e-12
+
+
+def _check_unit_interval(points: np.ndarray, single: bool) -> None:
+    """Refuse values of s (a 1-D array, or (N, 2) points (s_h, s_v)) outside [0, 1] by more than
+    `S_ROUNDING`; `single`: the caller gave one value (named `s`, else `s[k]`)."""
+    outside = (points < -S_ROUNDING) | (points > 1.0 + S_ROUNDING)
+    bad = outside.any(axis=1) if points.ndim == 2 else outside
+    if not bad.any():
+        return
+    k = int(np.argmax(bad))
+    if points.ndim == 1:
+        value, where = f"{points[k]:g}", "a value in [0, 1]"
+    else:
+        value, where = f"({points[k, 0]:g}, {points[k, 1]:g})", "a point (s_h, s_v) in [0, 1] x [0, 1]"
+    raise InputError(f"{'s' if single else f's[{k}]'} = {value}: expected {where} (the manifold is defined only "
+                     f"there; Manifold.s_of_force maps a force [N] to s, clamped)")
+
+
+def check_solution_of(nlp, solution) -> None:
+    """Refuse a `solution` that is not a solution of `nlp` (before it is made a wrong manifold).
+
+    Checks the types, the control points' shape (r x n) and the decision vector's length against
+    the NLP, and that the solution's objective is the NLP's cost at its x (a solution of another
+    robot or problem of the same sizes has another cost there). Solutions without `x` (a
+    hand-made object with `weights`) are checked by the shape only.
+
+    Raises:
+        InputError: naming `nlp` or `solution` and what differs.
+    """
+    from stsopt.nlp.builder import ManifoldNLP
+
+    expect_type(nlp, ManifoldNLP, "nlp", "a ManifoldNLP (stsopt.build(problem))")
+    if not hasattr(solution, "weights"):
+        raise InputTypeError(f"solution = {shown(solution)}: expected a Solution (stsopt.solve(nlp)), "
+                             f"got {type(solution).__name__}")
+    weights = np.asarray(real_values(solution.weights, "solution.weights"))
+    if weights.shape != tuple(nlp.shape):
+        raise InputError(f"solution.weights: shape {weights.shape}, expected {tuple(nlp.shape)} (coordinates x "
+                         f"control points) of this NLP: a solution of another NLP")
+    x = getattr(solution, "x", None)
+    if x is None:
+        return
+    x = np.asarray(real_values(x, "solution.x"))
+    if x.shape != (nlp.x.numel(),):
+        raise InputError(f"solution.x: shape {x.shape}, expected ({nlp.x.numel()},) of this NLP: a solution of "
+                         f"another NLP")
+    objective = getattr(solution, "objective", None)
+    if isinstance(objective, float) and math.isfinite(objective):
+        cost = nlp.cost(x)
+        if not math.isclose(cost, objective, rel_tol=1e-8, abs_tol=1e-12):
+            raise InputError(f"solution: objective {objective:.9g} is not this NLP's cost at its x ({cost:.9g}): "
+                             f"a solution of another NLP ({nlp.problem.robot.name} {nlp.problem.name} "
+                             f"[{nlp.problem.variant}] here); pass the NLP the solution was solved for")
 
 
 def _finite_or_none(value):

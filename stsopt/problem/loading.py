@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
 
 
+from stsopt.checks import expect_path
 from stsopt.errors import ProblemError, close_matches
 from stsopt.problem.sections import SECTIONS, VARIANTS
 from stsopt.problem.settings import Problem, problem_from_dict
@@ -62,7 +64,13 @@ def load_problem(problem: str | Path) -> Problem:
     Raises:
         ProblemError: unreadable or malformed file, unknown bundled name (the
             bundled names are listed), unknown key, wrong type or value.
+        InputTypeError: `problem` is not a str or path (an `InputError`, also a `TypeError`).
     """
+    if not isinstance(problem, (str, os.PathLike)):
+        hint = "; a dict of settings is read by stsopt.problem.settings.problem_from_dict" \
+            if isinstance(problem, dict) else ""
+        expect_path(problem, "problem", f"the path of a problem TOML file or the name of a bundled problem "
+                                        f"({', '.join(bundled_problems())})", hint=hint)
     path = Path(problem)
     name = None if path.is_file() else _bare_name(problem)
     if name is None:

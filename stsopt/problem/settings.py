@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from stsopt.checks import expect_mapping
 from stsopt.errors import ProblemError, close_matches
 from stsopt.problem.sections import _fail, MAX_COST_TERMS, SECTIONS, TOP_LEVEL, VARIANTS, RobotSettings, JointSettings, ForceSettings, ZmpSettings, HandSettings, BasisSettings, SamplingSettings, CostSettings, ConditionalSettings, LimitSettings, SolverSettings
 
@@ -160,8 +161,10 @@ class Problem:
         `np.bool_`, ...) and, for list settings, lists, tuples or NumPy arrays,
         so a sweep can pass `np.arange`/`np.linspace` values directly. A
         value of the wrong type or out of range raises `ProblemError`
-        naming the setting, the value and what was expected.
+        naming the setting, the value and what was expected; `overrides` that
+        is not a dict with string keys raises `InputTypeError`.
         """
+        expect_mapping(overrides, "overrides", '{"zmp.delta": 0.04}')
         data = self.to_dict()
         for key, value in overrides.items():
             _set_key(data, key, value)

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from stsopt.nlp.builder import ManifoldNLP, build
-from stsopt.errors import ProblemError
+from stsopt.checks import MAX_SAMPLES, expect_integer, expect_mapping, expect_type, shown
+from stsopt.errors import InputTypeError, ProblemError
 from stsopt.nlp.parameters import structure_key
 from stsopt.problem.settings import Problem
 from stsopt.solver.solve import Solution, solve
@@ -125,11 +126,21 @@ def _combinations(grid: dict[str, list[Any]]) -> list[tuple[int, ...]]:
     return order
 
 
+#: What a sweep takes as the values of one key (a string or a number is one value, not a list).
+VALUE_LISTS = (list, tuple, range, np.ndarray)
+
+
 def _check_grid(problem: Problem, grid: dict[str, list[Any]]) -> dict[str, list[Any]]:
-    if not isinstance(grid, dict) or not grid:
-        raise ProblemError("sweep grid: expected {\"section.key\": [values, ...]} with at least one key")
+    """The grid with each key's values as a list; refuse a grid that is not `{"key": [values]}`."""
+    example = '{"zmp.delta": [0.03, 0.04, 0.05]}'
+    expect_mapping(grid, "sweep grid", example)
+    if not grid:
+        raise ProblemError(f"sweep grid: expected {example} with at least one key")
     out = {}
     for key, values in grid.items():
+        if not isinstance(values, VALUE_LISTS) or (isinstance(values, np.ndarray) and values.ndim == 0):
+            raise InputTypeError(f"sweep grid[{key!r}] = {shown(values)}: expected a list of values, e.g. "
+                                 f"{{{key!r}: [{shown(values)}]}} for one value, got {type(values).__name__}")
         values = list(np.asarray(values).tolist()) if isinstance(values, np.ndarray) else list(values)
         if not values:
             raise ProblemError(f"sweep {key}: empty list of values")
@@ -157,11 +168,18 @@ def sweep(problem: Problem, grid: dict[str, list[Any]], verify_samples: int = 20
     Raises:
         ProblemError: a bad key or value (every combination is validated
             before the first solve), an empty or repeated value list.
+        InputError: an argument of the wrong type (a grid value that is not a
+            list, a `problem` that is not a `Problem`) or `verify_samples`
+            outside [2, 200001].
     """
     from stsopt.analysis.metrics import evaluate, manifold_metrics
     from stsopt.manifold.manifold import Manifold
     from stsopt.analysis.verify import verify
 
+    expect_type(problem, Problem, "problem", "a Problem (stsopt.load_problem(...))")
+    verify_samples = expect_integer(verify_samples, "verify_samples", 2, MAX_SAMPLES, default=2001)
+    if progress is not None and not callable(progress):
+        raise InputTypeError(f"progress = {shown(progress)}: expected a function of one line of text, or None")
     grid = _check_grid(problem, grid)
     keys = list(grid)
     order = _combinations(grid)

@@ -19,7 +19,8 @@ import numpy as np
 
 from stsopt.nlp.builder import ManifoldNLP, build
 from stsopt.solver.compiled import check_compiled, make_nlpsol
-from stsopt.errors import InfeasibleError, ProblemError, SolverError, close_matches
+from stsopt.checks import expect_mapping, expect_type, real_values, shown
+from stsopt.errors import InfeasibleError, InputError, InputTypeError, ProblemError, SolverError, close_matches
 from stsopt.problem.settings import Problem
 
 #: Defaults added under the user's options, per solver plugin.
@@ -225,6 +226,31 @@ def _json_stats(stats: dict) -> dict:
     return keep
 
 
+def _check_solve_arguments(nlp, x0, options, progress, warm_start) -> None:
+    """Refuse `solve`'s arguments of the wrong type or size, each with one line naming it.
+
+    Raises:
+        InputError: (an `InputTypeError` for a wrong type) `nlp` not a `ManifoldNLP` (a `Problem`
+            is pointed to `build` / `solve_problem`), `x0` not finite numbers of the NLP's length,
+            `options` not a dict, `progress` not callable, `warm_start` not a `Solution`.
+    """
+    hint = "; build one with stsopt.build(problem), or solve a problem with stsopt.solve_problem(problem)" \
+        if isinstance(nlp, Problem) else ""
+    expect_type(nlp, ManifoldNLP, "nlp", "a ManifoldNLP (stsopt.build(problem))", hint=hint)
+    if x0 is not None:
+        x = np.asarray(real_values(x0, "x0"))
+        size = nlp.x.numel()
+        if x.shape not in ((size,), (size, 1)):
+            raise InputError(f"x0: shape {x.shape}, expected ({size},): one value per decision variable of this "
+                             f"NLP (nlp.x0 is the default)")
+    if options is not None:
+        expect_mapping(options, "options", '{"ipopt.max_iter": 100}')
+    if progress is not None and not callable(progress):
+        raise InputTypeError(f"progress = {shown(progress)}: expected a function of one line of text, or None")
+    if warm_start is not None:
+        expect_type(warm_start, Solution, "warm_start", "a Solution (stsopt.solve(...)) or None")
+
+
 def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, progress=None,
           warm_start: "Solution | None" = None) -> Solution:
     """Solve `nlp` with the problem's solver and options.
@@ -243,8 +269,10 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
             `WARM_START_OPTIONS` for IPOPT, under the user's options).
 
     Raises:
+        InputError: an argument of the wrong type or size (`_check_solve_arguments`).
         CompiledMismatchError: the compiled library disagrees with the NLP.
     """
+    _check_solve_arguments(nlp, x0, options, progress, warm_start)
     settings = nlp.problem.solver
     user = dict(settings.options)
     user.update(options or {})
