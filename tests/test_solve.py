@@ -104,9 +104,16 @@ def test_variants_of_the_problem_solve_and_verify(problem, overrides):
     nlp = stsopt.build(p)
     sol = stsopt.solve(nlp)
     assert sol.success, sol.status
+    assert sol.max_violation <= p.solver.tolerance
     report = stsopt.verify(stsopt.Manifold.from_solution(nlp, sol), samples=501)
+    # the dense check at its own default tolerances (ZMP, hands, soles 1 mm; limits 1e-12 rad) must pass
+    assert report.passed, report.lines()
     assert report.limit_violation <= 1e-12
-    assert report.zmp_excess < 2e-3
+    # between the 41 constraint samples the excess is small: measured (issue 19) 1.2e-5 m (rbf),
+    # 2.4e-5 m (full ZMP model), 1.8e-5 m (smoothing) for the ZMP and <= 1.3e-6 m for the hands, the
+    # same at 2001 samples; the bounds leave a factor of 4 to 8 for other platforms' rounding
+    assert report.zmp_excess < 1e-4, report.zmp_excess
+    assert report.hand_excess < 1e-5, report.hand_excess
 
 
 def test_pointwise_independent_solves_match_the_joint_table(problem):
@@ -121,5 +128,8 @@ def test_pointwise_independent_solves_match_the_joint_table(problem):
     np.testing.assert_allclose(coarse.weights, sol.weights[:, ::2], atol=1e-6)
     joint_nlp, joint = stsopt.solve_problem(p.with_overrides({"solver.pointwise": "joint"}))
     assert joint.success
-    # the robust objective decomposes over the entries: both paths reach optima of similar quality
-    assert sol.objective == pytest.approx(joint.objective, rel=0.05)
+    # the robust objective decomposes over the entries, so both paths reach the same optimum value:
+    # measured (issue 19) 0.0188049060 both, relative difference 6e-10 (IPOPT tol 1e-8); rel 1e-6 is
+    # well above that and far below any change of the solution. The tables themselves can differ
+    # (by up to 0.34 rad here: the optimum is not unique), so only the objective is compared.
+    assert sol.objective == pytest.approx(joint.objective, rel=1e-6)
