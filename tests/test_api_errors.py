@@ -123,6 +123,8 @@ CASES = [
      "tolerances['hand'] = nan: expected a finite number", ValueError),
     ("verify(tolerance key)", lambda c: stsopt.verify(c.manifold, tolerances={"zpm": 1e-3}),
      "tolerances key 'zpm': expected one of zmp", ValueError),
+    ("verify(2-D grid too large)", lambda c: stsopt.verify(c.surface, samples=2001, vertical_samples=101),
+     "samples x vertical_samples = 2001 x 101 = 202101 points", ValueError),
     ("verify(method)", lambda c: stsopt.verify(c.manifold, method="numeric"), "method = 'numeric'", ValueError),
     ("verify(123)", lambda c: stsopt.verify(123), "manifold = 123: expected a Manifold or the path", TypeError),
 ]

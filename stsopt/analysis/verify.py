@@ -103,7 +103,8 @@ def verify(manifold: "Manifold | str | os.PathLike", samples: int | None = None,
         samples: values of s (of s_h in 2-D), an integer in [2, 200001]; default 2001 (1-D), 201 (2-D).
         tolerances: thresholds replacing `DEFAULT_TOLERANCES` by key (`zmp`, `hand`, `sole` [m],
             `limits` [rad], `user`), each a finite number >= 0.
-        vertical_samples: values of s_v (2-D only), an integer in [2, 200001].
+        vertical_samples: values of s_v (2-D only), an integer in [2, 200001]; at most 200001
+            points (s_h, s_v) in all.
         method: `pinocchio` (numeric Pinocchio at every s: independent of the
             CasADi expressions the solver used) or `casadi` (the symbolic
             kinematics mapped over s in one call; fast, for sweeps).
@@ -180,6 +181,10 @@ def _check_verify_arguments(manifold, samples, tolerances, method, vertical_samp
     if samples is not None:
         samples = expect_integer(samples, "samples", 2, MAX_SAMPLES, default="2001, 2-D: 201")
     vertical_samples = expect_integer(vertical_samples, "vertical_samples", 2, MAX_SAMPLES, default=41)
+    if manifold.dims == 2 and (samples or 201) * vertical_samples > MAX_SAMPLES:
+        raise InputError(f"samples x vertical_samples = {samples or 201} x {vertical_samples} = "
+                         f"{(samples or 201) * vertical_samples} points (s_h, s_v): expected at most {MAX_SAMPLES} "
+                         f"(about a minute of dense evaluation)")
     if method not in ("pinocchio", "casadi"):
         raise InputError(f"method = {shown(method)}: expected 'pinocchio' or 'casadi'")
     tol = dict(DEFAULT_TOLERANCES)
