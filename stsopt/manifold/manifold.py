@@ -187,9 +187,11 @@ class Manifold:
         Args:
             axis: 2-D manifolds: 0 for d/ds_h, 1 for d/ds_v; 1-D manifolds: 0.
         """
-        if self.dims == 1 and not (isinstance(axis, (int, np.integer)) and not isinstance(axis, bool) and axis == 0):
-            raise InputError(f"axis = {shown(axis)}: expected 0 for a 1-D manifold (1 is s_v of a 2-D manifold)")
-        axis = expect_integer(axis, "axis", 0, self.dims - 1)
+        if self.dims == 1:
+            if expect_integer(axis, "axis") != 0:
+                raise InputError(f"axis = {axis}: expected 0 for a 1-D manifold (1 is s_v of a 2-D manifold)")
+        else:
+            axis = expect_integer(axis, "axis", 0, 1)
         phi, single = self._phi(s, derivative=axis)
         out = phi @ self.weights.T @ self.coordination.T
         return out[0] if single else out
