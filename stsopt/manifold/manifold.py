@@ -27,7 +27,7 @@ import numpy as np
 from stsopt.version import __version__
 from stsopt.manifold.basis import basis_from_dict
 from stsopt.manifold.schema import REQUIRED, check_against_robot, check_payload, find_nonfinite, fingerprint_parts
-from stsopt.checks import expect_integer, expect_type, real_values, shown
+from stsopt.checks import expect_integer, real_values, shown
 from stsopt.errors import ArtifactError, InputError, InputTypeError, RobotError
 from stsopt.files import read_json_document, write_atomic
 
@@ -314,6 +314,10 @@ def _check_unit_interval(points: np.ndarray, single: bool) -> None:
                      f"there; Manifold.s_of_force maps a force [N] to s, clamped)")
 
 
+#: What `from_solution` and `check_solution_of` read of a `stsopt.nlp.builder.ManifoldNLP`.
+NLP_ATTRIBUTES = ("problem", "robot", "basis", "coordination", "shape", "x", "cost", "hand_defaults")
+
+
 def check_solution_of(nlp, solution) -> None:
     """Refuse a `solution` that is not a solution of `nlp` (before it is made a wrong manifold).
 
@@ -325,9 +329,9 @@ def check_solution_of(nlp, solution) -> None:
     Raises:
         InputError: naming `nlp` or `solution` and what differs.
     """
-    from stsopt.nlp.builder import ManifoldNLP
-
-    expect_type(nlp, ManifoldNLP, "nlp", "a ManifoldNLP (stsopt.build(problem))")
+    if not all(hasattr(nlp, name) for name in NLP_ATTRIBUTES):  # not imported here: nlp is a higher room
+        raise InputTypeError(f"nlp = {shown(nlp)}: expected a ManifoldNLP (stsopt.build(problem)), "
+                             f"got {type(nlp).__name__}")
     if not hasattr(solution, "weights"):
         raise InputTypeError(f"solution = {shown(solution)}: expected a Solution (stsopt.solve(nlp)), "
                              f"got {type(solution).__name__}")
