@@ -346,7 +346,7 @@ def test_load_exported_with_a_damaged_library_or_metadata(first_export, tmp_path
     folder = copy_export(first_export, tmp_path)
     meta = json.loads((folder / "export.json").read_text())
     (folder / meta["library"]).write_bytes(b"not a shared library")
-    with pytest.raises(ArtifactError, match="cannot load the library"):
+    with pytest.raises(ArtifactError, match="the library is damaged \\(not an ELF shared library\\)"):
         load_exported(folder)
     shutil.copy2(first_export / meta["library"], folder / meta["library"])
     meta["functions"][0]["outputs"][0]["size"] = -1
