@@ -1,20 +1,37 @@
-"""Input and output files: one reader of text inputs, one atomic write, one check of output paths.
+"""Input and output files: one reader of text inputs, one atomic write of a file, one of a folder.
 
-Readers never see a partial file: `write_atomic` writes a temporary
-file in the same folder, flushes it and renames it over the target. Every file
-gets the same permissions (`0666` minus the umask, as `open` would give),
+Every output stsopt writes is complete or not there at all, under kill -9, a full disk or two
+writers at once:
+
+- A file (`write_atomic`): written to a short-named hidden file next to the target, flushed and
+  renamed over it. Targets that are not regular files (devices, FIFOs, sockets, symlinks to them,
+  `/dev/null`, `/proc/self/fd/1`) and names longer than the file system allows are refused with
+  one line (`output_file_target`, `check_output_file`: before any work).
+- A folder (`output_folder`, `OutputFolder`): staged as a hidden sibling, then switched in with one
+  `renameat2(RENAME_EXCHANGE)`. It holds a manifest (`MARKER`) of the files each command wrote; files
+  stsopt did not write are never replaced (one line names them) and stay in the new folder. A lock
+  next to the folder refuses a second writer; the next run repairs what a kill in the switch left.
+
+Every file gets the same permissions (`0666` minus the umask, as `open` would give),
 whatever wrote it (text, figures, CSV); `output_mode` gives that mode.
 `read_text` refuses folders, binary and non-UTF-8 files with one line.
-`check_output_file` and `prepare_output_dir` refuse an output that is one of the
-command's inputs, and name the path part that is a file when a folder is expected.
 """
 
 from __future__ import annotations
 
 import contextlib
+import datetime as _dt
+import errno
+import fcntl
+import hashlib
+import json
 import os
 import shutil
+import signal
+import stat
+import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from stsopt.errors import StsoptError
@@ -126,42 +143,192 @@ def check_not_an_input(out: str | Path, inputs, option: str = "--out") -> None:
         if _same_path(out, given):
             raise StsoptError(f"{option} {out}: is also an input of this command; choose another output path")
 
-def write_atomic(path: str | Path, data: str | bytes, error: type[StsoptError] = StsoptError) -> Path:
-    """Write `data` (text as UTF-8, or bytes) to `path` atomically.
+# Output files -------------------------------------------------------------------------
+#: Test-only fault injection: with `STSOPT_FAULT=<point>` a process kills itself (SIGKILL) when it reaches
+#: that point of an output switch, one of `FAULT_POINTS`. Never set outside the tests.
+FAULT_ENV = "STSOPT_FAULT"
+FAULT_POINTS = ("file-staged", "folder-staged", "folder-between-renames", "folder-switched")
+#: Test-only: `STSOPT_NO_EXCHANGE=1` switches folders with two renames instead of renameat2(RENAME_EXCHANGE).
+NO_EXCHANGE_ENV = "STSOPT_NO_EXCHANGE"
+#: Test-only hook `switch_hook(point, paths)`, called at each of `FAULT_POINTS` (None: nothing is called).
+switch_hook: Callable[[str, dict], None] | None = None
+#: Errors of a full disk or quota: the messages name the output and say so.
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def _fault(point: str, **paths) -> None:
+    """The fault-injection point `point` (see `FAULT_ENV` and `switch_hook`); nothing in normal use."""
+    if switch_hook is not None:
+        switch_hook(point, paths)
+    if os.environ.get(FAULT_ENV) == point:
+        sys.stderr.write(f"stsopt: test fault at {point}: SIGKILL\n")
+        sys.stderr.flush()
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _sibling_key(name: str) -> str:
+    """16 hex digits naming the hidden siblings (staging, lock) of the output `name`, whatever its length."""
+    return hashlib.sha256(os.fsencode(name)).hexdigest()[:16]
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def _kind(mode: int) -> str:
+    """What a non-regular file is, for messages."""
+    for test, name in ((stat.S_ISCHR, "character device"), (stat.S_ISBLK, "block device"),
+                       (stat.S_ISFIFO, "FIFO (named pipe)"), (stat.S_ISSOCK, "socket"), (stat.S_ISDIR, "folder")):
+        if test(mode):
+            return name
+    return "special file"
+
+
+def output_file_target(path: str | Path, label: str | None = None,
+                       error: type[StsoptError] = StsoptError) -> Path:
+    """The regular file that writing the output `path` replaces: `path`, or the file its symlink points to.
 
     Raises:
-        error: the folder does not exist or is not writable, or `path` is a folder.
+        error: `path` is a folder, a device node, a FIFO, a socket, a dangling symlink or a symlink to one
+            of those (e.g. `/dev/null`, `/proc/self/fd/1`), or its name is longer than the file system allows.
     """
     path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise error(f"{path}: is a folder; expected a file name")
+    label = label or str(path)
+    _check_name_length(path, label, error)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise error(f"{label}: cannot be used as an output ({exc.strerror or exc})") from None
+    if stat.S_ISREG(st.st_mode):
+        return path
+    if stat.S_ISDIR(st.st_mode):
+        raise error(f"{label}: is a folder; expected a file name")
+    if not stat.S_ISLNK(st.st_mode):
+        raise error(f"{label}: is a {_kind(st.st_mode)}, not a regular file; refusing to replace it "
+                    f"(choose a new file name)")
+    special = _link_into_proc_or_dev(path)
+    if special is not None:
+        what = f"lies in /{Path(os.path.abspath(path)).parts[1]}" if special == os.path.abspath(path) else \
+            f"is a symbolic link to {special}"
+        raise error(f"{label}: {what} (a device or a process's file descriptor, such as stdout); refusing to "
+                    f"replace it (expected a regular file or a new file name)")
+    try:
+        followed = os.stat(path)
+    except OSError:
+        raise error(f"{label}: is a symbolic link to {os.readlink(path)}, which does not exist; expected a "
+                    f"regular file or a new file name") from None
+    if not stat.S_ISREG(followed.st_mode):
+        raise error(f"{label}: is a symbolic link to {os.readlink(path)}, a {_kind(followed.st_mode)}; refusing "
+                    f"to replace it (expected a regular file or a new file name)")
+    return Path(os.path.realpath(path))  # the link stays; the file it points to is replaced
+
+
+def _link_into_proc_or_dev(path: Path) -> str | None:
+    """The first link target in `path`'s symlink chain inside /proc or /dev (e.g. /proc/self/fd/1), if any."""
+    current = Path(os.path.abspath(path))
+    for _ in range(40):  # the kernel's own limit of link hops
+        if current.parts[1:2] in (("proc",), ("dev",)):
+            return str(current)
+        if not current.is_symlink():
+            return None
+        link = os.readlink(current)
+        current = Path(os.path.abspath(current.parent / link))
+        if current.parts[1:2] in (("proc",), ("dev",)):
+            return link
+    return None
+
+
+def _check_name_length(path: Path, label: str, error: type[StsoptError]) -> None:
+    """Refuse a file name longer than the file system's NAME_MAX (before any work)."""
+    size = len(os.fsencode(path.name))
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        limit = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    if size > limit:
+        raise error(f"{label}: the file name is {size} bytes long; the file system allows at most {limit} "
+                    f"(choose a shorter name)")
+
+
+def _remove_dead_staging(directory: Path, key: str) -> None:
+    """Remove the staging files `.stsopt-<key>.<pid>.*.tmp` of processes that no longer run."""
+    prefix = f".stsopt-{key}."
+    try:
+        entries = [e for e in os.scandir(directory) if e.name.startswith(prefix) and e.name.endswith(".tmp")]
+    except OSError:
+        return
+    for entry in entries:
+        pid = entry.name[len(prefix):].split(".", 1)[0]
+        if pid.isdigit() and not _pid_alive(int(pid)):
+            with contextlib.suppress(OSError):
+                os.unlink(entry.path)
+
+
+def _fsync_folder(directory: Path) -> None:
+    """Make the renames in `directory` durable (best effort)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: str | Path, data: str | bytes, error: type[StsoptError] = StsoptError) -> Path:
+    """Write `data` (text as UTF-8, or bytes) to `path` atomically: complete or not there at all.
+
+    The data goes to a short-named hidden file next to the target (`.stsopt-<16 hex>.<pid>.*.tmp`, so any
+    name the file system allows works), is flushed and renamed over the target. A symlink to a regular file
+    is followed (the file it points to is replaced). Staging files of dead processes are removed.
+
+    Raises:
+        error: the folder does not exist or is not writable, `path` is not a regular file (a folder,
+            device, FIFO, socket, or a symlink to one), the name is too long, or the disk is full
+            (the message names `path`).
+    """
+    path = Path(path)
+    target = output_file_target(path, error=error)
+    directory = target.parent if str(target.parent) else Path(".")
     if not directory.is_dir():
-        blocker = _file_in_the_way(path)
+        blocker = _file_in_the_way(target)
         raise error(f"{path}: folder {blocker} is a file, not a folder" if blocker is not None
                     else f"{path}: folder {directory} does not exist")
+    key = _sibling_key(target.name)
+    _remove_dead_staging(directory, key)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+        fd, tmp = tempfile.mkstemp(prefix=f".stsopt-{key}.{os.getpid()}.", suffix=".tmp", dir=directory)
     except OSError as exc:
-        raise error(f"{path}: cannot write here ({exc.strerror})") from None
+        raise error(f"{path}: cannot write here ({exc.strerror or exc})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data.encode("utf-8") if isinstance(data, str) else data)
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, _umask_mode())  # mkstemp creates 0600
-        os.replace(tmp, path)
+        _fault("file-staged", tmp=tmp, target=target)
+        output_file_target(target, str(path), error)  # again: nothing special may have appeared there
+        os.replace(tmp, target)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        full = " (disk full)" if exc.errno in _FULL else ""
+        raise error(f"{path}: cannot write{full}: {exc.strerror or exc}; the file was left as it was") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    try:  # make the rename durable
-        dir_fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-    except OSError:
-        pass
+    _fsync_folder(directory)
     return path
 
 
@@ -180,7 +347,8 @@ def save_figure(fig, path: str | Path, dpi: int = 150) -> Path:
 
 
 def prepare_output_dir(out: str | Path, option: str = "--out", inputs=()) -> Path:
-    """Create the output folder `out` if needed and check it is writable.
+    """Create the folder `out` if needed and check it is writable (for folders inside an `output_folder`
+    staging folder, and `stsopt bench`; a command's own `--out DIR` goes through `output_folder`).
 
     Args:
         inputs: the command's input files; `out` may be none of them.
@@ -208,28 +376,444 @@ def prepare_output_dir(out: str | Path, option: str = "--out", inputs=()) -> Pat
     return out
 
 
-@contextlib.contextmanager
-def output_folder(out: str | Path, option: str = "--out", inputs=()):
-    """`prepare_output_dir` for the length of a command: a folder this created is removed again
-    if the command fails, so a failure leaves no empty or partial output folder.
+# Output folders -----------------------------------------------------------------------
+#: The manifest stsopt writes into every output folder: which command wrote which files (with SHA-256).
+MARKER = ".stsopt-output.json"
+MARKER_FORMAT = "stsopt-output"
+MARKER_VERSION = 1
+#: Present in a staging folder until it has been switched in; a leftover with it is an unfinished run.
+SENTINEL = ".stsopt-staging"
+_held_locks: dict[int, Path] = {}
 
-    Yields:
-        The folder (a `Path`).
-    """
-    out = Path(out)
-    created = [p for p in (out, *out.parents) if not p.exists()]
-    prepare_output_dir(out, option, inputs)
+
+def _close_locks_in_child() -> None:
+    """A forked worker must not keep the parent's folder locks alive after the parent died."""
+    for fd in list(_held_locks):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _held_locks.clear()
+
+
+os.register_at_fork(after_in_child=_close_locks_in_child)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def read_marker(folder: Path) -> dict | None:
+    """The manifest `MARKER` of `folder`, or None (absent, unreadable or not stsopt's)."""
     try:
-        yield out
-    except BaseException:
-        if created:
-            shutil.rmtree(created[-1], ignore_errors=True)
-        raise
+        document = json.loads((Path(folder) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(document, dict) or document.get("format") != MARKER_FORMAT:
+        return None
+    if not isinstance(document.get("outputs"), dict):
+        return None
+    return document
+
+
+def _section_files(marker: dict | None, command: str) -> dict[str, str | None]:
+    """Files (name -> SHA-256 or None) that `command` wrote, according to `marker`."""
+    section = (marker or {}).get("outputs", {}).get(command)
+    files = section.get("files") if isinstance(section, dict) else None
+    if not isinstance(files, dict):
+        return {}
+    return {k: (v if isinstance(v, str) else None) for k, v in files.items()
+            if isinstance(k, str) and k not in ("", ".", "..") and "/" not in k}
+
+
+def _rename_exchange(a: Path, b: Path) -> bool:
+    """Swap `a` and `b` atomically with renameat2(RENAME_EXCHANGE); False where that is not available."""
+    if os.environ.get(NO_EXCHANGE_ENV) or not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EPERM):  # a file system without exchange
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
+def _link_copy(src: Path, dst: Path) -> None:
+    """Copy `src` (file, symlink or folder tree) to `dst` with hard links where possible (no data copied)."""
+    st = os.lstat(src)
+    if stat.S_ISDIR(st.st_mode):
+        os.mkdir(dst)
+        for entry in os.scandir(src):
+            _link_copy(Path(entry.path), dst / entry.name)
+        shutil.copystat(src, dst, follow_symlinks=False)
+    elif stat.S_ISLNK(st.st_mode):
+        os.symlink(os.readlink(src), dst)
+    elif stat.S_ISREG(st.st_mode):
+        try:
+            os.link(src, dst, follow_symlinks=False)
+        except OSError:
+            shutil.copy2(src, dst, follow_symlinks=False)
+    # FIFOs, sockets and devices of the user's are moved over after the switch (`_salvage`)
+
+
+def _merge_into(src: Path, dst: Path) -> None:
+    """Move `src` to `dst` unless `dst` is that same file already (a hard link made before the switch)."""
+    s = os.lstat(src)
+    try:
+        d = os.lstat(dst)
+    except FileNotFoundError:
+        os.rename(src, dst)
+        return
+    if stat.S_ISDIR(s.st_mode) and stat.S_ISDIR(d.st_mode):
+        for entry in os.scandir(src):
+            _merge_into(Path(entry.path), dst / entry.name)
+        return
+    if (s.st_dev, s.st_ino) == (d.st_dev, d.st_ino):
+        return
+    if not stat.S_ISDIR(s.st_mode) and not stat.S_ISDIR(d.st_mode):
+        os.replace(src, dst)  # changed while the command ran (or copied, not linked): the user's one stays
+
+
+def _salvage(old: Path, new: Path, replaced) -> None:
+    """Move what the user has in the replaced folder `old` into `new` (the files in `replaced`, stsopt's
+    previous output, go with `old`)."""
+    skip = set(replaced) | {MARKER, SENTINEL}
+    for entry in os.scandir(old):
+        if entry.name not in skip:
+            _merge_into(Path(entry.path), new / entry.name)
+
+
+def _remove_tree(path: Path) -> None:
+    """Rename `path` to a `.del` name first (so a kill half-way is recognised as garbage), then delete it."""
+    doomed = path.with_name(path.name.rsplit(".", 1)[0] + ".del")
+    try:
+        os.rename(path, doomed)
+    except OSError:
+        doomed = path
+    shutil.rmtree(doomed, ignore_errors=True)
+
+
+class OutputFolder:
+    """An output folder written as a whole: complete old or complete new, never a mix.
+
+    `with OutputFolder(out, "simulate") as stage:` (or `output_folder(...)`) checks `out`, locks it
+    against a second writer, recovers what a killed run left, and yields a staging folder next to it
+    (`.stsopt-<key>.<pid>.*.new`, hidden, same file system). The command writes everything into the
+    staging folder. On success the manifest `MARKER` is written, the user's entries of the old folder
+    (everything this command did not write there before) are hard-linked in, and the staging folder is
+    swapped with `out` in one `renameat2(RENAME_EXCHANGE)` (two renames where that is missing); the old
+    folder is then deleted, after moving anything the user added meanwhile. On an error or Ctrl-C the
+    staging folder is deleted and `out` is untouched.
+
+    Refused with one line, before any work: `out` is a file or an input, is being written by another
+    stsopt (`fcntl.flock` on `.stsopt-<key>.lock` next to it; the message names its pid), a file in
+    `claims` (names the command writes) exists there and was not written by this command, or a file
+    this command wrote there was changed since. Folders are followed through symlinks.
+
+    Args:
+        command: the writer's name in the manifest (`simulate`, `compare`, `sweep`, `export`).
+        legacy: for a folder without a manifest, the files (name -> SHA-256 or None) an older stsopt
+            wrote there (export reads its `export.json`); None: none.
+        volatile: names whose content may change after writing (recorded without a checksum).
+        log: one-line notices (recovery of a killed run).
+    """
+
+    def __init__(self, out: str | Path, command: str, option: str = "--out", inputs=(), claims=(),
+                 legacy: Callable[[Path], dict | None] | None = None, volatile=(),
+                 log: Callable[[str], None] | None = None, error: type[StsoptError] = StsoptError):
+        self.display = Path(out)
+        self.command = command
+        self.option = option
+        self.inputs = list(inputs or ())
+        self.claims = list(claims)
+        self.legacy = legacy
+        self.volatile = set(volatile)
+        self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+        self.error = error
+        self.stage: Path | None = None
+        self._lock_fd: int | None = None
+        self._created: list[Path] = []
+
+    # -- the pieces ----------------------------------------------------------------
+    @property
+    def label(self) -> str:
+        return f"{self.option} {self.display}"
+
+    def _check(self) -> None:
+        out = self.display
+        check_not_an_input(out, self.inputs, self.option)
+        if out.exists() and not out.is_dir():
+            raise self.error(f"{self.label}: is a file; expected a folder")
+        if os.path.islink(out) and not out.exists():
+            raise self.error(f"{self.label}: is a symbolic link to {os.readlink(out)}, which does not exist")
+        blocker = _file_in_the_way(out)
+        if blocker is not None:
+            raise self.error(f"{self.label}: cannot create the folder: {blocker} is a file, not a folder")
+
+    def _make_parents(self) -> None:
+        parent = self.display.absolute().parent
+        self._created = [p for p in (parent, *parent.parents) if not p.exists()]
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise self.error(f"{self.label}: cannot create the folder {parent} ({exc.strerror or exc})") from None
+
+    def _lock(self) -> None:
+        path = self.parent / f".stsopt-{self.key}.lock"
+        while True:
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_CREAT, _umask_mode())
+            except OSError as exc:
+                raise self.error(f"{self.label}: cannot write in {self.parent} ({exc.strerror or exc})") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.read(fd, 64).decode("ascii", "replace").split()
+                os.close(fd)
+                pid = holder[0] if holder and holder[0].isdigit() else "unknown"
+                raise self.error(f"{self.label}: is being written by another stsopt (pid {pid}); wait for it to "
+                                 f"finish or choose another folder") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # the holder removed the lock file as we opened it: take the new one
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._lock_fd, self._lock_path = fd, path
+        _held_locks[fd] = path
+
+    def _unlock(self) -> None:
+        if self._lock_fd is None:
+            return
+        with contextlib.suppress(OSError):
+            os.unlink(self._lock_path)
+        _held_locks.pop(self._lock_fd, None)
+        os.close(self._lock_fd)
+        self._lock_fd = None
+
+    def _leftovers(self) -> list[Path]:
+        prefix = f".stsopt-{self.key}."
+        return sorted((Path(e.path) for e in os.scandir(self.parent)
+                       if e.name.startswith(prefix) and e.name.endswith((".new", ".old", ".del"))
+                       and e.is_dir(follow_symlinks=False)), key=lambda p: p.stat().st_mtime)
+
+    def recover(self) -> None:
+        """Make `out` whole again after a run killed in its switch window; delete dead runs' leftovers.
+
+        Called with the lock held, so every leftover belongs to a dead run. An unfinished staging
+        folder (with `SENTINEL`) is deleted; a replaced old folder is put back when `out` is missing
+        (the kill fell between two renames), else the user's entries in it are moved into `out`.
+        """
+        leftovers = self._leftovers()
+        unfinished = [p for p in leftovers if p.name.endswith(".del") or (p / SENTINEL).exists()]
+        replaced = [p for p in leftovers if p not in unfinished]
+        target = self.target
+        if not os.path.lexists(target) and replaced:
+            os.rename(replaced.pop(), target)
+            self.log(f"stsopt: {self.display}: restored the previous output (a run was killed while switching)")
+        if target.is_dir() and (target / SENTINEL).exists():  # switched in, then killed before tidying
+            (target / SENTINEL).unlink()
+        for p in unfinished:
+            shutil.rmtree(p, ignore_errors=True)
+        done = read_marker(target) if target.is_dir() else None
+        for p in replaced:
+            if target.is_dir():
+                _salvage(p, target, (done or {}).get("replaced", ()))
+            _remove_tree(p)
+        if leftovers:
+            _fsync_folder(self.parent)
+
+    def _previous(self) -> dict[str, str | None]:
+        """What this command wrote in `out` before (name -> SHA-256 or None)."""
+        if not self.target.is_dir():
+            return {}
+        marker = read_marker(self.target)
+        if marker is not None:
+            return _section_files(marker, self.command)
+        listed = self.legacy(self.target) if self.legacy else None
+        return dict(listed or {})
+
+    def _foreign(self, name: str) -> str:
+        return (f"{self.label}: {name} there was not written by stsopt {self.command} (it is not listed in "
+                f"{MARKER}); stsopt {self.command} would replace it: move it away or choose another folder")
+
+    def _check_previous(self) -> None:
+        for name in self.claims:
+            if os.path.lexists(self.target / name) and name not in self.previous:
+                raise self.error(self._foreign(name))
+        for name, digest in self.previous.items():
+            path = self.target / name
+            if digest is not None and name not in self.volatile and path.is_file() and not path.is_symlink():
+                if _sha256(path) != digest:
+                    raise self.error(f"{self.label}: {name} was changed since stsopt wrote it; writing would "
+                                     f"replace it (move it away, or delete it to write anew)")
+
+    # -- the transaction -----------------------------------------------------------
+    def open(self) -> Path:
+        """Check, lock, recover and create the staging folder; return it."""
+        self._check()
+        self._make_parents()
+        self.target = Path(os.path.realpath(self.display))
+        self.parent = self.target.parent
+        if not self.target.name:
+            raise self.error(f"{self.label}: expected a folder name")
+        _check_name_length(self.target, self.label, self.error)
+        self.key = _sibling_key(self.target.name)
+        try:
+            self._lock()
+            self.recover()
+            self.previous = self._previous()
+            self._check_previous()
+            stage = Path(tempfile.mkdtemp(prefix=f".stsopt-{self.key}.{os.getpid()}.", suffix=".new",
+                                          dir=self.parent))
+            os.chmod(stage, stat.S_IMODE(os.stat(self.target).st_mode) if self.target.is_dir()
+                     else output_mode(executable=True))  # mkdtemp creates 0700
+            (stage / SENTINEL).write_text(f"{os.getpid()} {self.command}\n")
+        except BaseException as exc:
+            self._unlock()
+            self._remove_created()
+            if isinstance(exc, OSError):
+                raise self.error(f"{self.label}: cannot write in {self.parent} ({exc.strerror or exc})") from None
+            raise
+        self.stage = stage
+        return stage
+
+    def _remove_created(self) -> None:
+        if self._created:
+            shutil.rmtree(self._created[-1], ignore_errors=True)
+            self._created = []
+
+    def abort(self) -> None:
+        """Delete the staging folder; `out` stays as it was."""
+        if self.stage is not None:
+            _remove_tree(self.stage)
+            self.stage = None
+        self._unlock()
+        if not self.target.exists():
+            self._remove_created()
+
+    def commit(self) -> Path:
+        """Write the manifest, carry the user's entries over and switch the staging folder in."""
+        stage, target = self.stage, self.target
+        written = sorted(e.name for e in os.scandir(stage) if e.name not in (SENTINEL, MARKER))
+        old_marker = read_marker(target) if target.is_dir() else None
+        for name in written:  # names the claims did not cover
+            if os.path.lexists(target / name) and name not in self.previous:
+                raise self.error(self._foreign(name))
+        files = {name: (_sha256(stage / name) if (stage / name).is_file() and name not in self.volatile else None)
+                 for name in written}
+        outputs = {k: v for k, v in (old_marker or {}).get("outputs", {}).items() if k != self.command}
+        outputs[self.command] = {"files": files, "stsopt_version": _version(),
+                                 "written": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+        if target.is_dir():  # the user's entries, and other commands' outputs, stay
+            for entry in os.scandir(target):
+                if entry.name not in self.previous and entry.name not in (MARKER, SENTINEL):
+                    _link_copy(Path(entry.path), stage / entry.name)
+        marker = {"format": MARKER_FORMAT, "format_version": MARKER_VERSION, "last": self.command,
+                  "replaced": sorted(self.previous), "outputs": outputs}
+        write_atomic(stage / MARKER, json.dumps(marker, indent=1) + "\n", error=self.error)
+        _fsync_folder(stage)
+        _fault("folder-staged", stage=stage, target=target)
+        blocked = _block_signals()
+        try:
+            old = self._switch(stage, target)
+            self.stage = None
+            _fault("folder-switched", old=old, target=target)
+            if old is not None:
+                _salvage(old, target, self.previous)
+                _remove_tree(old)
+            (target / SENTINEL).unlink(missing_ok=True)
+            _fsync_folder(self.parent)
+        finally:
+            _restore_signals(blocked)
+        self._unlock()
+        return target
+
+    def _switch(self, stage: Path, target: Path) -> Path | None:
+        """Put `stage` at `target`; return where the old folder went (None if there was none)."""
+        if not os.path.lexists(target):
+            os.rename(stage, target)
+            return None
+        if _rename_exchange(stage, target):
+            return stage  # now holds the old folder
+        old = stage.with_name(stage.name[: -len(".new")] + ".old")
+        os.rename(target, old)
+        _fault("folder-between-renames", old=old, stage=stage, target=target)
+        os.rename(stage, target)
+        return old
+
+    def __enter__(self) -> Path:
+        return self.open()
+
+    def __exit__(self, kind, exc, tb) -> bool:
+        if exc is None:
+            try:
+                self.commit()
+            except BaseException as failure:
+                self.abort()
+                if isinstance(failure, OSError):
+                    raise self._os_error(failure) from None
+                raise
+            return False
+        self.abort()
+        if isinstance(exc, OSError) and exc.errno in _FULL:
+            raise self._os_error(exc) from None
+        return False
+
+    def _os_error(self, exc: OSError) -> StsoptError:
+        full = " (disk full)" if exc.errno in _FULL else ""
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        return self.error(f"{self.label}: cannot write the output{full}: {exc.strerror or exc}{where}; "
+                          f"the folder was left as it was")
+
+
+def _version() -> str:
+    from stsopt.version import __version__
+
+    return __version__
+
+
+def _block_signals():
+    """Hold off Ctrl-C, SIGTERM and SIGHUP during the switch (main thread only; a kill -9 is recovered)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
+
+
+def _restore_signals(previous) -> None:
+    if previous is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def output_folder(out: str | Path, command: str, option: str = "--out", inputs=(), claims=(),
+                  legacy=None, volatile=(), log=None, error: type[StsoptError] = StsoptError) -> OutputFolder:
+    """`with output_folder(out, "simulate") as stage:` write into `stage`; see `OutputFolder`.
+
+    On success `out` becomes the staging folder's contents (plus the user's own entries of the old
+    `out`) in one switch; on any error `out` is left as it was, and a folder this created is removed.
+    """
+    return OutputFolder(out, command, option, inputs, claims, legacy, volatile, log, error)
 
 
 def check_output_file(out: str | Path, option: str = "--out", inputs=()) -> Path:
-    """Refuse an output file path that is a folder or an input, or whose folder cannot be
-    written, before any work.
+    """Refuse an output file path that is a folder, an input, not a regular file (device, FIFO,
+    socket, a symlink to one), too long a name, or whose folder cannot be written, before any work.
 
     Args:
         inputs: the command's input files; `out` may be none of them.
@@ -238,11 +822,12 @@ def check_output_file(out: str | Path, option: str = "--out", inputs=()) -> Path
     check_not_an_input(out, inputs, option)
     if out.is_dir():
         raise StsoptError(f"{option} {out}: is a folder; expected a file name such as {out / 'manifold.json'}")
-    if not out.parent.is_dir():
+    target = output_file_target(out, f"{option} {out}")
+    if not target.parent.is_dir():
         raise StsoptError(_missing_folder(out, option))
     try:
-        with tempfile.TemporaryFile(dir=out.parent):
+        with tempfile.TemporaryFile(dir=target.parent):
             pass
     except OSError as exc:
-        raise StsoptError(f"{option} {out}: folder {out.parent} is not writable ({exc.strerror or exc})") from None
+        raise StsoptError(f"{option} {out}: folder {target.parent} is not writable ({exc.strerror or exc})") from None
     return out

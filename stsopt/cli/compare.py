@@ -80,18 +80,20 @@ def cmd_compare(args) -> int:
         if args.reuse:
             raise StsoptError("--from cannot be combined with a sweep (each value needs its own solve)")
         key, values = sweep
-        with output_folder(out, inputs=[args.problem] if args.problem else []):  # no folder left on failure
-            report = run_sweep(problem, key, values, out, variants=variants, render=render,
+        with output_folder(out, "compare", inputs=[args.problem] if args.problem else [],
+                           claims=["report.md", "sweep.csv", "sweep.png"], log=log) as stage:
+            report = run_sweep(problem, key, values, stage, variants=variants, render=render,
                                command=args.command_line, progress=log)
-        print(f"sweep of {key} over {len(values)} values: report in {report}")
+        print(f"sweep of {key} over {len(values)} values: report in {out / report.relative_to(stage)}")
         return 0
     if problem.dims == 2:
         return _compare_surface(args, problem, out, variants if args.variants else None)
-    with output_folder(out, inputs=[*args.reuse, *([args.problem] if args.problem else [])]):
-        result = compare(problem, out, variants=variants, reuse=[Path(p) for p in args.reuse],
+    with output_folder(out, "compare", inputs=[*args.reuse, *([args.problem] if args.problem else [])],
+                       claims=["report.md", "metrics.csv"], log=log) as stage:
+        result = compare(problem, stage, variants=variants, reuse=[Path(p) for p in args.reuse],
                          render=render, command=args.command_line, progress=log)
         if getattr(args, "video", False):
-            _sweep_videos(result, out)
+            _sweep_videos(result, stage)
     rows = [{
         "variant": v, "jump": f"{r.metrics.max_jump:.4f} ({r.metrics.max_jump_joint})",
         "tol": f"{r.metrics.mean_tolerated_force:.1f}", "exc": f"{r.metrics.worst_excursion:.4f}",
@@ -101,7 +103,7 @@ def cmd_compare(args) -> int:
     print(table(rows, [("variant", "variant"), ("jump", "largest jump [rad]"),
                        ("tol", "mean tolerated force [N]"), ("exc", "worst excursion [m]"),
                        ("zmp", "own-force ZMP [m]"), ("solve", "solve [s]"), ("verified", "verified")]))
-    print(f"\nreport: {result.report} (figures, metrics.csv and artifacts in {result.out}/; "
+    print(f"\nreport: {out / result.report.name} (figures, metrics.csv and artifacts in {out}/; "
           f"postures rendered with {result.render_method})")
     # the pointwise table is only constrained at its entries; leaving the band between
     # them is a finding of the comparison, not a failure of the command
@@ -119,14 +121,15 @@ def _compare_surface(args, problem, out: Path, variants: list[str] | None) -> in
     if "pointwise" in variants:
         raise StsoptError("--variants pointwise: a 2-D manifold has no pointwise table; expected functional, "
                           "robust or conditional")
-    with output_folder(out, inputs=[args.problem] if args.problem else []):
-        result = compare_surface(problem, out, variants, command=args.command_line, progress=log)
+    with output_folder(out, "compare", inputs=[args.problem] if args.problem else [],
+                       claims=["report.md", "metrics.csv"], log=log) as stage:
+        result = compare_surface(problem, stage, variants, command=args.command_line, progress=log)
     print(table([{"m": r["manifold"], "box": f"{100 * r['in_band']:.1f}%", "exc": f"{r['worst_excess_m']:.4f}",
                   "solve": f"{r['solve_time_s']:.2f}", "verified": "yes" if r["verified"] else "NO"}
                  for r in result["rows"]],
                 [("m", "manifold"), ("box", "force box in band"), ("exc", "worst excess [m]"),
                  ("solve", "solve [s]"), ("verified", "verified")]))
-    print(f"\nreport: {result['report']} (force-box maps, metrics.csv and artifacts in {out}/)")
+    print(f"\nreport: {out / result['report'].name} (force-box maps, metrics.csv and artifacts in {out}/)")
     return 0 if result["verified"] else EXIT_VERIFY_FAILED
 
 

@@ -13,6 +13,8 @@ is given); 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import shlex
 import sys
 
@@ -68,7 +70,68 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
+class _QuietWhenClosed:
+    """A standard stream that goes quiet when its reader has left (`stsopt solve ... | head`): the
+    command still finishes, writes its files and returns its own exit code, without "Broken pipe".
+
+    The first `BrokenPipeError` points the file descriptor at /dev/null (`os.dup2`, as the Python
+    documentation recommends for SIGPIPE) so that later writes and the flush at exit are discarded.
+    """
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._silence()
+            return len(text)
+
+    def flush(self):
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._silence()
+
+    def _silence(self) -> None:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, self._stream.fileno())
+        finally:
+            os.close(devnull)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def _quiet_broken_pipes():
+    """`_QuietWhenClosed` around the process's own stdout and stderr (not around a test's capture)."""
+    saved = sys.stdout, sys.stderr
+    if sys.stdout is sys.__stdout__ and sys.stdout is not None:
+        sys.stdout = _QuietWhenClosed(sys.stdout)
+    if sys.stderr is sys.__stderr__ and sys.stderr is not None:
+        sys.stderr = _QuietWhenClosed(sys.stderr)
+    try:
+        yield
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        sys.stdout, sys.stderr = saved
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run `stsopt` with `argv` (default: the process's arguments) and return the exit code.
+
+    A closed stdout or stderr (`stsopt solve ... | head`) does not change the exit code.
+    """
+    with _quiet_broken_pipes():
+        return _main(argv)
+
+
+def _main(argv: list[str] | None = None) -> int:
     """Run `stsopt` with `argv` (default: the process's arguments) and return the exit code.
 
     Errors of the toolkit (`StsoptError` and its subclasses), usage errors and file-system errors

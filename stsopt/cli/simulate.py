@@ -286,15 +286,23 @@ def cmd_simulate(args) -> int:
     for m in {m.robot: m for m in manifolds}.values():  # a robot MuJoCo cannot simulate: refuse before any work
         sim_model_for(m, settings)
 
-    with output_folder(args.out, inputs=args.artifacts) as out:
+    if members is not None:
+        claims = ["results.csv", "ensemble.csv", "ensemble.md", "ensemble.png", "summary.md"]
+    else:
+        claims = ["results.csv", "grid.png", "timeseries.png", "summary.md", *(["frames.png"] if args.render else [])]
+    # the whole folder is staged and switched in at the end: complete or left as it was (stsopt.files)
+    with output_folder(args.out, "simulate", inputs=args.artifacts, claims=claims, log=_progress) as out:
         if members is not None:
-            return _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings,
-                                 out)
-        return _run_single(args, manifolds, exports, labels, variants, artifacts, grid, settings, cell, out)
+            finish = _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings,
+                                   out)
+        else:
+            finish = _run_single(args, manifolds, exports, labels, variants, artifacts, grid, settings, cell, out)
+    return finish()  # the table is printed once the folder is in place
 
 
-def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, settings, cell, out) -> int:
-    """The grid (no ensemble): results.csv, grid.png, timeseries.png, summary.md and the table."""
+def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, settings, cell, out):
+    """The grid (no ensemble): results.csv, grid.png, timeseries.png, summary.md into the staging folder
+    `out`; returns what prints the table and gives the exit code."""
     from dataclasses import replace
 
     from stsopt.files import write_atomic
@@ -343,13 +351,16 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
     counts, upright, unstable = result.counts(), result.upright_counts(), result.unstable_counts()
     cells = len(grid["M"]) * len(grid["h"])
     width = max(len(label) for label in labels)
-    print(f"{'manifold':<{width}}  success  did not fall  unstable")
-    for label in labels:
-        print(f"{label:<{width}}  {counts[label]:>3}/{cells:<3}  {upright[label]:>3}/{cells:<8}  "
-              f"{unstable[label]:>3}/{cells}")
-    print(f"\n{total} rollouts in {result.wall_time:.1f} s on {where}; "
-          f"results in {out}/ ({', '.join(files)})")
-    return _unstable_exit(sum(unstable.values()), total, settings)
+
+    def finish() -> int:
+        print(f"{'manifold':<{width}}  success  did not fall  unstable")
+        for label in labels:
+            print(f"{label:<{width}}  {counts[label]:>3}/{cells:<3}  {upright[label]:>3}/{cells:<8}  "
+                  f"{unstable[label]:>3}/{cells}")
+        print(f"\n{total} rollouts in {result.wall_time:.1f} s on {where}; "
+              f"results in {args.out}/ ({', '.join(files)})")
+        return _unstable_exit(sum(unstable.values()), total, settings)
+    return finish
 
 
 def file_label(label: str) -> str:
@@ -395,8 +406,9 @@ def _unstable_exit(unstable: int, total: int, settings) -> int:
     return EXIT_UNSTABLE
 
 
-def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings, out) -> int:
-    """`--ensemble`: every member x manifold x cell; ensemble.csv/.md/.png, results.csv, summary.md."""
+def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings, out):
+    """`--ensemble`: every member x manifold x cell; ensemble.csv/.md/.png, results.csv, summary.md into the
+    staging folder `out`; returns what prints the table and gives the exit code."""
     from stsopt.files import write_atomic
     from stsopt.sim.ensemble import run_ensemble
     from stsopt.sim.report import (
@@ -427,9 +439,12 @@ def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts
                f"{result.wall_time:.1f} s on {args.jobs} process(es) (the settings below are the base; each member "
                f"changes the fields named in ensemble.csv).\n\n" + table + "\nFirst member:\n\n| manifold |" + rest)
     write_atomic(out / "summary.md", summary)
-    print(table)
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.jobs} process(es)"
-    print(f"{total} rollouts in {result.wall_time:.1f} s on {where}; results in {out}/ "
-          f"({', '.join(files)})")
     unstable = sum(sum(grid.unstable_counts().values()) for grid in result.grids.values())
-    return _unstable_exit(unstable, total, settings)
+
+    def finish() -> int:
+        print(table)
+        print(f"{total} rollouts in {result.wall_time:.1f} s on {where}; results in {args.out}/ "
+              f"({', '.join(files)})")
+        return _unstable_exit(unstable, total, settings)
+    return finish

@@ -41,14 +41,16 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-compile", dest="compile", action="store_false",
                    help="evaluate the NLP functions in CasADi's virtual machine (no compiler needed)")
     p.add_argument("--save-infeasible", action="store_true",
-                   help="write the artifact even when the problem is infeasible or the solver did not converge")
+                   help="write the artifact even when the problem is infeasible, the solver did not converge or "
+                        "the manifold fails verification (without it, --out is written only for a verified "
+                        "manifold and an existing file there is kept otherwise)")
     p.add_argument("--samples", type=int, default=2001, help="s values of the dense check (default 2001)")
     p.set_defaults(func=cmd_solve)
     return p
 
 
 def manifold_or_error(problem, nlp, solution, out: Path | None, save_failed: bool):
-    """The manifold of a successful solve (saved to `out`), or the matching error.
+    """The manifold of a successful solve (not saved: `cmd_solve` saves it once it verified), or the error.
 
     Args:
         save_failed: also save the manifold of a failed solve (then raise).
@@ -68,13 +70,12 @@ def manifold_or_error(problem, nlp, solution, out: Path | None, save_failed: boo
             manifold.save(out)
             log(f"[{problem.variant}] manifold of the failed solve written to {out} (--save-infeasible)")
         raise
-    if out is not None:
-        manifold.save(out)
     return manifold, solution
 
 
 def _solve_variant(problem, out: Path | None, save_infeasible: bool, options: dict):
-    """Build, solve and (if feasible) save one variant. Returns (manifold, solution)."""
+    """Build and solve one variant (saved here only when it failed and `save_infeasible`).
+    Returns (manifold, solution)."""
     from stsopt.solver.solve import solve_problem
 
     log(f"[{problem.variant}] building and solving {problem.name} with {problem.solver.name} ...")
@@ -111,11 +112,17 @@ def cmd_solve(args) -> int:
         check_output_file(out, inputs=[args.problem] if args.problem and Path(args.problem).is_file() else [])
     manifold, solution = _solve_variant(problem, out, args.save_infeasible, options)
     report = verify(manifold, samples=args.samples)
-    print(table([_summary_row(problem.variant, solution, report, out)], SUMMARY_COLUMNS))
+    written = out is not None and (report.passed or args.save_infeasible)
+    if written:  # only a verified manifold replaces what --out holds (unless --save-infeasible)
+        manifold.save(out)
+    print(table([_summary_row(problem.variant, solution, report, out if written else None)], SUMMARY_COLUMNS))
     if out is None:
         log(f"[{problem.variant}] no --out given: the manifold was not saved (pass --out FILE to keep it)")
-    else:
+    elif written:
         log(f"[{problem.variant}] manifold written to {out}")
+    else:
+        log(f"[{problem.variant}] the manifold failed verification: not written to {out}"
+            f"{' (the file there was kept)' if out.exists() else ''}; pass --save-infeasible to write it anyway")
     if not report.passed:
         print("\n".join(report.lines()))
         return EXIT_VERIFY_FAILED

@@ -78,12 +78,14 @@ def cmd_sweep(args) -> int:
     count = 1
     for values in grid.values():
         count *= len(values)
-    with output_folder(Path(args.out), inputs=[args.problem] if args.problem else []) as out:
+    out = Path(args.out)
+    with output_folder(out, "sweep", inputs=[args.problem] if args.problem else [],
+                       claims=["sweep.csv", "sweep.png"], log=log) as stage:
         log(f"sweep: {count} problems ({' x '.join(f'{len(v)} {k}' for k, v in grid.items())}), "
             f"variant {problem.variant}, compile policy {problem.solver.compile}")
         result = sweep(problem, grid, verify_samples=args.samples, progress=log)
-        result.write_csv(out / "sweep.csv")
-        result.plot(out / "sweep.png")
+        result.write_csv(stage / "sweep.csv")
+        result.plot(stage / "sweep.png")
     ok = sum(p.solution.success and p.verified for p in result.points)
     print(f"{ok}/{len(result.points)} solved and verified; solves {result.solve_wall:.1f} s "
           f"({result.compiled_solves} compiled), dense checks {result.verify_wall:.1f} s; "

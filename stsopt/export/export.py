@@ -46,8 +46,8 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import os
 import shlex
-import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,13 +58,13 @@ import numpy as np
 from stsopt.analysis.verify import verify
 from stsopt.export.c_templates import readme
 from stsopt.export.codegen import (DEFAULT_CFLAGS, check_out_dir, compile_library, compiler_version,
-                                   file_digests, generate_sources, library_command, make_temp_dir,
-                                   move_into_place, normalise_prefix, parse_cflags, resolve_compiler, set_modes)
+                                   file_digests, generate_sources, library_command, normalise_prefix,
+                                   parse_cflags, previous_export_files, resolve_compiler, set_modes)
 from stsopt.export.format import (ARTIFACT, EXPORT_FORMAT, EXPORT_FORMAT_VERSION, METADATA, STATUS_NONFINITE_INPUT,
                                   STATUS_NONFINITE_RESULT, STATUS_OK, ExportError, export_files)
 from stsopt.export.library import ExportedManifold
 from stsopt.export.symbolic import SymbolicExport, build_functions
-from stsopt.files import write_atomic
+from stsopt.files import SENTINEL, OutputFolder, write_atomic
 from stsopt.manifold.manifold import Manifold, canonical_json, load_manifold
 from stsopt.version import __version__
 
@@ -101,11 +101,12 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
                     verify_samples: int = 2001, progress: Callable[[str], None] | None = None) -> ExportResult:
     """Generate, compile and check the C library of a verified manifold.
 
-    Everything is built in a temporary folder next to `out_dir` and moved
-    into place only when it compiled and matched the toolkit: on any error,
-    `out_dir` is left as it was. `out_dir` may be new, empty, or a previous
-    export: then only the files that export wrote (listed with their SHA-256 in
-    its `export.json`) are replaced, and files the user added stay. Every file
+    Everything is built in a staging folder next to `out_dir` (`stsopt.files.OutputFolder`) and
+    switched in as a whole only when it compiled and matched the toolkit: on any error or kill,
+    `out_dir` is the complete old folder or the complete new one. `out_dir` may be new, empty, or a
+    previous export: then the files that export wrote (listed with their SHA-256 in its `export.json`
+    and `.stsopt-output.json`) are replaced, and files the user added stay. A second export into the
+    same folder while one runs is refused. Every file
     gets the permissions of `stsopt.files.write_atomic` (the library also +x).
 
     Args:
@@ -136,8 +137,11 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
     previous = check_out_dir(out, base, inputs)
     cc = resolve_compiler(compiler)
 
-    tmp = make_temp_dir(out)  # first: an unwritable folder fails before any work
-    try:
+    library = f"lib{base}.so"
+    volatile = {library, *(name for name in previous if name.startswith("lib"))}  # rebuilt in place by README
+    folder = OutputFolder(out, "export", option="output folder", inputs=inputs, claims=export_files(base),
+                          legacy=_legacy_listing, volatile=volatile, log=log, error=ExportError)
+    with folder as tmp:  # first: an unwritable or busy folder fails before any work
         if manifold.dims == 2:  # s_h x 41 values of s_v
             verify_samples = min(verify_samples, 201)
         log(f"verifying the {manifold.variant} manifold at {verify_samples} values of s"
@@ -151,8 +155,13 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
         checked = build_functions(manifold, prefix)
         unchecked = build_functions(manifold, prefix, suffix="_unchecked")
         info = _export_info(manifold, checked, prefix, base, flags, cc)
-        specs = generate_sources(tmp, base, info, checked, unchecked)
-        library = f"lib{base}.so"
+        try:
+            specs = generate_sources(tmp, base, info, checked, unchecked)
+        except (ExportError, OSError) as exc:
+            if _disk_full(tmp):  # CasADi writes silently short files on a full disk
+                raise ExportError(f"output folder {out}: cannot write the C sources in {tmp.parent}: no space "
+                                  f"left on device; the folder was left as it was") from None
+            raise exc
         cmd = library_command(cc, flags, base, library)
         log(f"compiling {library} ({shlex.join([Path(cc).name, *cmd[1:]])}) ...")
         compile_time = compile_library(cmd, tmp)
@@ -165,24 +174,34 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
             raise ExportError(f"the compiled {worst} differs from the toolkit by {self_check[worst]:.3g} "
                               f"> {SELF_CHECK_TOLERANCE:g}; not exported (check --cflags, e.g. no -ffast-math)")
         metadata = _metadata(info, specs, self_check, report, library, cmd, compile_time)
-        write_atomic(tmp / "README.md", readme(info, specs, metadata))
+        write_atomic(tmp / "README.md", readme(info, specs, metadata), error=ExportError)
         manifold.save(tmp / ARTIFACT)
         names = export_files(base)
-        unexpected = sorted({p.name for p in tmp.iterdir()} - set(names))
+        unexpected = sorted({p.name for p in tmp.iterdir()} - set(names) - {SENTINEL})
         for name in unexpected:  # compiler by-products (none with gcc): not part of the export
             (tmp / name).unlink()
         metadata["files"] = file_digests(tmp, names[:-1])  # export.json lists all but itself
-        write_atomic(tmp / METADATA, json.dumps(metadata, indent=1))
+        write_atomic(tmp / METADATA, json.dumps(metadata, indent=1), error=ExportError)
         set_modes(tmp, names, library)
         files = sorted(names)
-        move_into_place(tmp, out, names, previous)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     log(f"exported to {out}/ ({library}; largest deviation from the toolkit "
         f"{max(self_check.values()):.2g})")
     return ExportResult(out_dir=out, library=out / library, base=base, prefix=prefix, files=files,
                         self_check=self_check, compile_time=compile_time, metadata=metadata)
+
+
+def _legacy_listing(out: Path) -> dict[str, str | None] | None:
+    """The files an export made before `.stsopt-output.json` existed wrote in `out` (from its export.json)."""
+    return previous_export_files(out)
+
+
+def _disk_full(folder: Path) -> bool:
+    """Whether the file system of `folder` has (almost) no space left (< 64 KiB for unprivileged users)."""
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < 64 * 1024
 
 
 def _export_info(manifold: Manifold, sym: SymbolicExport, prefix: str, base: str, flags, cc) -> dict:
