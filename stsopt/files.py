@@ -203,7 +203,7 @@ def output_file_target(path: str | Path, label: str | None = None,
     _check_name_length(path, label, error)
     try:
         st = os.lstat(path)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # the caller names a missing folder or a file in the way
         return path
     except OSError as exc:
         raise error(f"{label}: cannot be used as an output ({exc.strerror or exc})") from None
@@ -801,7 +801,7 @@ def _restore_signals(previous) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
-def output_folder(out: str | Path, command: str, option: str = "--out", inputs=(), claims=(),
+def output_folder(out: str | Path, command: str = "output", option: str = "--out", inputs=(), claims=(),
                   legacy=None, volatile=(), log=None, error: type[StsoptError] = StsoptError) -> OutputFolder:
     """`with output_folder(out, "simulate") as stage:` write into `stage`; see `OutputFolder`.
 
