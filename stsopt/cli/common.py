@@ -39,10 +39,13 @@ def add_problem_args(p: argparse.ArgumentParser) -> None:
 
 def load(problem_arg: str | None, sets: list[str] = (), variant: str | None = None):
     """The problem of PROBLEM (default: the bundled one) with the `--set` overrides and the variant."""
-    from stsopt.problem.loading import load_problem, parse_override
+    from stsopt.problem.loading import load_problem, parse_override, problem_choice_notice
 
     from stsopt.solver.solve import check_solver_name
 
+    notice = problem_choice_notice(problem_arg) if problem_arg else None
+    if notice:  # a bundled name and a file of that name both exist: say which one is used
+        log(f"stsopt: {notice}")
     problem = load_problem(problem_arg or default_problem_path())
     overrides = dict(parse_override(s) for s in sets)
     if variant:

@@ -46,9 +46,30 @@ def bundled_problems() -> list[str]:
 def _bare_name(problem: str | Path) -> str | None:
     """`talos_sts` for `"talos_sts"` or `"talos_sts.toml"`; None for anything with a folder part."""
     path = Path(problem)
-    if path.is_absolute() or len(path.parts) != 1 or path.suffix not in ("", ".toml"):
-        return None
+    if "/" in str(problem) or path.is_absolute() or len(path.parts) != 1 or path.suffix not in ("", ".toml"):
+        return None  # ./talos_sts has a folder part (pathlib drops the "./"): a file
     return path.name[: -len(".toml")] if path.suffix == ".toml" else path.name
+
+
+def _is_file_choice(problem: str | Path) -> bool:
+    """Whether `problem` names a file: it has a folder part or a suffix and exists, or is no bundled name."""
+    name = _bare_name(problem)
+    if name is not None and Path(problem).suffix == "" and name in bundled_problems():
+        return False  # a bare bundled name: never shadowed by a file in the working folder
+    return Path(problem).is_file()
+
+
+def problem_choice_notice(problem: str | Path) -> str | None:
+    """One line saying which of a bundled problem and a file of the same name `problem` picked; None when
+    only one of them exists."""
+    name = _bare_name(problem)
+    if name is None or name not in bundled_problems() or not Path(problem).exists():
+        return None
+    if Path(problem).suffix == "":
+        return (f"PROBLEM {problem}: the bundled problem {name} (the file ./{problem} in this folder is not read; "
+                f"give ./{problem} to load it)")
+    return (f"PROBLEM {problem}: the file ./{problem} in this folder (not the bundled problem {name}; give "
+            f"{name} for that one)")
 
 
 def load_problem(problem: str | Path) -> Problem:
@@ -57,14 +78,17 @@ def load_problem(problem: str | Path) -> Problem:
     `problem` is a path to a TOML file, or the bare name of a bundled problem
     (with or without `.toml`; see `bundled_problems`), e.g.
     `load_problem("talos_sts")`, the paper's Talos settings, from any folder.
-    An existing file wins over a bundled problem of the same name.
+    A bare name without a suffix (`talos_sts`) is always the bundled problem, even
+    when the working folder holds a file of that name (give `./talos_sts` for the
+    file); a name with `.toml` (`talos_sts.toml`) is the file when it exists, else the
+    bundled problem. `problem_choice_notice` says which one a name picked when both exist.
 
     Raises:
         ProblemError: unreadable or malformed file, unknown bundled name (the
             bundled names are listed), unknown key, wrong type or value.
     """
     path = Path(problem)
-    name = None if path.is_file() else _bare_name(problem)
+    name = None if _is_file_choice(problem) else _bare_name(problem)
     if name is None:
         try:
             text = path.read_text(encoding="utf-8")
