@@ -819,6 +819,7 @@ def check_output_file(out: str | Path, option: str = "--out", inputs=()) -> Path
         inputs: the command's input files; `out` may be none of them.
     """
     out = Path(out)
+    _check_name_length(out, f"{option} {out}", StsoptError)
     check_not_an_input(out, inputs, option)
     if out.is_dir():
         raise StsoptError(f"{option} {out}: is a folder; expected a file name such as {out / 'manifold.json'}")
