@@ -801,6 +801,32 @@ def _restore_signals(previous) -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
+def repair_output_folder(path: str | Path, log: Callable[[str], None] | None = None) -> None:
+    """Before reading the folder `path` (e.g. an export given to `simulate`): if a killed writer left it
+    half-switched (absent, its old copy hidden next to it), put it back. Nothing when no leftover exists
+    or a live writer holds it."""
+    path = Path(path)
+    target = Path(os.path.realpath(path))
+    if not target.name or not target.parent.is_dir():
+        return
+    key = _sibling_key(target.name)
+    try:
+        if not any(e.name.startswith(f".stsopt-{key}.") for e in os.scandir(target.parent)):
+            return
+    except OSError:
+        return
+    folder = OutputFolder(path, "repair", log=log)
+    folder.target, folder.parent, folder.key = target, target.parent, key
+    try:
+        folder._lock()
+    except StsoptError:
+        return  # being written: the writer switches it in whole
+    try:
+        folder.recover()
+    finally:
+        folder._unlock()
+
+
 def output_folder(out: str | Path, command: str = "output", option: str = "--out", inputs=(), claims=(),
                   legacy=None, volatile=(), log=None, error: type[StsoptError] = StsoptError) -> OutputFolder:
     """`with output_folder(out, "simulate") as stage:` write into `stage`; see `OutputFolder`.

@@ -51,7 +51,6 @@ def assert_whole(folder: Path) -> dict:
 
     marker = read_marker(folder)
     assert marker is not None, sorted(p.name for p in folder.iterdir())
-    assert not (folder / SENTINEL).exists()
     for section in marker["outputs"].values():
         for name, digest in section["files"].items():
             assert (folder / name).exists(), name
@@ -190,6 +189,7 @@ def test_a_kill_in_the_switch_window_leaves_old_or_new_and_the_next_run_repairs(
         assert fault == "folder-between-renames" and not exchange
     assert run_writer(target, "next").returncode == 0  # recovers, then writes
     assert_whole(target)
+    assert not (target / SENTINEL).exists()
     assert contents(target) == {"notes.txt": "mine", **{n: "next " + n for n in ("results.csv", "grid.png",
                                                                                 "summary.md")}}
     assert siblings(target) == []  # no staging, old copy or lock left
@@ -403,4 +403,28 @@ def test_random_kills_of_simulate_and_export_leave_nothing_partial(tmp_path, sma
         done = subprocess.run([sys.executable, "-m", "stsopt.cli", *argv], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
         assert_whole(target)
-        assert siblings(target) == [], siblings(target)
+        assert siblings(target) == [] and not (target / SENTINEL).exists(), siblings(target)
+
+
+@needs_gcc
+@pytest.mark.parametrize("fault,exchange", [("folder-between-renames", False), ("folder-switched", True)])
+def test_a_re_export_killed_in_its_switch_window_is_whole_and_the_next_runs_work(tmp_path, small_artifact,
+                                                                                 fault, exchange):
+    """Item 8: the old export stays whole or the new one is complete; export and simulate of it work after."""
+    (tmp_path / "out").mkdir()
+    target = tmp_path / "out" / "c"
+    assert cli_main(["export", str(small_artifact), "--out", str(target), "--prefix", "a"]) == 0
+    env = cli_env(**{FAULT_ENV: fault, NO_EXCHANGE_ENV: None if exchange else "1"})
+    killed = subprocess.run([sys.executable, "-m", "stsopt.cli", "export", str(small_artifact), "--out", str(target),
+                             "--prefix", "b"], env=env, capture_output=True, text=True, timeout=120)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    if target.exists():
+        prefix = json.loads((target / "export.json").read_text())["prefix"]
+        assert prefix in ("a_", "b_") and assert_whole(target)
+        assert not any(p.name.startswith("lib" + ("b" if prefix == "a_" else "a")) for p in target.iterdir())
+    sim = tmp_path / "sim"
+    assert cli_main(["simulate", str(target), "--grid", "M=100,h=1", "--jobs", "1", "--no-frozen", "--settle", "0.2",
+                     "--out", str(sim)]) == 0  # a reader repairs a half-switched export first
+    assert cli_main(["export", str(small_artifact), "--out", str(target), "--prefix", "c"]) == 0
+    assert json.loads((target / "export.json").read_text())["prefix"] == "c_" and assert_whole(target)
+    assert siblings(target) == [] and not (target / SENTINEL).exists()

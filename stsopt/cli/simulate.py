@@ -212,7 +212,7 @@ def _progress(msg: str) -> None:
 
 def cmd_simulate(args) -> int:
     """Run the grid and write the results (see `add_simulate_parser`)."""
-    from stsopt.files import output_folder
+    from stsopt.files import output_folder, repair_output_folder
     from stsopt.manifold.manifold import load_manifold
     from stsopt.sim import (
         SimSettings,
@@ -256,6 +256,7 @@ def cmd_simulate(args) -> int:
     check_distinct(args.artifacts)
     manifolds, exports = [], []
     for p in args.artifacts:
+        repair_output_folder(p, _progress)  # an export whose re-export was killed in its switch: whole again
         if Path(p).is_dir():  # an export folder: simulate its compiled C functions
             manifold = load_manifold(Path(p) / "manifold.json")
             exported_posture(p, manifold)  # refuse a broken export before any work
