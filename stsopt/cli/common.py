@@ -26,7 +26,9 @@ def problem_help() -> str:
     from stsopt.problem.loading import bundled_problems
 
     return (f"problem TOML file, or the name of a problem shipped with stsopt ({', '.join(bundled_problems())}); "
-            f"default: {DEFAULT_PROBLEM}, the paper's settings (bundled, so it works from any folder)")
+            f"default: {DEFAULT_PROBLEM}, the paper's settings (bundled, so it works from any folder). A bare "
+            f"name is the bundled problem even if the working folder holds a file of that name: give ./NAME "
+            f"for the file")
 
 
 def add_problem_args(p: argparse.ArgumentParser) -> None:

@@ -25,7 +25,9 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
                     "settings (PROBLEM and --set; the solver and figure-only settings may differ), or it "
                     "is refused before anything is solved.")
     add_problem_args(p)
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if needed)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (created if needed), replaced as a whole when the run succeeds: your own "
+                        "files there stay, a file of yours named like one compare writes is refused")
     p.add_argument("--from", dest="reuse", nargs="+", default=[], metavar="ARTIFACT",
                    help="reuse these manifold artifacts instead of solving their variants (one per "
                         "variant; their variants are added to --variants; same settings as the problem)")

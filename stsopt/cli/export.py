@@ -23,8 +23,8 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
                     "`stsopt verify` are refused; nothing is written unless everything succeeded.")
     p.add_argument("artifact", metavar="ARTIFACT", help="manifold artifact (JSON) written by stsopt solve")
     p.add_argument("--out", metavar="DIR", required=True,
-                   help="output folder: new, empty, or a previous export (only the files it wrote, listed in its "
-                        "export.json, are replaced; your own files there stay)")
+                   help="output folder: new, empty, or a previous export, replaced as a whole when the export "
+                        "succeeded (the files it wrote, listed in its export.json, go; your own files there stay)")
     p.add_argument("--prefix", metavar="NAME", default="",
                    help="C prefix of every symbol, e.g. --prefix talos gives talos_q_of_s (default: none); a letter, "
                         "then up to 31 letters, digits or single underscores; not casadi... or a C keyword")

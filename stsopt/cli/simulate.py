@@ -161,7 +161,9 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("artifacts", nargs="+", metavar="ARTIFACT",
                    help="manifold artifacts (JSON), or export folders (stsopt export): then the controller "
                         "calls the compiled C function active_of_s")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder (created if needed)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (created if needed), replaced as a whole when the run succeeds: your own "
+                        "files there stay, a file of yours named like one simulate writes is refused")
     p.add_argument("--grid", default=DEFAULT_GRID, metavar="SPEC",
                    help=f"M [N] and h [s] values as KEY=START:STOP:COUNT or KEY=VALUE (default {DEFAULT_GRID})")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",

@@ -25,7 +25,9 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                     "at most 400 problems; every value is checked before the first solve.")
     add_problem_args(p)
     p.add_argument("--variant", choices=["functional", "robust"], help="variant to sweep (default: the problem's)")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder (sweep.csv, sweep.png)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (sweep.csv, sweep.png), replaced as a whole when the run succeeds; your "
+                        "own files there stay")
     p.add_argument("--compile", dest="compile", action="store_true", default=None,
                    help="compile the NLP functions first and wait (default: the problem's solver.compile, "
                         "\"auto\": solve uncompiled until the background compile is done)")
