@@ -220,7 +220,7 @@ def test_simulate_record_and_video(tmp_path, small_artifact):
         rec = load_recording(out / f"rollout_{label}.json")
         assert rec.peak == 60.0 and rec.series["force_x"].max() == pytest.approx(60.0, abs=0.5)
         assert (out / f"rollout_{label}.mp4").stat().st_size > 10_000
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".stsopt-output.json"]  # the manifest only
     assert "rollout_functional.mp4" in (out / "summary.md").read_text()
 
 
