@@ -353,26 +353,6 @@ def test_staging_of_a_live_owner_stays_and_of_a_dead_one_goes(tmp_path):
     assert not mine.path.exists()
 
 
-def test_an_export_removes_the_staging_of_a_killed_export(small_artifact, tmp_path):
-    from stsopt.export.codegen import make_temp_dir, release_temp_dir
-
-    out = tmp_path / "talos_c"
-    leftover = tmp_path / ".talos_c.k1ll3d.tmp"
-    leftover.mkdir()
-    (leftover / "manifold_casadi.c").write_text("half")
-    old = time.time() - 3600
-    os.utime(leftover, (old, old))
-    other = tmp_path / ".other.k1ll3d.tmp"  # another folder's: not this export's to judge
-    other.mkdir()
-    os.utime(other, (old, old))
-    tmp = make_temp_dir(out)
-    try:
-        assert not leftover.exists() and other.exists() and tmp.is_dir()
-    finally:
-        tmp.rmdir()
-        release_temp_dir(tmp)
-
-
 def _simulate(tmp_path: Path, artifact: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "stsopt.cli", "simulate", str(artifact), "--out",
                              str(tmp_path / "sim"), "--jobs", "2", "--grid", "M=100:200:20,h=1:4:20"],

@@ -25,7 +25,9 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                     "at most 400 problems; every value is checked before the first solve.")
     add_problem_args(p)
     p.add_argument("--variant", choices=["functional", "robust"], help="variant to sweep (default: the problem's)")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder (sweep.csv, sweep.png)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (sweep.csv, sweep.png), replaced as a whole when the run succeeds; your "
+                        "own files there stay")
     p.add_argument("--compile", dest="compile", action="store_true", default=None,
                    help="compile the NLP functions first and wait (default: the problem's solver.compile, "
                         "\"auto\": solve uncompiled until the background compile is done)")
@@ -78,12 +80,14 @@ def cmd_sweep(args) -> int:
     count = 1
     for values in grid.values():
         count *= len(values)
-    with output_folder(Path(args.out), inputs=[args.problem] if args.problem else []) as out:
+    out = Path(args.out)
+    with output_folder(out, "sweep", inputs=[args.problem] if args.problem else [],
+                       claims=["sweep.csv", "sweep.png"], log=log) as stage:
         log(f"sweep: {count} problems ({' x '.join(f'{len(v)} {k}' for k, v in grid.items())}), "
             f"variant {problem.variant}, compile policy {problem.solver.compile}")
         result = sweep(problem, grid, verify_samples=args.samples, progress=log)
-        result.write_csv(out / "sweep.csv")
-        result.plot(out / "sweep.png")
+        result.write_csv(stage / "sweep.csv")
+        result.plot(stage / "sweep.png")
     ok = sum(p.solution.success and p.verified for p in result.points)
     print(f"{ok}/{len(result.points)} solved and verified; solves {result.solve_wall:.1f} s "
           f"({result.compiled_solves} compiled), dense checks {result.verify_wall:.1f} s; "

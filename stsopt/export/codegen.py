@@ -1,9 +1,8 @@
 """From CasADi functions to a compiled library: flags and prefix, the staging folder, C generation, the compiler.
 
-Everything is built in a temporary folder next to the output folder and moved
-into place with renames only (`move_into_place`). The temporary folder is held
-by its export (`stsopt.staging.OwnedFolder`); a later export into the same
-folder removes those of killed exports. CasADi generates into a private
+Everything is built in a staging folder next to the output folder and switched
+into place whole (`stsopt.files.OutputFolder`, used by `export_manifold`),
+which also repairs and removes what killed exports left. CasADi generates into a private
 folder with a UTF-8 path (`stsopt.staging.generate_c`), never the working
 folder, whatever the output folder is called. A previous export is
 replaced file by file: only the files listed in its `export.json` (with their
@@ -15,7 +14,6 @@ run by the same helpers as the compiled NLP (`stsopt.solver.compiled`:
 
 from __future__ import annotations
 
-import glob
 import json
 import os
 import re
@@ -34,7 +32,7 @@ from stsopt.export.c_templates import example_source, public_header, wrapper_sou
 from stsopt.export.format import EXPORT_FORMAT, FUNCTIONS, METADATA, ExportError, export_files
 from stsopt.export.symbolic import SymbolicExport
 from stsopt.solver.compiled import compile_timeout, find_compiler, run_bounded
-from stsopt.staging import OwnedFolder, generate_c, remove_stale
+from stsopt.staging import generate_c
 
 #: Compiler flags used when none are given.
 DEFAULT_CFLAGS = ("-O2",)
@@ -209,34 +207,6 @@ def file_digests(folder: Path, names) -> dict[str, str]:
     return {name: _sha256(folder / name) for name in names}
 
 
-#: staging folders of this process (folder -> its lock), released by `release_temp_dir`
-_STAGING: dict[Path, OwnedFolder] = {}
-
-
-def make_temp_dir(out: Path) -> Path:
-    """A new folder next to `out` (same file system, so it can be renamed into place), held by this
-    process until `release_temp_dir`; the staging folders of killed exports of `out` are removed first."""
-    remove_stale(out.parent, f".{glob.escape(out.name)}.*.tmp")
-    try:
-        owned = OwnedFolder(out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise ExportError(f"output folder {out}: cannot write in {out.parent} "
-                          f"({exc.strerror or exc})") from None
-    tmp = owned.path
-    _STAGING[tmp] = owned
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp creates 0700
-    return tmp
-
-
-def release_temp_dir(tmp: Path) -> None:
-    """Drop this process's lock of the staging folder `tmp` (moved into place or removed by then)."""
-    owned = _STAGING.pop(tmp, None)
-    if owned is not None:
-        owned.close(remove=False)
-
-
 def set_modes(folder: Path, names, library: str) -> None:
     """Give every written file the permissions of `stsopt.files.write_atomic` (the library also x)."""
     from stsopt.files import output_mode
@@ -245,40 +215,6 @@ def set_modes(folder: Path, names, library: str) -> None:
         os.chmod(folder / name, output_mode(executable=name == library))
 
 
-def move_into_place(tmp: Path, out: Path, files: list[str], previous: dict[str, str | None]) -> None:
-    """Put the export in `tmp` into `out` (absent, empty, or a previous export).
-
-    A new or empty `out` is replaced by `tmp` with one rename. In a previous export, the
-    files it wrote (`previous`) are moved aside, the new `files` moved in (the metadata
-    last), and the old ones deleted; anything else in `out` is left alone. On an error the
-    old files are put back.
-    """
-    if not out.exists():
-        os.rename(tmp, out)
-        return
-    if not any(out.iterdir()):
-        os.replace(tmp, out)  # rename(2) replaces an empty folder
-        return
-    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-    moved_old: list[str] = []
-    moved_new: list[str] = []
-    try:
-        for name in previous:
-            if (out / name).is_file() or (out / name).is_symlink():
-                os.replace(out / name, old / name)
-                moved_old.append(name)
-        for name in files:
-            os.replace(tmp / name, out / name)
-            moved_new.append(name)
-    except BaseException:
-        for name in moved_new:
-            (out / name).unlink(missing_ok=True)
-        for name in moved_old:
-            os.replace(old / name, out / name)
-        shutil.rmtree(old, ignore_errors=True)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
-    shutil.rmtree(tmp, ignore_errors=True)
 
 
 # C sources ----------------------------------------------------------------------
