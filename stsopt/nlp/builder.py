@@ -23,7 +23,9 @@ import numpy as np
 from stsopt.nlp import constraints as cons
 from stsopt.nlp import costs
 from stsopt.nlp import parameters as params
+from stsopt.nlp import samples as samples_mod
 from stsopt.nlp import surface
+from stsopt.nlp.motion import MotionGrid, motion_terms, motion_weights
 from stsopt.nlp import synergies
 from stsopt.nlp.derived import DerivedFunctions
 from stsopt.manifold.basis import Basis, basis_derivative, uniform_samples
@@ -471,10 +473,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         constraint_s = cost_s  # the lookup table: constraints at its own entries only
     else:
         constraint_s = uniform_samples(m.constraint_samples)
-    all_s = np.unique(np.round(np.concatenate([cost_s, constraint_s]), 12))
-    index = {float(s): i for i, s in enumerate(all_s)}
-    cost_idx = [index[float(np.round(s, 12))] for s in cost_s]
-    con_idx = [index[float(np.round(s, 12))] for s in constraint_s]
+    grid = samples_mod.gather(cost_s, constraint_s)
+    all_s, cost_idx, con_idx = grid.points, grid.cost_idx, grid.con_idx
 
     c = coordination.matrix
     r, n = c.shape[1], basis.n
@@ -496,13 +496,8 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         v = ca.mtimes(w, ca.DM(phi.T))
     cm = ca.DM(c) if synergy is None else synergy.c_expr  # C = P B is an expression of B
     q_samples = ca.mtimes(cm, v)  # d x N
-    # One kinematics function, mapped over the samples: CasADi differentiates
-    # it once, not N inlined copies.
-    com, frames = kin.function.map(len(all_s))(q_samples)  # 3 x N, 3 x (n_hands N)
-    nh = len(hands)
-    com_x = com[0, :].T
-    hand_x = ca.mtimes(ca.reshape(frames[0, :], nh, len(all_s)).T, ca.DM.ones(nh, 1)) / nh
-    hand_z = ca.mtimes(ca.reshape(frames[2, :], nh, len(all_s)).T, ca.DM.ones(nh, 1)) / nh
+    sampled = samples_mod.kinematics_at(kin, q_samples, len(hands))
+    com_x, hand_x, hand_z, frames = sampled.com_x, sampled.hand_x, sampled.hand_z, sampled.frames
 
     # Parameters: the problem's numbers, passed at solve time ----------------
     n_force = problem.force_samples
@@ -550,9 +545,12 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
                 sigma = layout.symbol(p_sym, "conditional.force_sigma")
                 weights = costs.conditional_weights(cost_s, force_frac, f_max, sigma)
             f = costs.conditional_cost(grid, band, weights, smoothing)
-            fill_inputs = [weights_sym] + ([synergy.b] if synergy else [])
-            motion = _motion_terms(problem, kin, basis, cm, w, fill_inputs, q_samples, com_x, cost_s, cost_idx,
-                                   layout, p_sym, lifted)
+            d1, d2 = costs.difference_matrices(len(cost_s))
+            motion = motion_terms(
+                MotionGrid(points=cost_s, along=cost_s, phi=basis(cost_s), dphi=basis.derivative(cost_s), d1=d1,
+                           d2=d2),
+                kin, cm, w, q_samples[:, cost_idx], com_x[cost_idx], [weights_sym] + ([synergy.b] if synergy else []),
+                motion_weights(layout, p_sym), lifted, problem.conditional.com_derivative == "exact")
             f = f + motion["cost"]
     else:
         f = costs.standard_cost(zmp_at(cost_idx, own_force(cost_idx)), center)
@@ -585,21 +583,14 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     lbx, ubx = bounds["x"]
     if problem.limits.mode == "control_points":
         if "joint_limit" in bounds:
-            cw = ca.mtimes(cm, w)
-            labels = [f"joint_limit[{j.name}, control point {k}]" for k in range(n) for j in coordination.joints]
-            named.append(("joint_limit", cons.ConstraintBlock(ca.vec(cw), *bounds["joint_limit"], labels)))
+            named.append(("joint_limit", samples_mod.control_point_limits(ca.mtimes(cm, w), coordination.joints, n,
+                                                                          bounds["joint_limit"])))
     else:
         named.append(("joint_limit", cons.sample_limit_block(q_samples[:, con_idx], coordination,
                                                              constraint_s, problem.limits.margin)))
 
-    rows, row = {}, 0
-    for name, block in named:
-        rows[name] = slice(row, row + block.expr.numel())
-        row += block.expr.numel()
-    g = ca.vertcat(*[b.expr for _, b in named])
-    lbg = np.concatenate([b.lower for _, b in named])
-    ubg = np.concatenate([b.upper for _, b in named])
-    labels = [label for _, b in named for label in b.labels]
+    rows_of = samples_mod.assemble(named)
+    g, lbg, ubg, labels, rows = (rows_of[k] for k in ("g", "lbg", "ubg", "labels", "rows"))
     n_lift = x.numel() - r * n
     lift_extra = motion["fill"] if motion is not None else None
     b0 = [synergy.b0.ravel(order="F")] if synergy is not None else []
@@ -640,68 +631,6 @@ def _build_surface(problem, robot, coordination, kin, start: float) -> ManifoldN
         lbx=np.concatenate([lbx, np.full(n_lift, -np.inf)]), ubx=np.concatenate([ubx, np.full(n_lift, np.inf)]),
         x0=x0, x_default=x_default, structure=params.structure_key(problem),
         build_time=time.perf_counter() - start, **parts)
-
-
-def _motion_terms(problem, kin, basis, cm, w, fill_inputs, q_samples, com_x, cost_s, cost_idx, layout, p_sym,
-                  lifted: bool) -> dict:
-    """The conditional cost's motion terms along s (see `ConditionalSettings`).
-
-    q'(s) = C W phi'(s)^T is exact and linear in the control points. x_com'
-    and x_com'' come from finite differences of x_com on the (uniform) cost
-    samples, or, with `conditional.com_derivative = "exact"`, x_com' =
-    J_com(q) q' by automatic differentiation and x_com'' by differences of it.
-
-    Lifted (`solver.lifted`): the coordinate derivatives u_i = W phi'(s_i)^T
-    and the differenced quantity y_i (x_com, or x_com' when exact) are
-    variables of their own, tied by equalities. The terms are then quadratic
-    in (u, y) with a banded Hessian; written directly in the control points
-    the q' term alone makes the Hessian dense in W, and IPOPT's Lagrangian
-    Hessian took 175 ms per call instead of ~5 ms (measured, 41 x 41 samples).
-
-    Returns:
-        {"cost": MX, "x": extra variables or None, "blocks": [(name, ConstraintBlock)],
-        "fill": Function of the control points giving the extra variables' values or None}.
-    """
-    weights = [layout.symbol(p_sym, f"conditional.{k}") for k in ("com_velocity", "com_acceleration",
-                                                                  "joint_velocity")]
-    n_s = len(cost_s)
-    r = w.shape[0]
-    d1, d2 = (ca.DM(m) for m in costs.difference_matrices(n_s))
-    u_direct = ca.mtimes(w, ca.DM(basis.derivative(cost_s).T))  # r x N, exact
-    exact = problem.conditional.com_derivative == "exact"
-    if exact:
-        jac = ca.Function("com_x_gradient", [kin.q], [ca.jacobian(kin.com[0], kin.q).T])
-
-    def com_velocity(qs, u):
-        """x_com' = grad x_com(q) . q' at each sample (exact)."""
-        return ca.sum1(jac.map(n_s)(qs) * ca.mtimes(cm, u)).T
-
-    q_cost = q_samples[:, cost_idx]
-    out = {"x": None, "blocks": [], "fill": None}
-    if lifted:
-        u_sym, y_sym = ca.MX.sym("u", r * n_s), ca.MX.sym("y", n_s)
-        u, y = ca.reshape(u_sym, r, n_s), y_sym
-        y_expr = com_velocity(q_cost, u) if exact else com_x[cost_idx]
-        coords = [f"c{k}" for k in range(r)]
-        out["x"] = ca.vertcat(u_sym, y_sym)
-        out["blocks"] = [
-            ("lift_velocity", cons.ConstraintBlock(ca.vec(u - u_direct), np.zeros(r * n_s), np.zeros(r * n_s),
-                                                   [f"lift_velocity[{k}, s={s:.4f}]" for s in cost_s
-                                                    for k in coords])),
-            ("lift_com", cons.ConstraintBlock(y - y_expr, np.zeros(n_s), np.zeros(n_s),
-                                              [f"lift_com[s={s:.4f}]" for s in cost_s])),
-        ]
-        q_direct = ca.mtimes(cm, ca.mtimes(w, ca.DM(basis(cost_s).T)))
-        y_direct = (com_velocity(q_direct, u_direct) if exact
-                    else kin.function.map(n_s)(q_direct)[0][0, :].T)
-        out["fill"] = ca.Function("lift_motion", fill_inputs, [ca.vertcat(ca.vec(u_direct), y_direct)])
-    else:
-        u = u_direct
-        y = com_velocity(q_cost, u) if exact else com_x[cost_idx]
-    xd, xdd = (y, ca.mtimes(d1, y)) if exact else (ca.mtimes(d1, y), ca.mtimes(d2, y))
-    out["cost"] = costs.motion_cost(cost_s, xd, xdd, ca.mtimes(cm, u), weights)
-    out["com_x_velocity"], out["com_x_acceleration"] = xd, xdd
-    return out
 
 
 def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int, lift_extra=None, b0=()) -> np.ndarray:

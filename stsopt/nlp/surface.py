@@ -38,6 +38,8 @@ from stsopt.model.zmp import GRAVITY, zmp_full
 from stsopt.nlp import constraints as cons
 from stsopt.nlp import costs
 from stsopt.nlp import parameters as params
+from stsopt.nlp import samples
+from stsopt.nlp.motion import MotionGrid, motion_terms, motion_weights
 
 
 def surface_basis(problem) -> TensorBasis:
@@ -64,10 +66,8 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
     """
     basis = surface_basis(problem)
     cost_pts, con_pts = surface_samples(problem)
-    all_pts = np.unique(np.round(np.vstack([cost_pts, con_pts]), 12), axis=0)
-    index = {tuple(p): i for i, p in enumerate(all_pts)}
-    cost_idx = [index[tuple(np.round(p, 12))] for p in cost_pts]
-    con_idx = [index[tuple(np.round(p, 12))] for p in con_pts]
+    grid = samples.gather(cost_pts, con_pts)
+    all_pts, cost_idx, con_idx = grid.points, grid.cost_idx, grid.con_idx
     n_s = len(all_pts)
     c = coordination.matrix
     r, n = c.shape[1], basis.n
@@ -105,11 +105,8 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
     else:
         x, v = weights_sym, ca.mtimes(w, ca.DM(phi.T))
     q_samples = ca.mtimes(ca.DM(c), v)
-    com, frames = kin.function.map(n_s)(q_samples)
-    nh = len(problem.robot.hands)
-    com_x = com[0, :].T
-    hand_x = ca.mtimes(ca.reshape(frames[0, :], nh, n_s).T, ca.DM.ones(nh, 1)) / nh
-    hand_z = ca.mtimes(ca.reshape(frames[2, :], nh, n_s).T, ca.DM.ones(nh, 1)) / nh
+    sampled = samples.kinematics_at(kin, q_samples, len(problem.robot.hands))
+    com_x, hand_x, hand_z, frames = sampled.com_x, sampled.hand_x, sampled.hand_z, sampled.frames
 
     n_force, n_vf = problem.force_samples, problem.sampling.vertical_force_samples
     layout = params.layout(n_force, n_s, 0, surface=True)
@@ -150,8 +147,14 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
     else:
         weights = _box_weights(cost_pts, h_frac, v_frac, f_max, layout.symbol(p_sym, "conditional.force_sigma"))
         f = costs.conditional_cost(box_grid(cost_idx), band, weights, smoothing) / n_rows
-        motion = _motion_along_s_h(problem, kin, basis, c, w, weights_sym, com_x, cost_pts, cost_idx, layout,
-                                   p_sym)
+        # along s_h on every s_v row: cost points are ordered (s_h slowest, s_v fastest), so the
+        # differences along s_h are kron(D, I); the motion variables are always lifted here
+        d1, d2 = (np.kron(m, np.eye(n_rows)) for m in costs.difference_matrices(problem.manifold_samples))
+        motion = motion_terms(
+            MotionGrid(points=cost_pts, along=cost_pts[:, 0], phi=basis(cost_pts), dphi=basis.derivative(cost_pts, 0),
+                       d1=d1, d2=d2),
+            kin, np.asarray(c, dtype=float), w, q_samples[:, cost_idx], com_x[cost_idx], [weights_sym],
+            motion_weights(layout, p_sym), True, problem.conditional.com_derivative == "exact")
         f = f + motion["cost"]
     f_base = f
     f = f + layout.symbol(p_sym, "cost.regularization") * ca.sumsqr(weights_sym - ca.DM(x_default))
@@ -169,17 +172,10 @@ def build_surface(problem, robot, coordination, kin, bounds: dict, x_default: np
         x = ca.vertcat(x, motion["x"])
         named.extend(motion["blocks"])
     if "joint_limit" in bounds:
-        labels = [f"joint_limit[{j.name}, control point {k}]" for k in range(n) for j in coordination.joints]
-        named.append(("joint_limit", cons.ConstraintBlock(ca.vec(ca.mtimes(ca.DM(c), w)),
-                                                          *bounds["joint_limit"], labels)))
-    rows, row = {}, 0
-    for name, block in named:
-        rows[name] = slice(row, row + block.expr.numel())
-        row += block.expr.numel()
+        named.append(("joint_limit", samples.control_point_limits(ca.mtimes(ca.DM(c), w), coordination.joints, n,
+                                                                  bounds["joint_limit"])))
     return {
-        "basis": basis, "x": x, "f": f, "f_base": f_base, "g": ca.vertcat(*[b.expr for _, b in named]),
-        "lbg": np.concatenate([b.lower for _, b in named]), "ubg": np.concatenate([b.upper for _, b in named]),
-        "labels": [label for _, b in named for label in b.labels], "rows": rows,
+        "basis": basis, "x": x, "f": f, "f_base": f_base, **samples.assemble(named),
         "cost_samples": cost_pts, "constraint_samples": con_pts, "sample_s": all_pts,
         "force_samples": h_frac * problem.force.f_max, "hand_defaults": hand_defaults,
         "lift_basis": lift_basis, "lift_extra": motion["fill"] if motion is not None else None,
@@ -203,38 +199,3 @@ def _box_weights(points, h_frac, v_frac, f_max, sigma):
     d2 = d2 - d2.min(axis=1, keepdims=True)
     e = ca.exp(-(f_max**2) / (2.0 * sigma**2) * ca.DM(d2))
     return e / ca.repmat(ca.sum2(e), 1, d2.shape[1])
-
-
-def _motion_along_s_h(problem, kin, basis, c, w, weights_sym, com_x, cost_pts, cost_idx, layout, p_sym) -> dict:
-    """The conditional cost's motion terms along s_h on every s_v row of the cost grid (lifted).
-
-    As in the 1-D NLP: u = W dPhi/ds_h at the cost points and y = x_com there
-    are variables tied by equalities; x_com' and x_com'' are finite
-    differences of y along s_h within each row.
-    """
-    weights = [layout.symbol(p_sym, f"conditional.{k}") for k in ("com_velocity", "com_acceleration",
-                                                                  "joint_velocity")]
-    n_h, n_v = problem.manifold_samples, problem.sampling.vertical_samples
-    n_c = len(cost_pts)
-    r = w.shape[0]
-    d1, d2 = costs.difference_matrices(n_h)
-    # cost points are ordered (s_h slowest, s_v fastest): differences along s_h act on kron(D, I)
-    d1, d2 = (ca.DM(np.kron(m, np.eye(n_v))) for m in (d1, d2))
-    u_direct = ca.mtimes(w, ca.DM(basis.derivative(cost_pts, 0).T))
-    u_sym, y_sym = ca.MX.sym("u", r * n_c), ca.MX.sym("y", n_c)
-    u = ca.reshape(u_sym, r, n_c)
-    coords = [f"c{k}" for k in range(r)]
-    blocks = [
-        ("lift_velocity", cons.ConstraintBlock(ca.vec(u - u_direct), np.zeros(r * n_c), np.zeros(r * n_c),
-                                               [f"lift_velocity[{k}, {cons.where(p)}]" for p in cost_pts
-                                                for k in coords])),
-        ("lift_com", cons.ConstraintBlock(y_sym - com_x[cost_idx], np.zeros(n_c), np.zeros(n_c),
-                                          [f"lift_com[{cons.where(p)}]" for p in cost_pts])),
-    ]
-    q_direct = ca.mtimes(ca.DM(c), ca.mtimes(w, ca.DM(basis(cost_pts).T)))
-    y_direct = kin.function.map(n_c)(q_direct)[0][0, :].T
-    fill = ca.Function("lift_motion", [weights_sym], [ca.vertcat(ca.vec(u_direct), y_direct)])
-    xd, xdd = ca.mtimes(d1, y_sym), ca.mtimes(d2, y_sym)
-    cost = costs.motion_cost(cost_pts[:, 0], xd, xdd, ca.mtimes(ca.DM(c), u), weights)
-    return {"cost": cost, "x": ca.vertcat(u_sym, y_sym), "blocks": blocks, "fill": fill,
-            "com_x_velocity": xd, "com_x_acceleration": xdd}

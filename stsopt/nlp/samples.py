@@ -1,0 +1,105 @@
+"""The sample grid of an NLP: where the costs and constraints are evaluated, 1-D or 2-D alike.
+
+The NLP evaluates its terms at two grids of the manifold's parameter: the
+cost samples and the constraint samples (values of s, or (s_h, s_v) points of
+a 2-D manifold). `gather` merges them into the distinct samples, where the
+kinematics are evaluated once each (`kinematics_at`, one mapped function);
+every term then picks its rows by index. `assemble` stacks the named
+constraint blocks of the terms into g with its bounds, labels and row ranges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from stsopt.nlp.constraints import ConstraintBlock
+
+#: decimals to which two samples count as the same point
+SAMPLE_DECIMALS = 12
+
+
+@dataclass(frozen=True)
+class SampleSet:
+    """The distinct samples of an NLP and where the cost and constraint grids sit among them.
+
+    Attributes:
+        points: distinct samples, sorted: (N,) values of s, or (N, 2) points (s_h, s_v).
+        cost_idx: index in `points` of each cost sample, in the cost grid's order.
+        con_idx: index in `points` of each constraint sample, in the constraint grid's order.
+    """
+
+    points: np.ndarray
+    cost_idx: list[int]
+    con_idx: list[int]
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+def gather(cost_points, constraint_points) -> SampleSet:
+    """The distinct samples of a cost grid and a constraint grid (1-D values or (N, 2) points)."""
+    cost = np.asarray(cost_points, dtype=float)
+    con = np.asarray(constraint_points, dtype=float)
+    if cost.ndim == 1:
+        points = np.unique(np.round(np.concatenate([cost, con]), SAMPLE_DECIMALS))
+        index = {float(s): i for i, s in enumerate(points)}
+
+        def key(p):
+            return float(np.round(p, SAMPLE_DECIMALS))
+    else:
+        points = np.unique(np.round(np.vstack([cost, con]), SAMPLE_DECIMALS), axis=0)
+        index = {tuple(p): i for i, p in enumerate(points)}
+
+        def key(p):
+            return tuple(np.round(p, SAMPLE_DECIMALS))
+    return SampleSet(points, [index[key(p)] for p in cost], [index[key(p)] for p in con])
+
+
+@dataclass(frozen=True)
+class SampledKinematics:
+    """The kinematics at every sample, from one kinematics function mapped over them.
+
+    Attributes:
+        com_x: CoM x at each sample (N x 1) [m].
+        hand_x: mean x of the hands at each sample (N x 1) [m].
+        hand_z: mean z of the hands at each sample (N x 1) [m].
+        frames: hand positions, 3 x (n_hands N), sample-major (column i n_hands + h) [m].
+    """
+
+    com_x: ca.MX
+    hand_x: ca.MX
+    hand_z: ca.MX
+    frames: ca.MX
+
+
+def kinematics_at(kinematics, q_samples: ca.MX, n_hands: int) -> SampledKinematics:
+    """CoM and hands at the joint values `q_samples` (d x N): CasADi differentiates the one
+    kinematics function once, not N inlined copies (facts.md)."""
+    n = q_samples.shape[1]
+    com, frames = kinematics.function.map(n)(q_samples)  # 3 x N, 3 x (n_hands N)
+    ones = ca.DM.ones(n_hands, 1)
+    hand_x = ca.mtimes(ca.reshape(frames[0, :], n_hands, n).T, ones) / n_hands
+    hand_z = ca.mtimes(ca.reshape(frames[2, :], n_hands, n).T, ones) / n_hands
+    return SampledKinematics(com_x=com[0, :].T, hand_x=hand_x, hand_z=hand_z, frames=frames)
+
+
+def control_point_limits(cw: ca.MX, joints, n: int, bounds: tuple) -> ConstraintBlock:
+    """Joint limits on C W at the control points (one row per joint and control point): by the
+    convex hull of a non-negative partition-of-unity basis they hold for every s."""
+    labels = [f"joint_limit[{j.name}, control point {k}]" for k in range(n) for j in joints]
+    return ConstraintBlock(ca.vec(cw), *bounds, labels)
+
+
+def assemble(named: list[tuple[str, ConstraintBlock]]) -> dict:
+    """g, its bounds, one label per row and the row range of each named block, in the given order."""
+    rows, row = {}, 0
+    for name, block in named:
+        rows[name] = slice(row, row + block.expr.numel())
+        row += block.expr.numel()
+    return {"g": ca.vertcat(*[b.expr for _, b in named]),
+            "lbg": np.concatenate([b.lower for _, b in named]),
+            "ubg": np.concatenate([b.upper for _, b in named]),
+            "labels": [label for _, b in named for label in b.labels], "rows": rows}
