@@ -68,4 +68,4 @@ nav:
       - stsopt.export: api/export.md
       - stsopt.sim: api/sim.md
       - stsopt.view: api/view.md
-      - stsopt.errors, stsopt.files: api/errors.md
+      - stsopt.errors, checks, files, folders, staging, processes: api/errors.md

@@ -110,6 +110,12 @@ class OwnedFolder:
         self.close()
 
 
+def hold(fd: int) -> None:
+    """Hold the flock of a file this process has just created and opened as `fd` (a staging file),
+    for as long as the descriptor stays open: `remove_stale` then leaves it alone."""
+    _lock(fd)
+
+
 def create_locked_file(path: Path) -> int:
     """Create `path` (which must not exist) and hold its flock; return the open descriptor.
 

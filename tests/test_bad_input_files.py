@@ -17,7 +17,8 @@ import pytest
 import stsopt
 from stsopt.cli import main as cli_main
 from stsopt.errors import ArtifactError, StsoptError
-from stsopt.files import check_output_file, output_folder, prepare_output_dir, write_atomic
+from stsopt.files import check_output_file, prepare_output_dir, write_atomic
+from stsopt.folders import output_folder
 from stsopt.manifold.manifold import InputError
 
 from conftest import DEFAULT_PROBLEM
@@ -241,7 +242,7 @@ def copy_export(first_export, tmp_path) -> Path:
 @needs_gcc
 def test_every_export_file_has_the_same_permissions(first_export):
     from stsopt.export import METADATA
-    from stsopt.files import MARKER
+    from stsopt.folders import MARKER
 
     meta = json.loads((first_export / METADATA).read_text())
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in first_export.iterdir()}
@@ -395,7 +396,7 @@ def test_a_failed_compare_leaves_no_new_folder(tmp_path, capsys):
 
 
 def test_a_failed_compare_leaves_the_folder_as_it_was_and_keeps_user_files(tmp_path, capsys):
-    """Whole-folder semantics (stsopt.files.OutputFolder): a report.md that no manifest lists is the user's
+    """Whole-folder semantics (stsopt.folders.OutputFolder): a report.md that no manifest lists is the user's
     and refused by name; a failed compare leaves the folder exactly as it was."""
     out = tmp_path / "cmp"
     out.mkdir()

@@ -13,7 +13,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "stsopt"
 
 #: the data flow, lowest first; a module may import its own room and lower ones
-ROOMS = ["version", "errors", "checks", "files", "problem", "model", "manifold", "nlp", "solver", "analysis",
+ROOMS = ["version", "errors", "checks", "processes", "staging", "files", "folders", "problem", "model", "manifold", "nlp", "solver", "analysis",
          "report", "bench", "export", "sim", "view", "cli"]
 
 

@@ -1,7 +1,7 @@
 """Outputs are complete or absent (issue 19, items 7-10 and 13): special files, kills in the switch window,
 two writers, the user's own files, full disks, long names, closed pipes, a file shadowing a problem name.
 
-The folder mechanism is `stsopt.files.OutputFolder`; its fault-injection points (`STSOPT_FAULT`, and
+The folder mechanism is `stsopt.folders.OutputFolder`; its fault-injection points (`STSOPT_FAULT`, and
 `STSOPT_NO_EXCHANGE` for the two-rename switch) are exercised in subprocesses killed with SIGKILL.
 """
 
@@ -24,7 +24,8 @@ import pytest
 import stsopt
 from stsopt.cli.main import main as cli_main
 from stsopt.errors import StsoptError
-from stsopt.files import FAULT_ENV, MARKER, NO_EXCHANGE_ENV, SENTINEL, output_folder, read_marker, write_atomic
+from stsopt.files import FAULT_ENV, write_atomic
+from stsopt.folders import MARKER, NO_EXCHANGE_ENV, SENTINEL, output_folder, read_marker
 
 SMALL = ["--no-compile", "--set", "basis.n=4", "--set", "sampling.manifold_samples=6",
          "--set", "sampling.constraint_samples=11", "--set", "sampling.force_samples=5"]
@@ -150,7 +151,7 @@ def test_a_solve_that_fails_verification_keeps_the_existing_file(tmp_path, capsy
 WRITER = """
 import sys
 from pathlib import Path
-from stsopt.files import output_folder
+from stsopt.folders import output_folder
 target, tag = Path(sys.argv[1]), sys.argv[2]
 with output_folder(target, "simulate", claims=["results.csv", "summary.md"]) as stage:
     for name in ("results.csv", "grid.png", "summary.md"):
@@ -223,7 +224,7 @@ def test_a_failed_run_leaves_the_old_folder_untouched(tmp_path):
 HOLDER = """
 import sys, time
 from pathlib import Path
-from stsopt.files import output_folder
+from stsopt.folders import output_folder
 target, go = Path(sys.argv[1]), Path(sys.argv[2])
 with output_folder(target, "simulate") as stage:
     (stage / "results.csv").write_text("first")

@@ -215,3 +215,15 @@ def test_sweep_over_a_structural_and_a_value_setting(small):
     result = sweep(small, {"zmp.delta": [0.04, 0.05], "limits.mode": ["control_points", "samples"]},
                    verify_samples=101)
     assert result.builds == 2 and all(p.solution.success for p in result.points)
+
+
+def test_the_method_page_lists_every_registry_field():
+    """docs/method.md's table of values names every field of the registry."""
+    from pathlib import Path
+
+    from stsopt.nlp.parameters import VALUE_FIELDS
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "method.md").read_text()
+    table = text[text.index("### A problem's numbers are parameters"):text.index("### Compiled NLP functions")]
+    missing = [f for f in VALUE_FIELDS if f"`{f}`" not in table]
+    assert not missing, f"docs/method.md does not list {missing}"

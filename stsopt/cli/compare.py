@@ -7,7 +7,7 @@ from pathlib import Path
 
 from stsopt.cli.common import EXIT_VERIFY_FAILED, add_problem_args, load, log, table
 from stsopt.errors import StsoptError
-from stsopt.files import output_folder
+from stsopt.folders import output_folder
 
 
 def add_compare_parser(subparsers) -> argparse.ArgumentParser:

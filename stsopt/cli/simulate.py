@@ -214,7 +214,7 @@ def _progress(msg: str) -> None:
 
 def cmd_simulate(args) -> int:
     """Run the grid and write the results (see `add_simulate_parser`)."""
-    from stsopt.files import output_folder, repair_output_folder
+    from stsopt.folders import output_folder, repair_output_folder
     from stsopt.manifold.manifold import load_manifold
     from stsopt.sim import (
         SimSettings,
@@ -293,7 +293,7 @@ def cmd_simulate(args) -> int:
         claims = ["results.csv", "ensemble.csv", "ensemble.md", "ensemble.png", "summary.md"]
     else:
         claims = ["results.csv", "grid.png", "timeseries.png", "summary.md", *(["frames.png"] if args.render else [])]
-    # the whole folder is staged and switched in at the end: complete or left as it was (stsopt.files)
+    # the whole folder is staged and switched in at the end: complete or left as it was (stsopt.folders)
     with output_folder(args.out, "simulate", inputs=args.artifacts, claims=claims, log=_progress) as out:
         if members is not None:
             finish = _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts, grid, settings,

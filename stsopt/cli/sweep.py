@@ -67,7 +67,7 @@ def _grid(sets: list[str]) -> tuple[dict, list[str]]:
 
 def cmd_sweep(args) -> int:
     """Run `stsopt sweep`: 0 when every point solved and verified, else 1."""
-    from stsopt.files import output_folder
+    from stsopt.folders import output_folder
     from stsopt.report.sweep import sweep
 
     check_samples(args.samples)

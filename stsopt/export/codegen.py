@@ -1,7 +1,7 @@
 """From CasADi functions to a compiled library: flags and prefix, the staging folder, C generation, the compiler.
 
 Everything is built in a staging folder next to the output folder and switched
-into place whole (`stsopt.files.OutputFolder`, used by `export_manifold`),
+into place whole (`stsopt.folders.OutputFolder`, used by `export_manifold`),
 which also repairs and removes what killed exports left. CasADi generates into a private
 folder with a UTF-8 path (`stsopt.staging.generate_c`), never the working
 folder, whatever the output folder is called. A previous export is

@@ -64,7 +64,8 @@ from stsopt.export.format import (ARTIFACT, EXPORT_FORMAT, EXPORT_FORMAT_VERSION
                                   STATUS_NONFINITE_RESULT, STATUS_OK, ExportError, export_files)
 from stsopt.export.library import ExportedManifold
 from stsopt.export.symbolic import SymbolicExport, build_functions
-from stsopt.files import SENTINEL, OutputFolder, write_atomic
+from stsopt.files import write_atomic
+from stsopt.folders import SENTINEL, OutputFolder
 from stsopt.manifold.manifold import Manifold, canonical_json, load_manifold
 from stsopt.version import __version__
 
@@ -101,7 +102,7 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
                     verify_samples: int = 2001, progress: Callable[[str], None] | None = None) -> ExportResult:
     """Generate, compile and check the C library of a verified manifold.
 
-    Everything is built in a staging folder next to `out_dir` (`stsopt.files.OutputFolder`) and
+    Everything is built in a staging folder next to `out_dir` (`stsopt.folders.OutputFolder`) and
     switched in as a whole only when it compiled and matched the toolkit: on any error or kill,
     `out_dir` is the complete old folder or the complete new one. `out_dir` may be new, empty, or a
     previous export: then the files that export wrote (listed with their SHA-256 in its `export.json`
