@@ -21,11 +21,10 @@ import casadi as ca
 import numpy as np
 
 from stsopt.nlp import constraints as cons
-from stsopt.nlp import costs
 from stsopt.nlp import parameters as params
 from stsopt.nlp import samples as samples_mod
 from stsopt.nlp import surface
-from stsopt.nlp.motion import MotionGrid, motion_terms, motion_weights
+from stsopt.nlp import terms as terms_mod
 from stsopt.nlp import synergies
 from stsopt.nlp.derived import DerivedFunctions
 from stsopt.manifold.basis import Basis, basis_derivative, uniform_samples
@@ -36,7 +35,6 @@ from stsopt.nlp.parameters import ParameterLayout
 from stsopt.problem.settings import Problem
 from stsopt.model.robot import Robot, load_robot
 from stsopt.model.zmp import GRAVITY
-from stsopt.model.zmp import zmp as zmp_model
 
 
 @dataclass
@@ -441,10 +439,12 @@ def _check_values(problem: Problem, mass: float) -> None:
 def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     """Build the NLP of `problem` (its variant picks basis and cost).
 
-    The problem's values (band, f_max, force weights, regularization,
-    smoothing width) are NLP parameters and bounds (see
-    `stsopt.nlp.parameters`); `ManifoldNLP.with_values` changes them
-    without rebuilding.
+    The NLP is a loop over the problem's terms (`stsopt.nlp.terms.problem_terms`)
+    on its sample grid, 1-D or the unit square of a 2-D manifold
+    (`stsopt.nlp.terms.Samples1D`, `SamplesSurface`). The problem's values
+    (band, f_max, force weights, regularization, smoothing width) are NLP
+    parameters and bounds (see `stsopt.nlp.parameters`);
+    `ManifoldNLP.with_values` changes them without rebuilding.
 
     Args:
         problem: validated problem.
@@ -455,182 +455,99 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     start = time.perf_counter()
     robot = load_robot(problem.robot)
     coordination = build_coordination(robot, problem.joints)
-    synergy = synergies.setup(coordination, problem, np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
+    q_default = np.array([robot.q_default[j.idx_q] for j in coordination.joints])
+    synergy = synergies.setup(coordination, problem, q_default)
     coordination = coordination if synergy is None else synergy.coordination  # C0 = P B0, learned
     if samples is not None and problem.variant != "pointwise":
         raise ValueError("samples= is only meaningful for the pointwise variant")
-    n_basis = problem.basis_size if samples is None else len(samples)
-    basis = Basis(problem.basis_kind, n_basis, problem.basis.rbf_width)
     hands = list(problem.robot.hands)
     kin = SymbolicKinematics(robot, coordination.joints, hands)
     _check_values(problem, kin.mass)
-    if problem.dims == 2:
-        return _build_surface(problem, robot, coordination, kin, start)
 
-    m = problem.sampling
-    cost_s = uniform_samples(problem.manifold_samples) if samples is None else np.asarray(samples, dtype=float)
-    if problem.variant == "pointwise":
-        constraint_s = cost_s  # the lookup table: constraints at its own entries only
+    surface_nlp = problem.dims == 2
+    if surface_nlp:
+        basis = surface.surface_basis(problem)
+        cost_s, constraint_s = surface.surface_samples(problem)
     else:
-        constraint_s = uniform_samples(m.constraint_samples)
+        n_basis = problem.basis_size if samples is None else len(samples)
+        basis = Basis(problem.basis_kind, n_basis, problem.basis.rbf_width)
+        cost_s = uniform_samples(problem.manifold_samples) if samples is None else np.asarray(samples, dtype=float)
+        # the lookup table: constraints at its own entries only
+        constraint_s = cost_s if problem.variant == "pointwise" else uniform_samples(problem.sampling.constraint_samples)
     grid = samples_mod.gather(cost_s, constraint_s)
-    all_s, cost_idx, con_idx = grid.points, grid.cost_idx, grid.con_idx
+    all_s = grid.points
 
-    c = coordination.matrix
-    r, n = c.shape[1], basis.n
-    n_s = len(all_s)
-    phi = basis(all_s)
+    r, n = coordination.matrix.shape[1], basis.n
     weights_sym = ca.MX.sym("w", r * n)
     w = ca.reshape(weights_sym, r, n)
-    lifted = problem.solver.lifted and not (basis.kind == "table" and n == n_s)
-    if lifted:
-        # Lifted form: the coordinates at each sample are variables of their own,
-        # tied to the control points by linear equalities. The Hessian of the
-        # Lagrangian is then block-diagonal in the samples (cheap to compute).
-        v_sym = ca.MX.sym("v", r * n_s)
-        v = ca.reshape(v_sym, r, n_s)
-        x = ca.vertcat(weights_sym, v_sym)
-        lift = ca.vec(v - ca.mtimes(w, ca.DM(phi.T)))
+    if surface_nlp:
+        lifted = problem.solver.lifted
+        lift = samples_mod.lift_tensor(w, basis, all_s, list(coordination.coordinates), lifted)
     else:
-        x = weights_sym
-        v = ca.mtimes(w, ca.DM(phi.T))
-    cm = ca.DM(c) if synergy is None else synergy.c_expr  # C = P B is an expression of B
-    q_samples = ca.mtimes(cm, v)  # d x N
-    sampled = samples_mod.kinematics_at(kin, q_samples, len(hands))
-    com_x, hand_x, hand_z, frames = sampled.com_x, sampled.hand_x, sampled.hand_z, sampled.frames
+        lifted = problem.solver.lifted and not (basis.kind == "table" and n == len(all_s))
+        lift = samples_mod.lift_direct(w, basis(all_s), all_s, list(coordination.coordinates), lifted)
+    cm = ca.DM(coordination.matrix) if synergy is None else synergy.c_expr  # C = P B is an expression of B
+    q_samples = ca.mtimes(cm, lift.coordinates)  # d x N
 
     # Parameters: the problem's numbers, passed at solve time ----------------
     n_force = problem.force_samples
     profiles = params.uses_profile_weights(problem)
     if profiles and not np.allclose(cost_s, np.linspace(0.0, 1.0, problem.manifold_samples)):
         raise ValueError("the profiles force model needs the conditional cost's uniform s samples")
-    layout = params.layout(n_force, n_s, len(cost_s) * n_force if profiles else 0)
+    layout = params.layout(n_force, len(all_s), len(cost_s) * n_force if profiles else 0, surface=surface_nlp)
     p_sym = ca.MX.sym("p", layout.size)
-    center = layout.symbol(p_sym, "zmp.center")
-    delta = layout.symbol(p_sym, "zmp.delta")
-    f_max = layout.symbol(p_sym, "force.f_max")
-    ratio = layout.symbol(p_sym, "force.vertical_ratio")
-    s_par = layout.symbol(p_sym, "samples.s")
-    band = (center - delta, center + delta)
-    smoothing = layout.symbol(p_sym, "cost.smoothing") if problem.cost.smoothing > 0 else 0.0
-    mass = kin.mass
-    force_frac = np.linspace(0.0, 1.0, n_force)  # force samples p_j = f_max * j / (P - 1)
 
-    def zmp_at(idx, forces):
-        """ZMP for samples `idx` (rows) and forces (columns or one per row)."""
-        cx, hx, hz = com_x[idx], hand_x[idx], hand_z[idx]
-        return zmp_model(problem.zmp.model, cx, hx, hz, forces, ratio, mass)
+    x_default = np.tile(coordination.coordinate_values(q_default), n)
+    grid_kind = terms_mod.SamplesSurface if surface_nlp else terms_mod.Samples1D
+    nlp = grid_kind(
+        problem=problem, kinematics=kin, coordination=coordination, basis=basis, grid=grid, cost_points=cost_s,
+        constraint_points=constraint_s, w_sym=weights_sym, w=w, cm=cm, q=q_samples,
+        at=samples_mod.kinematics_at(kin, q_samples, len(hands)), lift=lift.block, layout=layout, p=p_sym,
+        lifted=lifted, fill_inputs=[weights_sym] + ([synergy.b] if synergy else []), synergy=synergy,
+        x_default=x_default, bounds=_bounds(problem, coordination, n, len(grid.con_idx)),
+        # the robot's own default posture (not its projection onto the range of C)
+        hand_defaults=kin.frame_position(q_default))
 
-    def own_force(idx):
-        return s_par[idx] * f_max  # [N], the force of sample s: s f_max
-
-    # Cost ---------------------------------------------------------------
-    motion = None
-    if problem.cost_kind == "robust" and problem.cost.integration == "exact":
-        slope = hand_z[cost_idx] / (mass * GRAVITY)
-        f = costs.robust_cost_exact(com_x[cost_idx], slope, band, f_max, f_max / (n_force - 1))
-    elif problem.cost_kind in ("robust", "conditional"):
-        if problem.zmp.model == "simplified":  # affine in the force: one outer product
-            ones = ca.DM.ones(1, n_force)
-            grid = (ca.mtimes(com_x[cost_idx], ones)
-                    + ca.mtimes(hand_z[cost_idx], f_max * ca.DM(force_frac).T) / (mass * GRAVITY))
-        else:
-            grid = ca.horzcat(*[zmp_at(cost_idx, f_max * float(fj)) for fj in force_frac])
-        if problem.cost_kind == "robust":
-            f = costs.robust_cost(grid, band, layout.symbol(p_sym, "cost.force_weights"), smoothing)
-        else:
-            if profiles:  # estimated outside the NLP from the profile settings: row-major (s_i, p_j)
-                weights = ca.reshape(layout.symbol(p_sym, "conditional.weights"), n_force, len(cost_s)).T
-            else:
-                sigma = layout.symbol(p_sym, "conditional.force_sigma")
-                weights = costs.conditional_weights(cost_s, force_frac, f_max, sigma)
-            f = costs.conditional_cost(grid, band, weights, smoothing)
-            d1, d2 = costs.difference_matrices(len(cost_s))
-            motion = motion_terms(
-                MotionGrid(points=cost_s, along=cost_s, phi=basis(cost_s), dphi=basis.derivative(cost_s), d1=d1,
-                           d2=d2),
-                kin, cm, w, q_samples[:, cost_idx], com_x[cost_idx], [weights_sym] + ([synergy.b] if synergy else []),
-                motion_weights(layout, p_sym), lifted, problem.conditional.com_derivative == "exact")
-            f = f + motion["cost"]
-    else:
-        f = costs.standard_cost(zmp_at(cost_idx, own_force(cost_idx)), center)
-
-    v_default = coordination.coordinate_values(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
-    x_default = np.tile(v_default, n)
-    f_base = f  # the paper's cost, without solver-side terms
-    if problem.variant != "pointwise":
-        reg = ca.sumsqr(weights_sym - ca.DM(x_default)) if synergy is None else synergy.regularization(w)
-        f = f + layout.symbol(p_sym, "cost.regularization") * reg
-
-    # Constraints --------------------------------------------------------
-    # the robot's own default posture (not its projection onto the range of C)
-    hand_defaults = kin.frame_position(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
-    bounds = _bounds(problem, coordination, n, len(con_idx))
-    named = [
-        ("zmp_band", cons.zmp_band_block(zmp_at(con_idx, own_force(con_idx)), constraint_s, problem.zmp.band)),
-        ("hand_radius", cons.hand_radius_rows(frames, con_idx, hand_defaults, hands, constraint_s,
-                                              problem.hands.radius)),
-    ]
-    if lifted:
-        named.append(("lift", cons.ConstraintBlock(
-            lift, np.zeros(r * n_s), np.zeros(r * n_s),
-            [f"lift[{name}, s={s:.4f}]" for s in all_s for name in coordination.coordinates])))
-    if motion is not None and motion["x"] is not None:
-        x = ca.vertcat(x, motion["x"])
-        named.extend(motion["blocks"])
-    if synergy is not None:
-        named.append(("unit_norm", synergy.unit_norm_block()))
-    lbx, ubx = bounds["x"]
-    if problem.limits.mode == "control_points":
-        if "joint_limit" in bounds:
-            named.append(("joint_limit", samples_mod.control_point_limits(ca.mtimes(cm, w), coordination.joints, n,
-                                                                          bounds["joint_limit"])))
-    else:
-        named.append(("joint_limit", cons.sample_limit_block(q_samples[:, con_idx], coordination,
-                                                             constraint_s, problem.limits.margin)))
-
+    # The terms: variables, cost and constraint rows in their order -------------
+    x = weights_sym if lift.variables is None else ca.vertcat(weights_sym, lift.variables)
+    f_base = f_solver = None
+    named = []
+    for term in terms_mod.problem_terms(problem):
+        extra = term.variables(nlp)
+        if extra is not None:
+            x = ca.vertcat(x, extra)
+        cost = term.cost(nlp)
+        if cost is not None and term.objective:
+            f_base = cost if f_base is None else f_base + cost
+        elif cost is not None:
+            f_solver = cost if f_solver is None else f_solver + cost
+        named.extend(term.constraints(nlp))
+    f = f_base if f_solver is None else f_base + f_solver  # f_base: the paper's cost, without solver-side terms
     rows_of = samples_mod.assemble(named)
-    g, lbg, ubg, labels, rows = (rows_of[k] for k in ("g", "lbg", "ubg", "labels", "rows"))
+    motion = nlp.motion() if "motion" in nlp._cache else None
+
+    lbx, ubx = nlp.bounds["x"]
     n_lift = x.numel() - r * n
     lift_extra = motion["fill"] if motion is not None else None
     b0 = [synergy.b0.ravel(order="F")] if synergy is not None else []
-    x0 = _initial_guess(x_default, lbx, ubx, phi if lifted else None, n, r, lift_extra, b0)
+    x0 = _initial_guess(x_default, lbx, ubx, lift.basis_rows, n, r, lift_extra, b0)
     lbx = np.concatenate([lbx, np.full(n_lift, -np.inf)])
     ubx = np.concatenate([ubx, np.full(n_lift, np.inf)])
     variables = [synergy.variable(x.numel())] if synergy is not None else []
     if variables:  # B: after the lifted variables, the first of the user variables
         x = ca.vertcat(x, synergy.b)
         lbx, ubx, x0 = (np.concatenate([a, variables[0][k]]) for a, k in ((lbx, "lower"), (ubx, "upper"), (x0, "x0")))
+    values = params.parameter_values(problem, all_s)
     return ManifoldNLP(
         problem=problem, robot=robot, coordination=coordination, basis=basis, kinematics=kin,
-        x=x, f=f, g=g, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, x0=x0, labels=labels,
-        cost_samples=cost_s, constraint_samples=constraint_s, force_samples=force_frac * problem.force.f_max,
-        force_weights=params.parameter_values(problem, all_s)["cost.force_weights"],
-        hand_defaults=hand_defaults, lift_basis=phi if lifted else None, lift_extra=lift_extra,
+        x=x, f=f, **rows_of, lbx=lbx, ubx=ubx, x0=x0,
+        cost_samples=cost_s, constraint_samples=constraint_s, force_samples=nlp.force_fraction * problem.force.f_max,
+        force_weights=values["cost.force_weights"], hand_defaults=nlp.hand_defaults, lift_basis=lift.basis_rows,
+        lift_extra=lift_extra,
         expressions={k: motion[k] for k in ("com_x_velocity", "com_x_acceleration")} if motion else {},
-        w_sym=weights_sym, f_base=f_base, p=p_sym, layout=layout, sample_s=all_s,
-        p_value=layout.vector(params.parameter_values(problem, all_s)), rows=rows, x_default=x_default,
-        structure=params.structure_key(problem), synergy=synergy, user_variables=variables,
+        w_sym=weights_sym, f_base=f_base, p=p_sym, layout=layout, sample_s=all_s, p_value=layout.vector(values),
+        x_default=x_default, structure=params.structure_key(problem), synergy=synergy, user_variables=variables,
         build_time=time.perf_counter() - start)
-
-
-def _build_surface(problem, robot, coordination, kin, start: float) -> ManifoldNLP:
-    """The 2-D manifold's NLP (`stsopt.nlp.surface`)."""
-    n = surface.surface_basis(problem).n
-    v_default = coordination.coordinate_values(np.array([robot.q_default[j.idx_q] for j in coordination.joints]))
-    x_default = np.tile(v_default, n)
-    n_con = len(surface.surface_samples(problem)[1])
-    bounds = _bounds(problem, coordination, n, n_con)
-    parts = surface.build_surface(problem, robot, coordination, kin, bounds, x_default)
-    r = coordination.matrix.shape[1]
-    lbx, ubx = bounds["x"]
-    n_lift = parts["x"].numel() - r * n
-    x0 = _initial_guess(x_default, lbx, ubx, parts["lift_basis"], n, r, parts["lift_extra"])
-    return ManifoldNLP(
-        problem=problem, robot=robot, coordination=coordination, kinematics=kin,
-        lbx=np.concatenate([lbx, np.full(n_lift, -np.inf)]), ubx=np.concatenate([ubx, np.full(n_lift, np.inf)]),
-        x0=x0, x_default=x_default, structure=params.structure_key(problem),
-        build_time=time.perf_counter() - start, **parts)
 
 
 def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int, lift_extra=None, b0=()) -> np.ndarray:

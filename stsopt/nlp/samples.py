@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from stsopt.nlp.constraints import ConstraintBlock
+from stsopt.nlp.constraints import ConstraintBlock, where
 
 #: decimals to which two samples count as the same point
 SAMPLE_DECIMALS = 12
@@ -103,3 +103,67 @@ def assemble(named: list[tuple[str, ConstraintBlock]]) -> dict:
             "lbg": np.concatenate([b.lower for _, b in named]),
             "ubg": np.concatenate([b.upper for _, b in named]),
             "labels": [label for _, b in named for label in b.labels], "rows": rows}
+
+
+@dataclass(frozen=True)
+class Lift:
+    """The coordinates at every sample, as expressions of the control points or lifted into variables.
+
+    Attributes:
+        variables: the lifted variables (appended to x after W), or None.
+        coordinates: the coordinates at every sample (r x N), MX.
+        block: the equalities tying the lifted variables to W, or None.
+        basis_rows: the values of the lifted variables are W basis_rows^T (None when not lifted).
+    """
+
+    variables: ca.MX | None
+    coordinates: ca.MX
+    block: ConstraintBlock | None
+    basis_rows: np.ndarray | None
+
+
+def lift_direct(w: ca.MX, phi: np.ndarray, points, coordinates: list[str], lifted: bool) -> Lift:
+    """Coordinates v_i = W phi(s_i)^T at the samples; lifted, each v_i is a variable of its own tied to
+    W by linear equalities, so the Lagrangian's Hessian is block-diagonal in the samples."""
+    r, n_s = w.shape[0], phi.shape[0]
+    if not lifted:
+        return Lift(None, ca.mtimes(w, ca.DM(phi.T)), None, None)
+    v_sym = ca.MX.sym("v", r * n_s)
+    v = ca.reshape(v_sym, r, n_s)
+    labels = [f"lift[{name}, {where(s)}]" for s in points for name in coordinates]
+    block = ConstraintBlock(ca.vec(v - ca.mtimes(w, ca.DM(phi.T))), np.zeros(r * n_s), np.zeros(r * n_s), labels)
+    return Lift(v_sym, v, block, phi)
+
+
+def lift_tensor(w: ca.MX, basis, points: np.ndarray, coordinates: list[str], lifted: bool) -> Lift:
+    """Coordinates at the (s_h, s_v) samples of a tensor-product basis.
+
+    Lifted in two stages along the tensor structure: u_j = W (I kron psi(s_v,j)), the horizontal
+    control points at each distinct s_v, then v_p = u_j(p) phi(s_h,p). Each row then couples a few
+    variables (n_v + 1 or n_h + 1) instead of all n_h n_v, which keeps the factorization of IPOPT's
+    linear system small.
+    """
+    phi = basis(points)
+    if not lifted:
+        return Lift(None, ca.mtimes(w, ca.DM(phi.T)), None, None)
+    r, n_s = w.shape[0], len(points)
+    sv_values = np.unique(points[:, 1])
+    n_h = basis.horizontal.n
+    psi = basis.vertical(sv_values)  # (n_vs, n_v)
+    k_mat = np.hstack([np.kron(np.eye(n_h), psi[j][:, None]) for j in range(len(sv_values))])
+    m_mat = np.zeros((n_h * len(sv_values), n_s))
+    phi_h = basis.horizontal(points[:, 0])
+    for p_idx, sv in enumerate(points[:, 1]):
+        j = int(np.searchsorted(sv_values, sv))
+        m_mat[j * n_h:(j + 1) * n_h, p_idx] = phi_h[p_idx]
+    n_u = k_mat.shape[1]
+    z_sym = ca.MX.sym("v", r * (n_u + n_s))
+    z = ca.reshape(z_sym, r, n_u + n_s)
+    u, v = z[:, :n_u], z[:, n_u:]
+    expr = ca.vertcat(ca.vec(u - ca.mtimes(w, ca.sparsify(ca.DM(k_mat)))),
+                      ca.vec(v - ca.mtimes(u, ca.sparsify(ca.DM(m_mat)))))
+    labels = ([f"lift[{name}, control point {k} at s_v={sv:.4f}]" for sv in sv_values for k in range(n_h)
+               for name in coordinates]
+              + [f"lift[{name}, {where(p)}]" for p in points for name in coordinates])
+    block = ConstraintBlock(expr, np.zeros(expr.numel()), np.zeros(expr.numel()), labels)
+    return Lift(z_sym, v, block, np.vstack([k_mat.T, phi]))
