@@ -429,3 +429,47 @@ def test_a_re_export_killed_in_its_switch_window_is_whole_and_the_next_runs_work
     assert cli_main(["export", str(small_artifact), "--out", str(target), "--prefix", "c"]) == 0
     assert json.loads((target / "export.json").read_text())["prefix"] == "c_" and assert_whole(target)
     assert siblings(target) == [] and not (target / SENTINEL).exists()
+
+
+def test_random_kills_of_solve_leave_the_old_artifact_or_a_whole_new_one(tmp_path):
+    """A `solve --out` killed at seeded random points (compile included) leaves the previous artifact or a
+    complete new one, never a partial file; the next solve works and no staging file is left."""
+    from stsopt.manifold.manifold import load_manifold
+
+    rng = random.Random(19)
+    (tmp_path / "d").mkdir()
+    out = tmp_path / "d" / "m.json"
+    cache = tmp_path / "cache"
+    argv = ["solve", "talos_sts", "--variant", "functional", "--set", "basis.n=4", "--set",
+            "sampling.manifold_samples=6", "--set", "sampling.constraint_samples=11", "--set",
+            "sampling.force_samples=5", "--samples", "101", "--out", str(out)]
+    env = cli_env(STSOPT_CACHE=str(cache), OMP_NUM_THREADS="1")
+    t0 = time.perf_counter()
+    first = subprocess.run([sys.executable, "-m", "stsopt.cli", *argv, "--no-compile"], capture_output=True,
+                           text=True, env=env)
+    assert first.returncode == 0, first.stderr
+    span = time.perf_counter() - t0
+    before = out.read_bytes()
+    for k in range(4):
+        extra = ["--compile"] if k % 2 else ["--no-compile"]  # kills inside a compile too
+        proc = subprocess.Popen([sys.executable, "-m", "stsopt.cli", *argv, *extra], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, env=env)
+        time.sleep(rng.uniform(0.0, span))
+        proc.kill()
+        proc.wait(timeout=60)
+        assert out.exists()
+        load_manifold(out)  # whole: its checksum holds (the old bytes or a complete new artifact)
+    # and deterministically inside the write: staged, not yet renamed
+    killed = subprocess.run([sys.executable, "-m", "stsopt.cli", *argv, "--no-compile"], capture_output=True,
+                            text=True, env={**env, FAULT_ENV: "file-staged"})
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    load_manifold(out)
+    assert [p for p in out.parent.iterdir() if p.name != "m.json"], "the kill should have left the staging file"
+    old = time.time() - 3600  # leftovers count as stale after STALE_MIN_AGE (10 s): let that time pass
+    for p in out.parent.iterdir():
+        os.utime(p, (old, old))
+    done = subprocess.run([sys.executable, "-m", "stsopt.cli", *argv, "--no-compile"], capture_output=True,
+                          text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in out.parent.iterdir()) == ["m.json"], "staging files left next to the artifact"
+    assert len(before) > 1000
