@@ -8,6 +8,8 @@ second) serves every case; nothing here solves the default problem.
 
 from __future__ import annotations
 
+import dataclasses
+
 import copy
 
 import numpy as np
@@ -79,6 +81,9 @@ CASES = [
     ("s_of_force(forces, [0, 5]) 1-D", lambda c: c.manifold.s_of_force(np.array([1.0, 2.0]), np.array([0.0, 5.0])),
      "f_v = array([0., 5.])", ValueError),
     ("from_solution(romeo_nlp, talos_solution)", lambda c: Manifold.from_solution(c.romeo_nlp, c.solution),
+     "solution: solved for another NLP", ValueError),
+    ("from_solution(romeo_nlp, talos_solution without its NLP identity)",
+     lambda c: Manifold.from_solution(c.romeo_nlp, dataclasses.replace(c.solution, stats={})),
      "solution: objective", ValueError),
     ("from_solution(other sizes)", lambda c: Manifold.from_solution(c.other_size_nlp, c.solution),
      "solution.weights: shape (7, 4), expected (7, 5)", ValueError),

@@ -108,3 +108,18 @@ def test_the_compiled_check_compares_against_the_current_expressions(small, comp
         compiled.check_compiled(tilted, library, sol.x)
     # and a solve of the edited NLP compiles its own library (another structure hash)
     assert compiled.nlp_hash(tilted) != compiled.nlp_hash(nlp)
+
+
+def test_a_manifold_is_made_only_from_the_nlp_the_solution_solves(small):
+    """`Solution.stats["nlp_identity"]` (functions, values, bounds): a solution of other values (a bound
+    only: the cost cannot tell) or of the NLP before an edit is refused by `Manifold.from_solution`."""
+    from stsopt.errors import StsoptError
+
+    nlp = stsopt.build(small)
+    sol = stsopt.solve(nlp)
+    assert sol.stats["nlp_identity"] == nlp.identity() == stsopt.build(small).identity()
+    stsopt.Manifold.from_solution(nlp, sol)
+    stsopt.Manifold.from_solution(stsopt.build(small), sol)  # the same NLP built again
+    for other in (nlp.with_values({"hands.radius": 0.07}), dataclasses.replace(nlp, f=nlp.f + _pull_knee(nlp))):
+        with pytest.raises(StsoptError, match="solved for another NLP"):
+            stsopt.Manifold.from_solution(other, sol)

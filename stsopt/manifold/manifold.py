@@ -321,7 +321,8 @@ NLP_ATTRIBUTES = ("problem", "robot", "basis", "coordination", "shape", "x", "co
 def check_solution_of(nlp, solution) -> None:
     """Refuse a `solution` that is not a solution of `nlp` (before it is made a wrong manifold).
 
-    Checks the types, the control points' shape (r x n) and the decision vector's length against
+    Checks the NLP identity the solve recorded (`ManifoldNLP.identity`: functions, values and
+    bounds), the types, the control points' shape (r x n) and the decision vector's length against
     the NLP, and that the solution's objective is the NLP's cost at its x (a solution of another
     robot or problem of the same sizes has another cost there). Solutions without `x` (a
     hand-made object with `weights`) are checked by the shape only.
@@ -339,6 +340,12 @@ def check_solution_of(nlp, solution) -> None:
     if weights.shape != tuple(nlp.shape):
         raise InputError(f"solution.weights: shape {weights.shape}, expected {tuple(nlp.shape)} (coordinates x "
                          f"control points) of this NLP: a solution of another NLP")
+    recorded = (getattr(solution, "stats", None) or {}).get("nlp_identity")
+    if recorded is not None and hasattr(nlp, "identity") and recorded != nlp.identity():
+        raise InputError(f"solution: solved for another NLP (identity {recorded}) than this one "
+                         f"({nlp.identity()}: {nlp.problem.robot.name} {nlp.problem.name} [{nlp.problem.variant}]; "
+                         f"another problem, other values, or this NLP edited since the solve); pass the NLP the "
+                         f"solution was solved for")
     x = getattr(solution, "x", None)
     if x is None:
         return

@@ -14,6 +14,7 @@ positions at that sample.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import time
 from dataclasses import dataclass, field
 
@@ -165,6 +166,18 @@ class ManifoldNLP:
         from the old expressions is used again.
         """
         return self._functions.store((self.x, self.p, self.f, self.g, self.f_base, self._user_terms))
+
+    def identity(self) -> str:
+        """A fingerprint of exactly this NLP: its functions (the serialized (x, p) -> (f, g)), its parameter
+        values and its bounds. `solve` records it in `Solution.stats["nlp_identity"]`, and
+        `Manifold.from_solution` refuses a solution of another NLP (or of this one before an edit)."""
+        store = self.derived()
+        if "function_digest" not in store:
+            store["function_digest"] = hashlib.sha256(self.function().serialize().encode()).hexdigest()
+        digest = hashlib.sha256(store["function_digest"].encode())
+        for values in (self.p_value, self.lbx, self.ubx, self.lbg, self.ubg):
+            digest.update(np.ascontiguousarray(values, dtype=float).tobytes())
+        return digest.hexdigest()[:24]
 
     def nlp_dict(self) -> dict:
         """`{"x", "p", "f", "g"}` for `casadi.nlpsol`."""

@@ -288,10 +288,13 @@ def solve(nlp: ManifoldNLP, x0=None, options: dict[str, Any] | None = None, prog
     problem = nlp.problem
     route = solve_route(nlp, x0)
     if route == "once":
-        return _solve_once(nlp, x0, options, progress, warm_start)
-    solution = _solve_synergies(nlp, options, progress) if route == "synergies" else _solve_table(nlp, options, progress)
-    if warm_start is not None:
-        solution.stats["warm_start"] = f"not used: {problem.variant} {route} solve"
+        solution = _solve_once(nlp, x0, options, progress, warm_start)
+    else:
+        solution = (_solve_synergies(nlp, options, progress) if route == "synergies"
+                    else _solve_table(nlp, options, progress))
+        if warm_start is not None:
+            solution.stats["warm_start"] = f"not used: {problem.variant} {route} solve"
+    solution.stats["nlp_identity"] = nlp.identity()  # which NLP this solves (Manifold.from_solution checks it)
     return solution
 
 
