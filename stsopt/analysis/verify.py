@@ -45,6 +45,8 @@ class VerifyReport:
         zmp_max: range of the own-force ZMP over s [m].
         zmp_start: own-force ZMP at s = 0 and s = 1 [m].
         zmp_end: own-force ZMP at s = 0 and s = 1 [m].
+        release_excess: with `zmp.release_margin` > 0, the worst distance of the zero-force ZMP
+            (x_com) behind back edge + margin [m] (tolerance `zmp`); None without the margin.
         user_excess: worst violation of each user constraint along s
             (`ManifoldNLP.add_constraint_along_s`), by name [its own unit];
             tolerance `user`.
@@ -66,6 +68,7 @@ class VerifyReport:
     tolerances: dict
     passed: bool
     user_excess: dict = field(default_factory=dict)
+    release_excess: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -82,6 +85,9 @@ class VerifyReport:
             f"  ({self.limit_violation_joint or 'none'}; tolerance {t['limits']:g} rad)",
             f"{mark(self.sole_drift <= t['sole'])} sole drift (non-anchor sole)  {self.sole_drift * 1e3:9.4f} mm"
             f"  (tolerance {t['sole'] * 1e3:g} mm)",
+            *([f"{mark(self.release_excess <= t['zmp'])} release margin excess        "
+               f"{self.release_excess * 1e3:9.4f} mm  (zero-force ZMP behind the back edge + margin; tolerance "
+               f"{t['zmp'] * 1e3:g} mm)"] if self.release_excess is not None else []),
             *[f"{mark(v <= t.get('user', 1e-3))} user constraint {name:<14s} {v:9.2e}"
               f"  (tolerance {t.get('user', 1e-3):g})" for name, v in self.user_excess.items()],
             f"     own-force ZMP range           [{self.zmp_min:+.4f}, {self.zmp_max:+.4f}] m; "
@@ -163,7 +169,12 @@ def verify(manifold: "Manifold | str | os.PathLike", samples: int | None = None,
         report.samples = samples * vertical_samples
         report.zmp_start, report.zmp_end = float(zmp[mid]), float(zmp[(samples - 1) * vertical_samples + mid])
     report.user_excess = user_constraint_excess(manifold, s, dense["active"]) if not two else {}
+    margin = float(problem["zmp"].get("release_margin", 0.0))
+    if margin > 0:  # imposed at the constraint samples; checked here at every dense s
+        back = float(problem["zmp"]["foot_edges"][0])
+        report.release_excess = float(np.maximum(back + margin - dense["com"][:, 0], 0.0).max())
     report.passed = (report.zmp_excess <= tol["zmp"] and report.hand_excess <= tol["hand"]
+                     and (report.release_excess is None or report.release_excess <= tol["zmp"])
                      and report.limit_violation <= tol["limits"] and report.sole_drift <= tol["sole"]
                      and all(v <= tol["user"] for v in report.user_excess.values()))
     return report

@@ -281,7 +281,7 @@ class ManifoldNLP:
             x_default = np.tile(coordination.coordinate_values(q_active), n)
         bounds = _bounds(problem, coordination, n, len(self.constraint_samples))
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
-        for name in ("zmp_band", "hand_radius", "joint_limit"):
+        for name in ("zmp_band", "zmp_release", "hand_radius", "joint_limit"):
             if name in self.rows and name in bounds:
                 lbg[self.rows[name]], ubg[self.rows[name]] = bounds[name]
         lbx, ubx = bounds["x"]
@@ -418,6 +418,9 @@ def _bounds(problem: Problem, coordination: Coordination, n: int, n_con: int) ->
         "zmp_band": (np.full(n_con, lo_band), np.full(n_con, hi_band)),
         "hand_radius": (np.full(n_con * n_hands, -np.inf), np.full(n_con * n_hands, problem.hands.radius**2)),
     }
+    if problem.zmp.release_margin > 0:  # the zero-force ZMP (x_com) in front of the heels by the margin
+        out["zmp_release"] = (np.full(n_con, problem.zmp.foot_edges[0] + problem.zmp.release_margin),
+                              np.full(n_con, np.inf))
     r = coordination.matrix.shape[1]
     lbx, ubx = np.full(r * n, -np.inf), np.full(r * n, np.inf)
     margin = problem.limits.margin

@@ -156,7 +156,7 @@ VALUE_SETTINGS: dict[str, tuple[str, ...]] = {
     "joints.synergy_seed": ("start",), "joints.synergy_starts": ("start",),
     "solver.name": ("solve",), "solver.options": ("solve",), "solver.tolerance": ("solve",),
     "solver.compile": ("solve",),
-    "zmp.foot_edges": ("figure",), "joints.highlight": ("figure",),
+    "zmp.foot_edges": ("figure", "bound"), "zmp.release_margin": ("bound",), "joints.highlight": ("figure",),
     "name": ("label",),
 }
 
@@ -188,6 +188,7 @@ def structure_key(problem: Problem) -> dict:
         else:
             data.pop(section, None)
     data["cost"]["smoothed"] = problem.cost.smoothing > 0  # softplus or exact hinge
+    data["zmp"]["release"] = problem.zmp.release_margin > 0  # the release rows are there or not
     data["cost"]["resolved_kind"] = problem.cost_kind
     data["dims"] = problem.dims
     if problem.dims == 1:  # the 2-D settings shape nothing here

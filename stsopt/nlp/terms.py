@@ -359,6 +359,20 @@ class ZmpBand(Term):
         return [("zmp_band", cons.zmp_band_block(own, nlp.constraint_points, nlp.problem.zmp.band))]
 
 
+class ReleaseMargin(Term):
+    """`zmp.release_margin`: the static ZMP without hand force, x_com, at least the margin in front of the
+    back edge of the feet at every constraint sample (a person who lets go at once leaves the robot on its
+    feet)."""
+
+    name = "release margin"
+
+    def constraints(self, nlp):
+        idx = nlp.grid.con_idx
+        lower, upper = nlp.bounds["zmp_release"]
+        labels = [f"zmp_release[{cons.where(p)}]" for p in nlp.constraint_points]
+        return [("zmp_release", cons.ConstraintBlock(nlp.at.com_x[idx], lower, upper, labels))]
+
+
 class HandRadius(Term):
     """Each hand within `hands.radius` of its default position at every constraint sample."""
 
@@ -420,7 +434,8 @@ def problem_terms(problem) -> list[Term]:
         cost = [StandardCost()]
     regularization = [Regularization()] if problem.variant != "pointwise" else []  # a table has no smoothness
     synergy = [UnitNorm()] if problem.joints.synergies else []
-    return [ZmpBand(), HandRadius(), Lifting(), *cost, *regularization, *synergy, JointLimits()]
+    release = [ReleaseMargin()] if problem.zmp.release_margin > 0 else []
+    return [ZmpBand(), *release, HandRadius(), Lifting(), *cost, *regularization, *synergy, JointLimits()]
 
 
 def describe(problem) -> list[str]:

@@ -180,13 +180,17 @@ class ZmpSettings:
         model: `simplified` (paper eq. 2) or `full` (eq. 1, vertical force).
         delta: half-width of the support band [m] (paper: 0.05).
         center: centre of the band along the sagittal axis [m] (0 = sole midpoint).
-        foot_edges: back and front edges of the feet along x [m] (figures only).
+        foot_edges: back and front edges of the feet along x [m] (figures, and `release_margin`).
+        release_margin: with a value > 0 [m], the static ZMP without any hand force (x_com) stays
+            at least this far in front of the back edge of the feet at every s: a person who lets
+            go at once leaves the robot standing on its feet, not on its heels. 0: off (the paper).
     """
 
     model: str = "simplified"
     delta: float = 0.05
     center: float = 0.0
     foot_edges: list[float] = field(default_factory=lambda: [-0.10, 0.10])
+    release_margin: float = 0.0
 
     def validate(self, p: str) -> None:
         if self.model not in ZMP_MODELS:
@@ -196,6 +200,9 @@ class ZmpSettings:
         if len(self.foot_edges) != 2 or not self.foot_edges[0] < self.foot_edges[1] or \
                 not all(-1.0 <= e <= 1.0 for e in self.foot_edges):
             _fail(f"{p}.foot_edges", self.foot_edges, "[back, front] with -1 <= back < front <= 1 [m]")
+        length = self.foot_edges[1] - self.foot_edges[0]
+        _in_range(f"{p}.release_margin", self.release_margin, 0.0, length, f"0 (off) or a distance [m] below the "
+                  f"foot length {length:g} m")
 
     @property
     def band(self) -> tuple[float, float]:
