@@ -20,7 +20,8 @@ DEFAULT_GRID = "M=100:200:11,h=1:4:7"
 # names for --help (the lists live in stsopt.sim; kept light so that building the parser imports no MuJoCo)
 INTEGRATOR_NAMES = ("implicitfast", "implicit", "euler", "rk4")
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
-                   "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)"}
+                   "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
+                   "lipm": "s tracks a rise-smoothed force, its acceleration bounded to keep the pendulum CoP on the feet"}
 ENSEMBLE_NAMES = {"standard": range(15), "quick": range(6), "servo": range(4)}
 GRID_KEYS = {"M": "peak force [N]", "h": "rise time [s]"}
 #: largest value of each grid key: M [N] (twice the paper's largest pull, 10 times a person's usual one), h [s]

@@ -8,7 +8,8 @@ Modules, in the order of the data flow:
 - `measure`: soles, support polygon, CoP from the contact forces (`measure`, `contact_cop`, `polygon_margin`);
 - `reference`: the frozen reference (`frozen_default`), exported postures, the commanded posture placed on the feet;
 - `control`: the controller protocol (`Controller`, `Observation`, `Command`) and the shipped
-  controllers (`CONTROLLERS`: `ManifoldController`, filtered, `CopFeedbackController`);
+  controllers (`ManifoldController`, filtered, `CopFeedbackController`); `governor`: `LipmGovernor`;
+  `controllers`: their registry `CONTROLLERS`;
 - `verdict`: the success criterion applied to the measurements;
 - `rollout`: one rollout (`rollout`, `RolloutResult`);
 - `grid`: the grid over (M, h) and manifolds (`run_grid`, `GridResult`);
@@ -17,13 +18,14 @@ Modules, in the order of the data flow:
 """
 
 from stsopt.sim.control import (
-    CONTROLLERS,
     Command,
     Controller,
     CopFeedbackController,
     ManifoldController,
     Observation,
 )
+from stsopt.sim.controllers import CONTROLLERS
+from stsopt.sim.governor import LipmGovernor
 from stsopt.sim.grid import GridResult, run_grid
 from stsopt.sim.human import HumanForce, SimulationError
 from stsopt.sim.measure import contact_cop, polygon_margin, sole_corners
@@ -33,7 +35,7 @@ from stsopt.sim.rollout import RolloutResult, rollout
 from stsopt.sim.settings import DEFAULT_GAINS, INTEGRATORS, Criterion, SimSettings, parse_gains
 
 __all__ = ["CONTROLLERS", "DEFAULT_GAINS", "INTEGRATORS", "Command", "Controller", "CopFeedbackController",
-           "Criterion", "FrozenManifold", "GridResult", "HumanForce", "ManifoldController", "Observation",
+           "Criterion", "FrozenManifold", "GridResult", "HumanForce", "LipmGovernor", "ManifoldController", "Observation",
            "RolloutResult", "SimModel", "SimSettings", "SimulationError", "build_sim_model", "contact_cop",
            "exported_posture", "frozen_default", "parse_gains", "polygon_margin", "rollout", "run_grid",
            "sim_model_for", "sole_corners"]

@@ -3,7 +3,7 @@
 The protocol (`Controller`): at every control tick the rollout hands the
 controller an `Observation` (time, measured hand force, CoP, base state, the
 static ZMP predicted for the current command) and sends the `Command` it
-returns (s and the active joint values q) to the servos. Shipped (`CONTROLLERS`,
+returns (s and the active joint values q) to the servos. Shipped (`stsopt.sim.controllers.CONTROLLERS`,
 `stsopt simulate --controller NAME`):
 
 - `paper`: `ManifoldController`, s = f / f_max (the paper's controller);
@@ -14,7 +14,7 @@ returns (s and the active joint values q) to the servos. Shipped (`CONTROLLERS`,
 
 A controller that commands s subclasses `ManifoldController` and overrides
 `target(obs)`; one that commands joints implements `step(obs)` and returns a
-`Command` with its own q. `make_controller` turns a name, a factory
+`Command` with its own q. `stsopt.sim.controllers.make_controller` turns a name, a factory
 `factory(manifold, posture, settings) -> Controller` or an instance into a
 controller for one rollout.
 
@@ -370,50 +370,3 @@ class CopFeedbackController(ManifoldController):
         if math.isfinite(e):
             self.error += self._beta * (e - self.error)
         return min(max(s + self.gain * self.error, 0.0), 1.0), saturated
-
-
-def _paper(manifold, posture, settings) -> ManifoldController:
-    return ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
-                                            cutoff=settings.cutoff, max_rate=settings.max_rate)
-
-
-def _filtered(manifold, posture, settings) -> ManifoldController:
-    return ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
-                                            cutoff=settings.cutoff or 1.0, max_rate=settings.max_rate)
-
-
-def _cop(manifold, posture, settings) -> CopFeedbackController:
-    return CopFeedbackController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
-                                               cutoff=settings.cutoff, max_rate=settings.max_rate)
-
-
-#: name -> (factory(manifold, posture, settings) -> Controller, one-line description)
-CONTROLLERS: dict[str, tuple[Callable, str]] = {
-    "paper": (_paper, "the paper's s = f / f_max (SimSettings.cutoff / max_rate apply if set)"),
-    "filtered": (_filtered, "s = f / f_max through a first-order low-pass (1 Hz unless SimSettings.cutoff)"),
-    "cop": (_cop, "s = f / f_max - 1 /m x low-pass 2 Hz (CoP x - predicted static ZMP), clipped to [0, 1]"),
-}
-
-
-def controller_factory(spec) -> Callable:
-    """The factory of a controller name in `CONTROLLERS`, or `spec` itself if it is callable."""
-    if isinstance(spec, str):
-        if spec not in CONTROLLERS:
-            raise SimulationError(f"controller {spec!r}: expected one of {', '.join(CONTROLLERS)}")
-        return CONTROLLERS[spec][0]
-    if callable(spec):
-        return spec
-    raise SimulationError(f"controller {spec!r}: expected a name ({', '.join(CONTROLLERS)}), a factory "
-                          f"(manifold, posture, settings) -> Controller or a Controller")
-
-
-def make_controller(spec, manifold, posture, settings) -> Controller:
-    """The controller of one rollout: `spec` is a name, a factory or a `Controller` instance (reset here)."""
-    if isinstance(spec, Controller):
-        spec.reset()
-        return spec
-    controller = controller_factory(spec)(manifold, posture, settings)
-    if not (hasattr(controller, "step") and hasattr(controller, "last")):
-        raise SimulationError(f"controller factory {spec!r} returned {type(controller).__name__}: expected an "
-                              f"object with step(observation) -> Command and last (a Controller)")
-    return controller

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
-from stsopt.sim.control import controller_factory
+from stsopt.sim.controllers import controller_factory
 from stsopt.sim.grid import GridResult, references_of, run_tasks
 from stsopt.sim.human import SimulationError
 from stsopt.sim.settings import SimSettings, parse_gains

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
-from stsopt.sim.control import controller_factory
+from stsopt.sim.controllers import controller_factory
 from stsopt.sim.human import SimulationError
 from stsopt.sim.reference import exported_posture, kind_of, reference_of
 from stsopt.sim.rollout import RolloutResult, rollout
@@ -150,7 +150,7 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
         stream: where the progress line goes (default stderr).
         exports: per manifold, an export folder (`stsopt export`) whose compiled
             `active_of_s` the controller calls instead of `Manifold.active`, or None.
-        controller: a name in `stsopt.sim.control.CONTROLLERS` or a factory
+        controller: a name in `stsopt.sim.controllers.CONTROLLERS` or a factory
             `(manifold, posture, settings) -> Controller` (one controller per rollout).
         hook: per-step hook of every rollout (see `rollout`); with `jobs` > 1 it runs in the workers.
         scheduler: a Dask distributed scheduler address (or `distributed.Client`): run the rollouts

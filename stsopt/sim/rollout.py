@@ -30,8 +30,8 @@ from stsopt.sim.control import (
     Command,
     Controller,
     Observation,
-    make_controller,
 )
+from stsopt.sim.controllers import make_controller
 from stsopt.sim.human import HumanForce
 from stsopt.sim.measure import Measurement, hand_point, measure, sole_positions
 from stsopt.sim.mjcf import SimModel, sim_model_for
@@ -322,7 +322,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         label: name in the result (default: the manifold's variant).
         sim: a prebuilt model (default: `sim_model_for(manifold, settings)`).
         human: a custom force model (default: `settings.human(peak, rise_time)`).
-        controller: a name in `stsopt.sim.control.CONTROLLERS` (default `"paper"`: s = f / f_max), a
+        controller: a name in `stsopt.sim.controllers.CONTROLLERS` (default `"paper"`: s = f / f_max), a
             factory `(manifold, posture, settings) -> Controller`, or a `Controller` (reset first).
         hook: called as `hook(t, sim, data)` at every physics step after the hand forces are set
             and before `mj_step` (it may add forces to `data.qfrc_applied` or `data.xfrc_applied`, or

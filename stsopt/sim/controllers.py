@@ -1,0 +1,65 @@
+"""The registry of online controllers: `stsopt simulate --controller NAME` and `run_grid(controller=...)`.
+
+`CONTROLLERS` maps a name to a factory `factory(manifold, posture, settings)
+-> Controller` and a line of description; `make_controller` turns a name, a
+factory or a `Controller` instance into the controller of one rollout. The
+controllers themselves: `stsopt.sim.control` (the paper's, filtered, CoP
+feedback) and `stsopt.sim.governor` (`lipm`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from stsopt.sim.control import Controller, CopFeedbackController, ManifoldController
+from stsopt.sim.governor import lipm
+from stsopt.sim.human import SimulationError
+
+
+def _paper(manifold, posture, settings) -> ManifoldController:
+    return ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
+                                            cutoff=settings.cutoff, max_rate=settings.max_rate)
+
+
+def _filtered(manifold, posture, settings) -> ManifoldController:
+    return ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
+                                            cutoff=settings.cutoff or 1.0, max_rate=settings.max_rate)
+
+
+def _cop(manifold, posture, settings) -> CopFeedbackController:
+    return CopFeedbackController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
+                                               cutoff=settings.cutoff, max_rate=settings.max_rate)
+
+
+#: name -> (factory(manifold, posture, settings) -> Controller, one-line description)
+CONTROLLERS: dict[str, tuple[Callable, str]] = {
+    "paper": (_paper, "the paper's s = f / f_max (SimSettings.cutoff / max_rate apply if set)"),
+    "filtered": (_filtered, "s = f / f_max through a first-order low-pass (1 Hz unless SimSettings.cutoff)"),
+    "cop": (_cop, "s = f / f_max - 1 /m x low-pass 2 Hz (CoP x - predicted static ZMP), clipped to [0, 1]"),
+    "lipm": (lipm, "s tracks a rise-smoothed force (1 Hz up, 2 Hz down) with its acceleration bounded so the "
+                   "inverted-pendulum CoP stays 2 cm inside the feet; releases followed at once"),
+}
+
+
+def controller_factory(spec) -> Callable:
+    """The factory of a controller name in `CONTROLLERS`, or `spec` itself if it is callable."""
+    if isinstance(spec, str):
+        if spec not in CONTROLLERS:
+            raise SimulationError(f"controller {spec!r}: expected one of {', '.join(CONTROLLERS)}")
+        return CONTROLLERS[spec][0]
+    if callable(spec):
+        return spec
+    raise SimulationError(f"controller {spec!r}: expected a name ({', '.join(CONTROLLERS)}), a factory "
+                          f"(manifold, posture, settings) -> Controller or a Controller")
+
+
+def make_controller(spec, manifold, posture, settings) -> Controller:
+    """The controller of one rollout: `spec` is a name, a factory or a `Controller` instance (reset here)."""
+    if isinstance(spec, Controller):
+        spec.reset()
+        return spec
+    controller = controller_factory(spec)(manifold, posture, settings)
+    if not (hasattr(controller, "step") and hasattr(controller, "last")):
+        raise SimulationError(f"controller factory {spec!r} returned {type(controller).__name__}: expected an "
+                              f"object with step(observation) -> Command and last (a Controller)")
+    return controller
