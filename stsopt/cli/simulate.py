@@ -16,12 +16,24 @@ import numpy as np
 
 from stsopt.errors import StsoptError
 
+#: the paper's grid (Talos, f_max = 200 N): the default grid of an artifact of that f_max
 DEFAULT_GRID = "M=100:200:11,h=1:4:7"
+#: the default grid: M from f_max / 2 to f_max of the artifacts in `DEFAULT_M_COUNT` values, h as below
+DEFAULT_M_COUNT = 11
+DEFAULT_H = (1.0, 4.0, 7)
 # names for --help (the lists live in stsopt.sim; kept light so that building the parser imports no MuJoCo)
 INTEGRATOR_NAMES = ("implicitfast", "implicit", "euler", "rk4")
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)"}
-ENSEMBLE_NAMES = {"standard": range(15), "quick": range(6), "servo": range(4)}
+# the member names of stsopt.sim.ensemble.ENSEMBLES (a test checks that the two are equal)
+ENSEMBLE_NAMES = {
+    "standard": ("default", "damped", "stiff", "effort", "mass+10", "mass-10", "com+2cm", "friction0.6", "noise1N",
+                 "noise3N", "noise5N", "latency50", "latency100", "noise3N+latency50", "asymmetric", "release5x",
+                 "jerky", "plateau", "tremor", "vertical"),
+    "quick": ("default", "stiff", "mass+10", "friction0.6", "latency100", "asymmetric"),
+    "servo": ("default", "damped", "stiff", "effort"),
+    "vertical": ("R-0.5", "R-0.25", "R+0", "R+0.25", "R+0.5"),
+}
 GRID_KEYS = {"M": "peak force [N]", "h": "rise time [s]"}
 #: largest value of each grid key: M [N] (twice the paper's largest pull, 10 times a person's usual one), h [s]
 GRID_MAX = {"M": 2000.0, "h": 60.0}
@@ -96,6 +108,34 @@ def parse_grid(text: str) -> dict[str, np.ndarray]:
     return out
 
 
+def default_grid(f_max: dict[str, float]) -> tuple[dict[str, np.ndarray], str]:
+    """The grid when --grid is not given, for the artifacts' f_max (artifact -> f_max [N]).
+
+    M takes `DEFAULT_M_COUNT` values from f_max / 2 to f_max (100:200 for Talos's 200 N: the paper's
+    grid), h = 1:4:7 s. Returns the grid (as `parse_grid`) and its --grid text.
+
+    Raises:
+        StsoptError: the artifacts have different f_max (one default cannot fit them all: give --grid),
+            or an f_max is above the largest M of a grid.
+    """
+    values = sorted(set(f_max.values()))
+    start, stop, count = DEFAULT_H
+    h = f"h={start:g}:{stop:g}:{count}"
+    if len(values) > 1:
+        given = ", ".join(f"{path} {value:g} N" for path, value in f_max.items())
+        low, high = values[0], values[-1]
+        raise StsoptError(f"no --grid and the artifacts have different f_max ({given}): the default grid (M from "
+                          f"f_max / 2 to f_max) fits only one of them; give --grid, e.g. --grid "
+                          f"M={low / 2:g}:{high:g}:{DEFAULT_M_COUNT},{h}")
+    top = values[0]
+    if not (math.isfinite(top) and 0 < top <= GRID_MAX["M"]):
+        path = next(iter(f_max))
+        raise StsoptError(f"{path}: f_max = {top:g} N is outside (0, {GRID_MAX['M']:g}] N, the range of the "
+                          f"grid's M; give --grid")
+    grid = {"M": np.linspace(top / 2, top, DEFAULT_M_COUNT), "h": np.linspace(start, stop, count)}
+    return grid, f"M={top / 2:g}:{top:g}:{DEFAULT_M_COUNT},{h}"
+
+
 def parse_cell(text: str, grid: dict[str, np.ndarray] | None = None) -> tuple[float, float]:
     """`150,2.5` -> (150.0, 2.5): M [N] and h [s] of the time-series cell.
 
@@ -164,8 +204,11 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", required=True,
                    help="output folder (created if needed), replaced as a whole when the run succeeds: your own "
                         "files there stay, a file of yours named like one simulate writes is refused")
-    p.add_argument("--grid", default=DEFAULT_GRID, metavar="SPEC",
-                   help=f"M [N] and h [s] values as KEY=START:STOP:COUNT or KEY=VALUE (default {DEFAULT_GRID})")
+    p.add_argument("--grid", default=None, metavar="SPEC",
+                   help="M [N] and h [s] values as KEY=START:STOP:COUNT or KEY=VALUE (default: M from f_max / 2 to "
+                        f"f_max of the artifacts in {DEFAULT_M_COUNT} values, h={DEFAULT_H[0]:g}:{DEFAULT_H[1]:g}:"
+                        f"{DEFAULT_H[2]}, i.e. {DEFAULT_GRID} for Talos's 200 N; artifacts of different f_max need "
+                        "--grid)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="worker processes (default: the number of CPUs; results do not depend on it)")
     p.add_argument("--cell", metavar="M,h", help="cell of the time-series figure (default: the grid's middle cell)")
@@ -225,10 +268,11 @@ def cmd_simulate(args) -> int:
     )
     from stsopt.sim.settings import OPEN_BELOW, RANGES, range_text
 
-    grid = parse_grid(args.grid)
+    grid = parse_grid(args.grid) if args.grid is not None else None  # None: from the artifacts' f_max
     if args.jobs is None or not 1 <= args.jobs <= MAX_JOBS:
         raise StsoptError(f"--jobs {args.jobs}: expected an integer in [1, {MAX_JOBS}]")
-    cell = parse_cell(args.cell, grid) if args.cell else None
+    if args.cell:
+        parse_cell(args.cell, grid)  # its form now; inside the default grid once the artifacts are read
     for flag, key in (("--settle", "settle"), ("--rate", "control_rate"), ("--noise", "noise_std"),
                       ("--vertical-ratio", "vertical_ratio"), ("--seed", "seed"), ("--timestep", "timestep")):
         value = getattr(args, flag[2:].replace("-", "_"))
@@ -267,6 +311,10 @@ def cmd_simulate(args) -> int:
             manifold = load_manifold(p)
             exports.append(None)
         manifolds.append(manifold)
+    if grid is None:
+        grid, spec = default_grid({str(p): m.f_max for p, m in zip(args.artifacts, manifolds)})
+        _progress(f"[simulate] grid {spec} (the default for f_max = {manifolds[0].f_max:g} N; --grid sets another)")
+    cell = parse_cell(args.cell, grid) if args.cell else None
     labels = _labels(manifolds, args.artifacts)
     artifacts = {label: str(p) for label, p in zip(labels, args.artifacts)}
     variants = {label: m.variant for label, m in zip(labels, manifolds)}

@@ -14,6 +14,11 @@ noise and latency, human profile). `ENSEMBLES` names the shipped lists;
     name = "heavy"
     mass_scale = 1.1
 
+    [[member]]
+    name = "jerky-release"               # rises in 0.3 s, falls in h / 2
+    rise_time = 0.3
+    fall_ratio = 0.5
+
 Fields (`MEMBER_FIELDS`): the `SimSettings` ones listed there; `gains`
 takes the `--gains` text. A wrong field name, a value of the wrong type or
 out of range is refused with the member and the field named.
@@ -49,7 +54,8 @@ MEMBER_FIELDS = {
     "friction": (float, "sole and floor friction"),
     "noise_std": (float, "std of the measured-force noise [N]"),
     "latency": (float, "force-sensor delay [s]"),
-    "fall_ratio": (float, "fall time / rise time of the pull"),
+    "fall_ratio": (float, "fall time of the pull / the cell's h"),
+    "rise_time": (float, "rise time of the pull [s] in place of the cell's h (the fall keeps h)"),
     "plateau": (float, "time at the peak force [s]"),
     "tremor": (float, "std of the human tremor at the peak [N]"),
     "vertical_ratio": (float, "vertical force fz = R fx (positive up)"),
@@ -129,10 +135,15 @@ MEMBERS = {m.name: m for m in [
     member("mass-10", "every mass and inertia -10 %", mass_scale=0.9),
     member("com+2cm", "whole-body CoM 2 cm forward", com_shift=0.02),
     member("friction0.6", "sole and floor friction 0.6", friction=0.6),
+    member("noise1N", "force-sensor noise, std 1 N", noise_std=1.0),
+    member("noise3N", "force-sensor noise, std 3 N", noise_std=3.0),
     member("noise5N", "force-sensor noise, std 5 N", noise_std=5.0),
     member("latency50", "force sensor 50 ms late", latency=0.05),
     member("latency100", "force sensor 100 ms late", latency=0.1),
+    member("noise3N+latency50", "force-sensor noise, std 3 N, and 50 ms late", noise_std=3.0, latency=0.05),
     member("asymmetric", "pull released twice as fast as it rose (fall = h / 2)", fall_ratio=0.5),
+    member("release5x", "pull released 5 times as fast as it rose (fall = h / 5)", fall_ratio=0.2),
+    member("jerky", "pull rises in 0.5 s, falls in h", rise_time=0.5),
     member("plateau", "pull holds its peak for 1 s", plateau=1.0),
     member("tremor", "human tremor, std 10 N at the peak (0.5-3 Hz)", tremor=10.0),
     member("vertical", "the person also pushes down: fz = -0.3 fx", vertical_ratio=-0.3),

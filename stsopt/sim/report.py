@@ -2,8 +2,10 @@
 an optional rendered frame strip, and summary.md.
 
 Figures are drawn headless (matplotlib Agg) and every file is written
-atomically (temporary file, then rename). `results.csv` holds only
-deterministic columns (no wall times), so reruns give identical files.
+atomically (temporary file, then rename). Every column of `results.csv` is
+deterministic except the last two, `TIMING_COLUMNS` (the controller's wall time
+per step, `control_ms_median` and `control_ms_p99` [ms]): without them
+(`without_timing`) reruns and any `--jobs` give identical files.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ CSV_COLUMNS = [
     ("n_invalid_posture", "n_invalid_posture"), ("n_clipped", "n_clipped"), ("sim_time_s", "sim_time"),
     ("unstable", "unstable"),
 ]
+#: the wall-time columns, last in results.csv (`RolloutResult` attributes; not deterministic)
+TIMING_COLUMNS = [("control_ms_median", "control_ms_median"), ("control_ms_p99", "control_ms_p99")]
 
 
 def _fmt(value) -> str:
@@ -52,14 +56,26 @@ def _fmt(value) -> str:
 
 def results_csv(grid: GridResult, variants: dict[str, str], artifacts: dict[str, str]) -> str:
     """CSV text of every rollout of the grid (one row per manifold x cell)."""
-    lines = [",".join(name for name, _ in CSV_COLUMNS)]
+    lines = [",".join(name for name, _ in CSV_COLUMNS + TIMING_COLUMNS)]
     for label in grid.labels:
         for result in grid.results[label]:
             row = result.row()
             row["variant"] = variants.get(label, "")
             row["artifact"] = artifacts.get(label, "")
-            lines.append(",".join(_fmt(row[key] if key else row[name]) for name, key in CSV_COLUMNS))
+            row.update({key: getattr(result, key) for _, key in TIMING_COLUMNS})
+            lines.append(",".join(_fmt(row[key] if key else row[name]) for name, key in CSV_COLUMNS + TIMING_COLUMNS))
     return "\n".join(lines) + "\n"
+
+
+def without_timing(text: str) -> str:
+    """results.csv text (of a grid or an ensemble) without its last `TIMING_COLUMNS`: the deterministic
+    part, byte for byte (the timing values are numbers or empty, never quoted)."""
+    names = ",".join(name for name, _ in TIMING_COLUMNS)
+    lines = text.splitlines()
+    if not lines or not lines[0].endswith("," + names):
+        raise ValueError(f"not a results.csv whose last columns are {names}")
+    n = len(TIMING_COLUMNS)
+    return "\n".join(line.rsplit(",", n)[0] for line in lines) + "\n"
 
 
 def write_results_csv(grid: GridResult, path: str | Path, variants: dict[str, str] | None = None,
@@ -299,14 +315,15 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
                f"{[float(f'{v:g}') for v in grid.rise_times]} s ({total} cells per manifold); "
                f"{grid.jobs} worker process(es), wall time {grid.wall_time:.1f} s."), "",
               ("| manifold | artifact | success | did not fall | unstable | median worst CoP margin [mm] | "
-               "left the band |"),
-              "|---|---|---|---|---|---|---|"]
+               "left the band | control step median / p99 [ms] |"),
+              "|---|---|---|---|---|---|---|---|"]
     for label in grid.labels:
         rs = grid.results[label]
         margins = [r.worst_cop_margin for r in rs if math.isfinite(r.worst_cop_margin)]
         worst = f"{round(float(np.median(margins)) * 1e3, 1) + 0.0:.1f}" if margins else "-"
         lines.append(f"| {label} | {artifacts.get(label, '-') or '-'} | {counts[label]}/{total} | "
-                     f"{upright[label]}/{total} | {unstable[label]}/{total} | {worst} | {sum(r.left_band for r in rs)}/{total} |")
+                     f"{upright[label]}/{total} | {unstable[label]}/{total} | {worst} | {sum(r.left_band for r in rs)}/{total} | "
+                     f"{control_time_text(rs)} |")
     c = settings.criterion
     criterion = (f"Success criterion (docs/simulation.md): |base height - reference| <= "
                  f"{c.base_height_tol:g} m, |trunk pitch - reference| <= {c.pitch_tol:g} rad, sole tilt <= "
@@ -317,7 +334,15 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
              f"(setpoints: {settings.setpoint}, controller {controller}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
              f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "
              f"{' x '.join(f'{v:g}' for v in settings.sole_size)} m.")
-    lines += ["", criterion, "", model]
+    worst = max((r for label in grid.labels for r in grid.results[label] if math.isfinite(r.control_ms_p99)),
+                key=lambda r: r.control_ms_p99, default=None)
+    timing = ("Control step: the wall time of each controller step (`time.perf_counter` around `Controller.step`), "
+              "per rollout its median and 99th percentile (results.csv `control_ms_median`, `control_ms_p99`); "
+              "the table gives their medians over the manifold's rollouts" +
+              (f"; the largest p99 of a rollout was {worst.control_ms_p99:.3f} ms ({worst.label}, "
+               f"M = {worst.peak:g} N, h = {worst.rise_time:g} s)." if worst is not None else ".") +
+              " Wall times depend on the machine and its load.")
+    lines += ["", criterion, "", model, "", timing]
     if sum(unstable.values()):
         lines += ["", (f"**{sum(unstable.values())} rollout(s) were numerically unstable** (NaN/inf state, a speed "
                        f"above 100 rad/s or m/s, or MuJoCo's instability warning; column `unstable` of results.csv): "
@@ -328,11 +353,20 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
     return "\n".join(lines) + "\n"
 
 
+def control_time_text(results: list[RolloutResult]) -> str:
+    """`0.081 / 0.190`: the medians over `results` of their control step median and p99 [ms] ('-': none)."""
+    medians = [r.control_ms_median for r in results if math.isfinite(r.control_ms_median)]
+    p99 = [r.control_ms_p99 for r in results if math.isfinite(r.control_ms_p99)]
+    if not medians or not p99:
+        return "-"
+    return f"{float(np.median(medians)):.3f} / {float(np.median(p99)):.3f}"
+
+
 # --- the ensemble ----------------------------------------------------------
 
 def ensemble_results_csv(ensemble, variants: dict[str, str], artifacts: dict[str, str]) -> str:
     """results.csv of an ensemble: the grid's columns after a `member` column, members in order."""
-    lines = ["member," + ",".join(name for name, _ in CSV_COLUMNS)]
+    lines = ["member," + ",".join(name for name, _ in CSV_COLUMNS + TIMING_COLUMNS)]
     for m in ensemble.members:
         body = results_csv(ensemble.grids[m.name], variants, artifacts).splitlines()[1:]
         lines += [f"{_fmt(m.name)},{line}" for line in body]

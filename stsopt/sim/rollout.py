@@ -69,6 +69,9 @@ class RolloutResult:
         unstable: the simulation was numerically unstable (a NaN or infinite state, or MuJoCo's
             instability warning, which resets the state): the rollout stopped there and is a failure
             whose verdict says nothing about the manifold (`failure_reason` says when).
+        control_ms_median: median wall time of one controller step (`Controller.step`, timed with
+            `time.perf_counter`) in this rollout [ms] (NaN if the controller never ran; not deterministic).
+        control_ms_p99: its 99th percentile [ms].
     """
 
     label: str
@@ -91,16 +94,30 @@ class RolloutResult:
     wall_time: float
     series: dict | None = None
     unstable: bool = False
+    control_ms_median: float = math.nan
+    control_ms_p99: float = math.nan
 
     def row(self) -> dict:
-        """The deterministic summary (no wall time, no series) as a flat dict."""
+        """The deterministic summary (no wall times, no series) as a flat dict."""
         d = asdict(self)
-        d.pop("series")
-        d.pop("wall_time")
+        for key in ("series", "wall_time", *TIMING_FIELDS):
+            d.pop(key)
         flags = d.pop("flags")
         lo, hi = d.pop("cop_range")
         d.update(cop_min=lo, cop_max=hi, **{f"n_{k}": v for k, v in flags.items()})
         return d
+
+
+#: the `RolloutResult` fields that are wall times of the controller (not deterministic)
+TIMING_FIELDS = ("control_ms_median", "control_ms_p99")
+
+
+def step_time_stats(seconds) -> tuple[float, float]:
+    """(median, 99th percentile) [ms] of controller step times [s]; NaN, NaN for none."""
+    if len(seconds) == 0:
+        return math.nan, math.nan
+    ms = 1e3 * np.asarray(seconds, dtype=float)
+    return float(np.median(ms)), float(np.percentile(ms, 99.0))
 
 
 _SETTLED: dict = {}
@@ -187,6 +204,7 @@ class Setpoints:
         command: the controller's latest `Command`.
         posture: the Pinocchio `Posture` of that command.
         measured: the force the controller last read [N].
+        step_seconds: wall time of each `controller.step` call so far [s] (`time.perf_counter`).
     """
 
     def __init__(self, controller: Controller, sensor, ref: PostureReference, settings: SimSettings,
@@ -205,6 +223,7 @@ class Setpoints:
         self.next_control = 0.0
         self.tick = 0.0
         self.target_from = np.array(self.command.q)
+        self.step_seconds: list[float] = []
 
     def observe(self, t: float, data, m: Measurement) -> Observation:
         """The controller's `Observation` at time `t` (CoP of the latest measurement `m`)."""
@@ -226,7 +245,10 @@ class Setpoints:
             self.measured = self.sensor.read(t)
             self.measured_vertical = self.sensor.read_vertical(t)
             self.target_from = np.array(data.ctrl[act])
-            self.command = self.controller.step(self.observe(t, data, m))
+            observation = self.observe(t, data, m)
+            start = time.perf_counter()
+            self.command = self.controller.step(observation)
+            self.step_seconds.append(time.perf_counter() - start)
             self.posture = self.ref.posture(self.command.q)
             self.tick = self.next_control
             self.next_control += self.period
@@ -388,6 +410,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         reason = f"numerically unstable simulation {where} (timestep {dt:g} s, {settings.integrator})"
         failure_reason = reason if verdict.success else f"{reason}; before: {failure_reason}"
         failure_time = unstable_at if verdict.success else failure_time
+    control_median, control_p99 = step_time_stats(setpoints.step_seconds)
     return RolloutResult(
         label=label or manifold.variant, peak=float(peak), rise_time=float(rise_time),
         success=verdict.success and not unstable, failure_time=failure_time, failure_reason=failure_reason,
@@ -397,5 +420,6 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         cop_range=(float(verdict.cop_min), float(verdict.cop_max)), max_slip=float(verdict.max_slip),
         max_base_error=float(verdict.max_base), max_pitch_error=float(verdict.max_pitch),
         flags={k: int(controller.flags.get(k, 0)) for k in FLAG_KEYS}, sim_time=float(min(k * dt, t_end)), wall_time=time.perf_counter() - wall0,
-        series=recorder.series() if recorder is not None else None, unstable=bool(unstable))
+        series=recorder.series() if recorder is not None else None, unstable=bool(unstable),
+        control_ms_median=control_median, control_ms_p99=control_p99)
 

@@ -68,6 +68,7 @@ RANGES = {
     "seed": (0, 2**32 - 1, ""),
     "latency": (0.0, 10.0, "s"),
     "fall_ratio": (0.0, 100.0, ""),
+    "rise_time": (0.0, 60.0, "s"),
     "plateau": (0.0, 60.0, "s"),
     "tremor": (0.0, 2000.0, "N"),
     "mass_scale": (0.0, 10.0, ""),
@@ -76,7 +77,9 @@ RANGES = {
     "cutoff": (0.0, 1000.0, "Hz"),
     "max_rate": (0.0, 1000.0, "1/s"),
 }
-OPEN_BELOW = {"friction", "impratio", "fall_ratio", "mass_scale", "cutoff", "max_rate"}
+OPEN_BELOW = {"friction", "impratio", "fall_ratio", "rise_time", "mass_scale", "cutoff", "max_rate"}
+#: the settings that may also be None (off)
+OPTIONAL = {"cutoff", "max_rate", "rise_time"}
 
 
 def range_text(key: str) -> str:
@@ -136,7 +139,9 @@ class SimSettings:
         noise_std: std of the noise on the measured force [N] (off by default).
         seed: seed of that noise (and of the tremor).
         latency: delay of the force sensor [s] (the controller reads f(t - latency)).
-        fall_ratio: fall time of the pull / rise time (1: the paper's sinusoid; asymmetric otherwise).
+        fall_ratio: fall time of the pull / the cell's h (1: the paper's sinusoid; asymmetric otherwise).
+        rise_time: rise time of the pull [s] in every cell, in place of the cell's h (None: h); the
+            fall keeps the cell's h (times `fall_ratio`), so the cells still differ by h (a jerky pull).
         plateau: time the pull holds its peak between rise and fall [s].
         tremor: std of a human tremor on the applied force at the peak [N].
         mass_scale: every body's mass and inertia times this (the controller keeps the nominal model).
@@ -167,6 +172,7 @@ class SimSettings:
     seed: int = 0
     latency: float = 0.0
     fall_ratio: float = 1.0
+    rise_time: float | None = None
     plateau: float = 0.0
     tremor: float = 0.0
     mass_scale: float = 1.0
@@ -177,7 +183,7 @@ class SimSettings:
     def __post_init__(self):
         for key, (lo, hi, unit) in RANGES.items():
             value = getattr(self, key)
-            if value is None and key in ("cutoff", "max_rate"):
+            if value is None and key in OPTIONAL:
                 continue
             if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
                     and lo <= value <= hi) or (key in OPEN_BELOW and value == lo):
@@ -208,10 +214,15 @@ class SimSettings:
             raise SimulationError(f"gains: classes {sorted(classes)}; expected arm, leg, other, torso")
 
     def human(self, peak: float, rise_time: float, n_hands: int = 2) -> HumanForce:
-        """The human force of one grid cell with these settings' options."""
-        return HumanForce(peak=peak, rise_time=rise_time, settle=self.settle, vertical_ratio=self.vertical_ratio,
+        """The human force of the grid cell (M = `peak` [N], h = `rise_time` [s]) with these settings' options.
+
+        The pull rises in `self.rise_time` (h when None) and falls in `fall_ratio` x h.
+        """
+        rise = rise_time if self.rise_time is None else self.rise_time
+        fall = self.fall_ratio * rise_time
+        return HumanForce(peak=peak, rise_time=rise, settle=self.settle, vertical_ratio=self.vertical_ratio,
                           noise_std=self.noise_std, seed=self.seed, n_hands=n_hands,
-                          fall_time=None if self.fall_ratio == 1.0 else self.fall_ratio * rise_time,
+                          fall_time=None if fall == rise else fall,
                           plateau=self.plateau, tremor=self.tremor, latency=self.latency)
 
     def model_key(self) -> tuple:
