@@ -36,7 +36,7 @@ from stsopt.sim.ensemble import (
     run_ensemble,
 )
 from stsopt.sim.human import HumanForce, SimulationError
-from stsopt.sim.report import ensemble_markdown, ensemble_results_csv, results_csv
+from stsopt.sim.report import ensemble_markdown, ensemble_results_csv, results_csv, without_timing
 
 SHORT = SimSettings(settle=0.3)
 
@@ -223,13 +223,13 @@ def test_ensemble_is_independent_of_jobs(functional, robust):
     args = ([functional, robust], [150.0], [0.5, 1.0], members, SHORT)
     one = run_ensemble(*args, jobs=1, progress=False)
     two = run_ensemble(*args, jobs=2, progress=False)
-    text = [ensemble_results_csv(e, {}, {}) for e in (one, two)]
+    text = [without_timing(ensemble_results_csv(e, {}, {})) for e in (one, two)]
     assert text[0] == text[1]
     assert len(text[0].splitlines()) == 1 + 3 * 2 * 2
     assert text[0].splitlines()[1].startswith("default,functional,")
     # the default member is the plain grid
     grid = run_grid([functional, robust], [150.0], [0.5, 1.0], SHORT, jobs=1, progress=False)
-    assert results_csv(one.grids["default"], {}, {}) == results_csv(grid, {}, {})
+    assert without_timing(results_csv(one.grids["default"], {}, {})) == without_timing(results_csv(grid, {}, {}))
     table = ensemble_markdown(one, ("functional", "robust"))
     assert table.count("\n") == 2 + 3 and "| late | sensor 0.1 s late |" in table
 
@@ -292,7 +292,7 @@ def test_dask_local_cluster_gives_the_same_results_csv(tmp_path, functional, rob
                                  "--out"])]:
         run = subprocess.run([*cmd, str(tmp_path / name)], capture_output=True, text=True, timeout=300)
         assert run.returncode == 0, run.stderr[-2000:]
-        runs[name] = (tmp_path / name / "results.csv").read_text()
+        runs[name] = without_timing((tmp_path / name / "results.csv").read_text())
     assert runs["dask"] == runs["local"]
     assert len(runs["dask"].splitlines()) == 1 + 2 * 2
 

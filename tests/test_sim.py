@@ -25,7 +25,7 @@ from stsopt.sim import (
     run_grid,
     sim_model_for,
 )
-from stsopt.sim.report import render_strip, results_csv
+from stsopt.sim.report import render_strip, results_csv, without_timing
 from stsopt.model.zmp import zmp_simplified
 
 SHORT = SimSettings(settle=0.5)
@@ -244,7 +244,7 @@ def test_grid_is_deterministic_and_independent_of_jobs(functional, frozen):
     one = run_grid(*args, settings=settings, jobs=1, progress=False)
     again = run_grid(*args, settings=settings, jobs=1, progress=False)
     two = run_grid(*args, settings=settings, jobs=2, progress=False)
-    text = [results_csv(g, {}, {}) for g in (one, again, two)]
+    text = [without_timing(results_csv(g, {}, {})) for g in (one, again, two)]
     assert text[0] == text[1] == text[2]
     assert len(text[0].splitlines()) == 1 + 4
     assert one.counts()["frozen"] == 0  # a 100 N step-like pull in 0.4 s tips the frozen robot
@@ -463,4 +463,6 @@ def test_romeo_artifact_simulates(tmp_path):
     code = run_cli(["simulate", str(path), "--grid", "M=50,h=0.5", "--settle", "0", "--jobs", "1", "--no-frozen",
                     "--out", str(out)])
     assert code == 0
-    assert (out / "results.csv").read_text().splitlines()[1].endswith(",false")  # not unstable
+    import csv
+
+    assert [r["unstable"] for r in csv.DictReader((out / "results.csv").open())] == ["false"]

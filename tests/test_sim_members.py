@@ -1,0 +1,205 @@
+"""Issue 20 (simulation side): the new ensemble members, the default grid from the artifacts' f_max,
+and the controller's wall time per step in results.csv.
+
+Tiny grids (one or two cells, 0.2 s of settling, no frozen reference): the file runs in seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import stsopt
+from stsopt.cli import simulate as simulate_cli
+from stsopt.cli.simulate import DEFAULT_GRID, ENSEMBLE_NAMES, add_simulate_parser, default_grid, parse_grid
+from stsopt.errors import StsoptError
+from stsopt.manifold.manifold import load_manifold
+from stsopt.sim import SimSettings, rollout, run_grid
+from stsopt.sim.ensemble import ENSEMBLES, MEMBER_FIELDS, MEMBERS, load_ensemble
+from stsopt.sim.human import HumanForce, SimulationError
+from stsopt.sim.report import TIMING_COLUMNS, results_csv, summary_markdown, without_timing
+from stsopt.sim.rollout import step_time_stats
+
+from conftest import DEFAULT_PROBLEM, SMALL_FUNCTIONAL
+
+TINY = SimSettings(settle=0.2)
+
+
+def run_cli(argv):
+    parser = argparse.ArgumentParser(prog="stsopt")
+    add_simulate_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    args.command_line = "stsopt " + " ".join(argv)
+    return args.func(args)
+
+
+@pytest.fixture(scope="module")
+def small(small_artifact):
+    return load_manifold(small_artifact)
+
+
+@pytest.fixture(scope="module")
+def artifact_120(tmp_path_factory):
+    """The small functional problem with f_max = 120 N (another f_max than Talos's 200 N)."""
+    nlp = stsopt.build(stsopt.load_problem(DEFAULT_PROBLEM).with_overrides({**SMALL_FUNCTIONAL, "force.f_max": 120.0}))
+    path = tmp_path_factory.mktemp("artifact_120") / "f120.json"
+    stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp)).save(path)
+    return path
+
+
+# --- 1. the new members -----------------------------------------------------
+def test_new_members_are_in_standard_with_their_fields():
+    expected = {"noise1N": {"noise_std": 1.0}, "noise3N": {"noise_std": 3.0}, "noise5N": {"noise_std": 5.0},
+                "release5x": {"fall_ratio": 0.2}, "jerky": {"rise_time": 0.5},
+                "noise3N+latency50": {"noise_std": 3.0, "latency": 0.05}}
+    for name, fields in expected.items():
+        assert name in ENSEMBLES["standard"], name
+        assert MEMBERS[name].overrides == fields, name
+        settings = load_ensemble(name)[0].settings(SimSettings())
+        assert all(getattr(settings, k) == v for k, v in fields.items()), name
+    assert len(ENSEMBLES["standard"]) == len(set(ENSEMBLES["standard"])) == 20
+    assert all("," not in n for n in MEMBERS)
+    assert "rise_time" in MEMBER_FIELDS
+
+
+def test_cli_ensemble_names_are_the_ensembles():
+    """The CLI's hard-coded lists (kept free of MuJoCo imports) are stsopt.sim.ensemble.ENSEMBLES."""
+    assert {name: list(members) for name, members in ENSEMBLE_NAMES.items()} == ENSEMBLES
+    parser = argparse.ArgumentParser(prog="stsopt")
+    help_text = " ".join(add_simulate_parser(parser.add_subparsers(dest="command")).format_help().split())
+    assert f"standard ({len(ENSEMBLES['standard'])} members)" in help_text
+
+
+def test_rise_time_replaces_h_for_the_rise_only():
+    jerky = SimSettings(rise_time=0.5).human(100.0, 3.0)
+    assert (jerky.rise_time, jerky.fall, jerky.pull_time) == (0.5, 3.0, 3.5)
+    assert jerky.horizontal(0.25) == pytest.approx(100.0 * math.sin(math.pi / 4))
+    assert jerky.horizontal(0.5) == pytest.approx(100.0)
+    assert jerky.horizontal(0.5 + 1.5) == pytest.approx(100.0 * math.cos(math.pi / 4))
+    assert jerky.horizontal(3.6) == 0.0
+    assert SimSettings(rise_time=0.5, fall_ratio=0.2).human(100.0, 3.0).fall == pytest.approx(0.6)
+    assert SimSettings(rise_time=0.5).human(100.0, 0.5).sinusoid  # h = rise time: the paper's sine
+    t = np.linspace(0.0, 4.0, 81)  # unset: the cell's h, as before the field existed
+    for h, ratio in [(2.0, 1.0), (2.0, 0.5)]:
+        old = HumanForce(100.0, h, fall_time=None if ratio == 1.0 else ratio * h)
+        assert np.array_equal(SimSettings(fall_ratio=ratio).human(100.0, h).horizontal(t), old.horizontal(t))
+
+
+@pytest.mark.parametrize("value, message", [
+    (0.0, r"rise_time = 0.0: expected a finite number in \(0, 60\] s"), (-1.0, "rise_time"),
+    (100.0, "rise_time"), (math.nan, "rise_time"), ("fast", "rise_time")])
+def test_bad_rise_time_is_refused(value, message):
+    with pytest.raises(SimulationError, match=message):
+        SimSettings(rise_time=value)
+
+
+def test_rise_time_in_a_member_file(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text('[[member]]\nname = "snatch"\nrise_time = 0.3\nfall_ratio = 0.5\n')
+    settings = load_ensemble(path)[0].settings(SimSettings())
+    assert (settings.rise_time, settings.fall_ratio) == (0.3, 0.5)
+    for bad, message in [('rise_time = "fast"', "member 'x': rise_time = 'fast': expected float"),
+                         ("rise_time = 0.0", r"member 'x'.*rise_time.*\(0, 60\] s")]:
+        path.write_text(f'[[member]]\nname = "x"\n{bad}\n')
+        with pytest.raises(SimulationError, match=message):
+            load_ensemble(path)
+
+
+def test_jerky_member_reaches_the_rollout(small):
+    """The applied force of a jerky cell peaks at 0.5 s and lasts 0.5 s + h; the result keeps the cell's h."""
+    settings = replace(load_ensemble("jerky")[0].settings(TINY), after_failure=5.0)
+    result = rollout(small, 40.0, 1.0, settings, record=True)
+    t, force = result.series["t"], result.series["force"]
+    assert t[int(np.argmax(force))] == pytest.approx(0.5, abs=0.011)
+    assert force.max() == pytest.approx(40.0, abs=0.1)
+    assert result.rise_time == 1.0
+    assert result.sim_time == pytest.approx(0.5 + 1.0 + 0.2)  # after_failure: to the end even after a fall
+
+
+# --- 2. the default grid ----------------------------------------------------
+def test_default_grid_follows_f_max():
+    grid, spec = default_grid({"talos.json": 200.0})
+    paper = parse_grid(DEFAULT_GRID)
+    assert spec == DEFAULT_GRID and all(np.array_equal(grid[k], paper[k]) for k in ("M", "h"))  # unchanged
+    grid, spec = default_grid({"romeo.json": 60.0, "romeo2.json": 60.0})
+    assert spec == "M=30:60:11,h=1:4:7"
+    np.testing.assert_allclose(grid["M"], np.linspace(30.0, 60.0, 11), rtol=0, atol=0)
+    np.testing.assert_allclose(grid["h"], np.linspace(1.0, 4.0, 7), rtol=0, atol=0)
+    with pytest.raises(StsoptError, match=r"different f_max \(talos.json 200 N, romeo.json 60 N\).*give --grid"):
+        default_grid({"talos.json": 200.0, "romeo.json": 60.0})
+    with pytest.raises(StsoptError, match=r"big.json: f_max = 5000 N .*give --grid"):
+        default_grid({"big.json": 5000.0})
+
+
+def test_cli_default_grid_uses_the_artifacts_f_max(tmp_path, artifact_120, monkeypatch):
+    """Without --grid, an artifact of f_max 120 N runs M = 60 ... 120 N (the count and h shrunk for speed)."""
+    monkeypatch.setattr(simulate_cli, "DEFAULT_M_COUNT", 2)
+    monkeypatch.setattr(simulate_cli, "DEFAULT_H", (0.4, 0.4, 1))
+    out = tmp_path / "sim"
+    code = run_cli(["simulate", str(artifact_120), "--settle", "0.2", "--no-frozen", "--jobs", "1",
+                    "--out", str(out)])
+    assert code in (0, 1)
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert [(float(r["M_N"]), float(r["h_s"])) for r in rows] == [(60.0, 0.4), (120.0, 0.4)]
+    # an explicit --grid is taken as given, whatever f_max is
+    code = run_cli(["simulate", str(artifact_120), "--grid", "M=150,h=0.4", "--settle", "0.2", "--no-frozen",
+                    "--jobs", "1", "--out", str(tmp_path / "explicit")])
+    rows = list(csv.DictReader((tmp_path / "explicit" / "results.csv").open()))
+    assert [(float(r["M_N"]), float(r["h_s"])) for r in rows] == [(150.0, 0.4)]
+
+
+def test_cli_artifacts_of_different_f_max_need_a_grid(tmp_path, artifact_120, small_artifact, capsys):
+    out = tmp_path / "o"
+    with pytest.raises(StsoptError, match=r"different f_max .*200 N.*120 N.*give --grid, e\.g\. --grid M=60:200:11"):
+        run_cli(["simulate", str(small_artifact), str(artifact_120), "--out", str(out)])
+    with pytest.raises(StsoptError, match=r"--cell '500,2': outside the grid; expected M in \[60, 120\] N"):
+        run_cli(["simulate", str(artifact_120), "--cell", "500,2", "--out", str(out)])
+    with pytest.raises(StsoptError, match="--cell '150': expected M,h"):  # its form before any artifact is read
+        run_cli(["simulate", str(tmp_path / "missing.json"), "--cell", "150", "--out", str(out)])
+    assert not out.exists()
+    capsys.readouterr()
+
+
+# --- 3. control time per step -----------------------------------------------
+def test_step_time_stats():
+    assert step_time_stats([0.001] * 99 + [0.003]) == (pytest.approx(1.0), pytest.approx(1.02))
+    assert all(math.isnan(v) for v in step_time_stats([]))
+
+
+def test_control_time_per_rollout(small):
+    settings = TINY
+    grid = run_grid([small], [60.0], [0.4], settings, jobs=1, progress=False)
+    [result] = grid.results[small.variant]
+    assert 0.0 < result.control_ms_median <= result.control_ms_p99 < math.inf
+    assert "control_ms_median" not in result.row() and "control_ms_p99" not in result.row()  # deterministic
+    text = results_csv(grid, {}, {})
+    header = text.splitlines()[0].split(",")
+    assert header[-2:] == [name for name, _ in TIMING_COLUMNS] == ["control_ms_median", "control_ms_p99"]
+    assert without_timing(text).splitlines()[0] == ",".join(header[:-2])
+    assert without_timing(text) == without_timing(results_csv(run_grid([small], [60.0], [0.4], settings, jobs=1,
+                                                                       progress=False), {}, {}))
+    summary = summary_markdown(grid, settings, {}, [])
+    assert "control step median / p99 [ms]" in summary and "control_ms_p99" in summary
+    with pytest.raises(ValueError, match="control_ms_median,control_ms_p99"):
+        without_timing("a,b\n1,2\n")
+
+
+def test_cli_results_csv_has_finite_positive_control_times(tmp_path, small_artifact, capsys):
+    for extra, name in [([], "grid"), (["--ensemble", "noise1N"], "ensemble")]:
+        out = tmp_path / name
+        code = run_cli(["simulate", str(small_artifact), "--grid", "M=100,h=1", "--settle", "0.2", "--no-frozen",
+                        "--jobs", "1", *extra, "--out", str(out)])
+        assert code == 0
+        rows = list(csv.DictReader((out / "results.csv").open()))
+        assert len(rows) == 1
+        for row in rows:
+            median, p99 = float(row["control_ms_median"]), float(row["control_ms_p99"])
+            assert math.isfinite(median) and math.isfinite(p99) and 0.0 < median <= p99
+        assert "control step median / p99 [ms]" in (out / "summary.md").read_text()
+    assert rows[0]["member"] == "noise1N"
+    capsys.readouterr()
