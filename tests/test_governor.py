@@ -1,4 +1,4 @@
-"""The `lipm` controller (`stsopt.sim.governor`): its pendulum model against numeric Pinocchio and the
+"""The `smoothed` controller (`stsopt.sim.governor`): its pendulum model against numeric Pinocchio and the
 static ZMP of `stsopt.analysis`, its CoP bound, its tracking, and bad settings."""
 
 from __future__ import annotations
@@ -82,7 +82,7 @@ def test_bad_settings_are_refused(functional, pendulum, options, message):
 def test_it_is_registered_and_documented_in_the_cli():
     from stsopt.cli.simulate import CONTROLLER_HELP
 
-    assert "lipm" in CONTROLLERS and set(CONTROLLER_HELP) == set(CONTROLLERS)
+    assert "smoothed" in CONTROLLERS and set(CONTROLLER_HELP) == set(CONTROLLERS)
 
 
 def test_a_3x3_grid_runs_with_it(tmp_path, functional):
@@ -90,6 +90,6 @@ def test_a_3x3_grid_runs_with_it(tmp_path, functional):
 
     art = functional.save(tmp_path / "f.json")
     code = main(["simulate", str(art), "--grid", "M=100:200:3,h=1:4:3", "--settle", "0.3", "--no-frozen", "--jobs", "2",
-                 "--controller", "lipm", "--out", str(tmp_path / "sim")])
+                 "--controller", "smoothed", "--out", str(tmp_path / "sim")])
     assert code == 0
     assert len((tmp_path / "sim" / "results.csv").read_text().splitlines()) == 1 + 9

@@ -25,7 +25,7 @@ DEFAULT_H = (1.0, 4.0, 7)
 INTEGRATOR_NAMES = ("implicitfast", "implicit", "euler", "rk4")
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
-                   "lipm": "s tracks a rise-smoothed force, its acceleration bounded to keep the pendulum CoP on the feet"}
+                   "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)"}
 # the member names of stsopt.sim.ensemble.ENSEMBLES (a test checks that the two are equal)
 ENSEMBLE_NAMES = {
     "standard": ("default", "damped", "stiff", "effort", "mass+10", "mass-10", "com+2cm", "friction0.6", "noise1N",

@@ -4,7 +4,7 @@
 -> Controller` and a line of description; `make_controller` turns a name, a
 factory or a `Controller` instance into the controller of one rollout. The
 controllers themselves: `stsopt.sim.control` (the paper's, filtered, CoP
-feedback) and `stsopt.sim.governor` (`lipm`).
+feedback) and `stsopt.sim.governor` (`smoothed`).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from stsopt.sim.control import Controller, CopFeedbackController, ManifoldController
-from stsopt.sim.governor import lipm
+from stsopt.sim.governor import smoothed
 from stsopt.sim.human import SimulationError
 
 
@@ -36,8 +36,9 @@ CONTROLLERS: dict[str, tuple[Callable, str]] = {
     "paper": (_paper, "the paper's s = f / f_max (SimSettings.cutoff / max_rate apply if set)"),
     "filtered": (_filtered, "s = f / f_max through a first-order low-pass (1 Hz unless SimSettings.cutoff)"),
     "cop": (_cop, "s = f / f_max - 1 /m x low-pass 2 Hz (CoP x - predicted static ZMP), clipped to [0, 1]"),
-    "lipm": (lipm, "s tracks a rise-smoothed force (1 Hz up, 2 Hz down) with its acceleration bounded so the "
-                   "inverted-pendulum CoP stays 2 cm inside the feet; releases followed at once"),
+    "smoothed": (smoothed, "s tracks the force filtered 1 Hz on the rise, 2 Hz on the fall, as a critically damped "
+                           "second-order system (12 rad/s) with an inverted-pendulum CoP bound on its acceleration; "
+                           "a falling target followed at once"),
 }
 
 

@@ -1,6 +1,6 @@
 """A balance governor on s: the manifold's position driven so the predicted CoP stays on the feet.
 
-`LipmGovernor` (`stsopt simulate --controller lipm`) reads the measured hand
+`LipmGovernor` (`stsopt simulate --controller smoothed`) reads the measured hand
 force f through an asymmetric first-order filter (slow on the rise, `up` Hz,
 against sensor noise and tremor; faster on the fall, `down` Hz, for a person
 who lets go) and moves s towards f_hat / f_max as a critically damped
@@ -19,8 +19,12 @@ the release is not slowed by the second-order tracker.
 
 Measured (docs/simulation.md, "Reliability with a real sensor"): on the
 default conditional manifold it keeps the paper's grid (76/77) and raises the
-noise and tremor members, but it does not help a fast release; it is not the
-default.
+noise and tremor members, but it does worse on a pull that rises in 0.5 s and
+on a fast release; it is not the default. Its gain comes from the filter and
+the second-order tracker: the pendulum's CoP bound almost never binds (margins
+of 0, 2 and 4 cm give the same verdicts in every cell of five members), since
+the CoP excursions that fail a rollout come from the servos' and the ankles'
+dynamics, which the pendulum does not model. Hence its name, `smoothed`.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ class ManifoldPendulum:
         from stsopt.analysis.evaluate import evaluate_dense
 
         if manifold.dims != 1:
-            raise SimulationError("controller lipm: expected a 1-D manifold q(s)")
+            raise SimulationError("controller smoothed: expected a 1-D manifold q(s)")
         self.s = np.linspace(0.0, 1.0, samples)
         dense = evaluate_dense(manifold, self.s)
         self.x_com = dense["com"][:, 0]
@@ -88,10 +92,10 @@ class LipmGovernor(ManifoldController):
         for name, value, ok in (("omega", omega, omega > 0), ("margin", margin, margin >= 0),
                                 ("up", up, up > 0), ("down", down, down > 0)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
-                raise SimulationError(f"controller lipm: {name} = {value!r}: expected a finite number "
+                raise SimulationError(f"controller smoothed: {name} = {value!r}: expected a finite number "
                                       f"{'>= 0' if name == 'margin' else '> 0'}")
         if not (len(feet) == 2 and feet[0] + margin < feet[1] - margin):
-            raise SimulationError(f"controller lipm: feet = {feet!r} with margin {margin}: expected (back, front) "
+            raise SimulationError(f"controller smoothed: feet = {feet!r} with margin {margin}: expected (back, front) "
                                   f"with back + margin < front - margin [m]")
         self.pendulum, self.feet = pendulum, (float(feet[0]), float(feet[1]))
         self.omega, self.margin, self.direct_down = float(omega), float(margin), bool(direct_down)
@@ -151,8 +155,8 @@ def pendulum_of(manifold) -> ManifoldPendulum:
     return _PENDULUMS[key]
 
 
-def lipm(manifold, posture, settings) -> LipmGovernor:
-    """The `lipm` controller of one rollout (`stsopt.sim.control.CONTROLLERS`)."""
+def smoothed(manifold, posture, settings) -> LipmGovernor:
+    """The `smoothed` controller of one rollout (`stsopt.sim.control.CONTROLLERS`)."""
     feet = tuple(manifold.payload.get("problem", {}).get("zmp", {}).get("foot_edges", (-0.10, 0.10)))
     return LipmGovernor.from_manifold(manifold, posture=posture, rate=settings.control_rate, cutoff=settings.cutoff,
                                       max_rate=settings.max_rate, pendulum=pendulum_of(manifold), feet=feet)
