@@ -128,8 +128,10 @@ _LEGS_STIFF = "leg=20000/400,torso=20000/400"
 #: every named member (the issue's list)
 MEMBERS = {m.name: m for m in [
     member("default", "documented model: legs and torso 5000/100, arms 500/10"),
-    member("damped", "legs and torso kv 400 (5000/400)", gains=_LEGS_DAMPED),
-    member("stiff", "legs and torso 20000/400", gains=_LEGS_STIFF),
+    # at 2 ms these two give step-dependent verdicts (damped 7 / 76 / 77 successes at 2 / 1 / 0.5 ms);
+    # 1 ms is the step benchmarks/timestep_convergence.py picks (>= 75 of 77 cells as at 0.5 ms)
+    member("damped", "legs and torso kv 400 (5000/400), 1 ms steps", gains=_LEGS_DAMPED, timestep=0.001),
+    member("stiff", "legs and torso 20000/400, 1 ms steps", gains=_LEGS_STIFF, timestep=0.001),
     member("effort", "servo torques clamped to the URDF effort limits", effort_limits=True),
     member("mass+10", "every mass and inertia +10 %", mass_scale=1.1),
     member("mass-10", "every mass and inertia -10 %", mass_scale=0.9),
