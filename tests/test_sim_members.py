@@ -203,3 +203,23 @@ def test_cli_results_csv_has_finite_positive_control_times(tmp_path, small_artif
         assert "control step median / p99 [ms]" in (out / "summary.md").read_text()
     assert rows[0]["member"] == "noise1N"
     capsys.readouterr()
+
+
+def test_a_robot_that_falls_before_the_pull_is_named():
+    """`stsopt simulate` says when every rollout of a manifold failed at the force onset (the robot does not
+    stand at q(0) in the simulation), instead of only counting 0/77."""
+    from types import SimpleNamespace
+
+    from stsopt.cli.simulate import falls_at_rest
+    from stsopt.sim.settings import SimSettings
+
+    def rollouts(time, reason="sole tilted 0.149 rad"):
+        return [SimpleNamespace(success=False, failure_time=time, failure_reason=reason) for _ in range(4)]
+
+    result = SimpleNamespace(results={"fallen": rollouts(0.0), "later": rollouts(1.2),
+                                      "mixed": rollouts(0.0)[:3] + [SimpleNamespace(success=True, failure_time=float("nan"),
+                                                                                    failure_reason="")]})
+    lines = falls_at_rest(result, SimSettings())
+    assert len(lines) == 1 and lines[0].startswith("stsopt: note: fallen: every rollout failed at the force onset "
+                                                   "(sole tilted 0.149 rad at t = 0.000 s)")
+    assert "0.2 x 0.13 m" in lines[0]

@@ -411,8 +411,24 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
                   f"{unstable[label]:>3}/{cells}")
         print(f"\n{total} rollouts in {result.wall_time:.1f} s on {where}; "
               f"results in {args.out}/ ({', '.join(files)})")
+        for line in falls_at_rest(result, settings):
+            print(line, file=sys.stderr)
         return _unstable_exit(sum(unstable.values()), total, settings)
     return finish
+
+
+def falls_at_rest(result, settings) -> list[str]:
+    """One line per manifold whose every rollout failed at the force onset (t <= one control period):
+    the robot does not stand in this simulation before anyone pulls, and the grid says nothing about pulls."""
+    lines = []
+    for label, rollouts in result.results.items():
+        first = [r for r in rollouts if not r.success and r.failure_time <= 1.0 / settings.control_rate]
+        if rollouts and len(first) == len(rollouts):
+            lines.append(f"stsopt: note: {label}: every rollout failed at the force onset ({first[0].failure_reason} "
+                         f"at t = {first[0].failure_time:.3f} s), before any pull: the robot does not stand at q(0) "
+                         f"in this simulation. Its sole boxes ({settings.sole_size[0]:g} x {settings.sole_size[1]:g} m) "
+                         f"and servo gains are Talos's, whatever the robot (docs/simulation.md)")
+    return lines
 
 
 def file_label(label: str) -> str:
