@@ -422,7 +422,8 @@ def falls_at_rest(result, settings) -> list[str]:
     the robot does not stand in this simulation before anyone pulls, and the grid says nothing about pulls."""
     lines = []
     for label, rollouts in result.results.items():
-        first = [r for r in rollouts if not r.success and r.failure_time <= 1.0 / settings.control_rate]
+        first = [r for r in rollouts if not r.success and not getattr(r, "unstable", False)
+                 and r.failure_time <= 1.0 / settings.control_rate]  # unstable ones have their own line
         if rollouts and len(first) == len(rollouts):
             lines.append(f"stsopt: note: {label}: every rollout failed at the force onset ({first[0].failure_reason} "
                          f"at t = {first[0].failure_time:.3f} s), before any pull: the robot does not stand at q(0) "
