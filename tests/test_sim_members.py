@@ -223,3 +223,31 @@ def test_a_robot_that_falls_before_the_pull_is_named():
     assert len(lines) == 1 and lines[0].startswith("stsopt: note: fallen: every rollout failed at the force onset "
                                                    "(sole tilted 0.149 rad at t = 0.000 s)")
     assert "0.2 x 0.13 m" in lines[0]
+
+
+def test_a_robot_that_does_not_stand_at_rest_is_refused_before_any_rollout(monkeypatch, small_artifact):
+    """`simulate` runs the frozen default posture for 5 s with no force first; a robot that falls there (not one
+    whose CoP only touches an edge, as Romeo's default posture does) is
+    refused with one line naming the cause (a humanoid written from the docs fell at t = 0 without a word)."""
+    from types import SimpleNamespace
+
+    import stsopt.sim
+    from stsopt.cli.simulate import REST_CHECK, check_stands_at_rest
+    from stsopt.errors import SimulationError
+    from stsopt.manifold.manifold import load_manifold
+    from stsopt.sim.settings import SimSettings
+
+    manifold = load_manifold(small_artifact)
+    check_stands_at_rest(manifold, SimSettings())  # Talos stands: nothing raised
+    seen = {}
+
+    def fallen(m, peak, rise, settings, **kw):
+        seen.update(peak=peak, duration=2 * rise + settings.settle)
+        return SimpleNamespace(success=False, fell=True, unstable=False, failure_reason="sole tilted 0.149 rad",
+                               failure_time=0.0)
+
+    monkeypatch.setattr(stsopt.sim, "rollout", fallen)
+    with pytest.raises(SimulationError, match=r"robot 'talos': its default posture falls .*sole tilted "
+                                              r"0.149 rad at t = 0.00 s of 5 s.*0.2 x 0.13 m"):
+        check_stands_at_rest(manifold, SimSettings())
+    assert seen == {"peak": 0.0, "duration": REST_CHECK}

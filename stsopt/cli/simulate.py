@@ -10,11 +10,12 @@ import argparse
 import math
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from stsopt.errors import StsoptError
+from stsopt.errors import SimulationError, StsoptError
 
 #: the paper's grid (Talos, f_max = 200 N): the default grid of an artifact of that f_max
 DEFAULT_GRID = "M=100:200:11,h=1:4:7"
@@ -337,6 +338,7 @@ def cmd_simulate(args) -> int:
                           f"hours): use a smaller --grid, --ensemble or --no-frozen")
     for m in {m.robot: m for m in manifolds}.values():  # a robot MuJoCo cannot simulate: refuse before any work
         sim_model_for(m, settings)
+        check_stands_at_rest(m, settings)
 
     if members is not None:
         claims = ["results.csv", "ensemble.csv", "ensemble.md", "ensemble.png", "summary.md"]
@@ -415,6 +417,31 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
             print(line, file=sys.stderr)
         return _unstable_exit(sum(unstable.values()), total, settings)
     return finish
+
+
+#: how long the default posture must stand with no force before any rollout runs [s]
+REST_CHECK = 5.0
+
+
+def check_stands_at_rest(manifold, settings) -> None:
+    """Refuse, before any rollout, a robot whose default posture falls in the simulation within
+    `REST_CHECK` seconds with no force (one rollout of the frozen default posture at M = 0; a CoP that
+    only touches a sole's edge is not a fall).
+
+    Raises:
+        SimulationError: naming the robot, what failed and when, and why it may (Talos's soles and gains).
+    """
+    from stsopt.sim import frozen_default, rollout
+
+    rest = rollout(frozen_default(manifold), 0.0, 0.5 * REST_CHECK, replace(settings, settle=0.0), record=False,
+                   label="rest")
+    if not rest.fell or rest.unstable:  # a CoP touching an edge is not a fall (Romeo's default posture does);
+        return                          # numerically unstable settings get their own line after the grid
+    raise SimulationError(
+        f"robot {manifold.robot!r}: its default posture falls in the simulation with no force "
+        f"({rest.failure_reason} at t = {rest.failure_time:.2f} s of {REST_CHECK:g} s), so no pull can be judged: "
+        f"the simulation's sole boxes ({settings.sole_size[0]:g} x {settings.sole_size[1]:g} m) and servo gains "
+        f"are Talos's, whatever the robot (docs/simulation.md); this robot cannot be simulated as it is")
 
 
 def falls_at_rest(result, settings) -> list[str]:
