@@ -171,13 +171,18 @@ class ManifoldNLP:
         """A fingerprint of exactly this NLP: its functions (the serialized (x, p) -> (f, g)), its parameter
         values and its bounds. `solve` records it in `Solution.stats["nlp_identity"]`, and
         `Manifold.from_solution` refuses a solution of another NLP (or of this one before an edit)."""
-        store = self.derived()
-        if "function_digest" not in store:
-            store["function_digest"] = hashlib.sha256(self.function().serialize().encode()).hexdigest()
-        digest = hashlib.sha256(store["function_digest"].encode())
+        digest = hashlib.sha256(self.function_digest().encode())
         for values in (self.p_value, self.lbx, self.ubx, self.lbg, self.ubg):
             digest.update(np.ascontiguousarray(values, dtype=float).tobytes())
         return digest.hexdigest()[:24]
+
+    def function_digest(self) -> str:
+        """SHA-256 of the serialized `function()`: the NLP's structure, serialized once per symbol set
+        (the compiled library's name and `identity` both come from it)."""
+        store = self.derived()
+        if "function_digest" not in store:
+            store["function_digest"] = hashlib.sha256(self.function().serialize().encode()).hexdigest()
+        return store["function_digest"]
 
     def nlp_dict(self) -> dict:
         """`{"x", "p", "f", "g"}` for `casadi.nlpsol`."""
@@ -277,13 +282,12 @@ class ManifoldNLP:
         user_variables, x_default = list(self.user_variables), self.x_default
         if synergy is not None:  # B is the first of the variables; the default posture in C0's coordinates
             user_variables[0] = synergy.variable(self.user_variables[0]["offset"])
-            q_active = np.array([self.robot.q_default[j.idx_q] for j in coordination.joints])
-            x_default = np.tile(coordination.coordinate_values(q_active), n)
+            x_default = _default_coordinates(self.robot, coordination, n)
         bounds = _bounds(problem, coordination, n, len(self.constraint_samples))
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
-        for name in ("zmp_band", "zmp_release", "hand_radius", "joint_limit"):
-            if name in self.rows and name in bounds:
-                lbg[self.rows[name]], ubg[self.rows[name]] = bounds[name]
+        for name, (lower, upper) in bounds.items():  # every value-dependent row block `_bounds` gives
+            if name in self.rows:
+                lbg[self.rows[name]], ubg[self.rows[name]] = lower, upper
         lbx, ubx = bounds["x"]
         b0 = [user_variables[0]["x0"]] if synergy is not None else []
         x0 = _initial_guess(x_default, lbx, ubx, self.lift_basis, n, r, self.lift_extra, b0)
@@ -513,7 +517,7 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     layout = params.layout(n_force, len(all_s), len(cost_s) * n_force if profiles else 0, surface=surface_nlp)
     p_sym = ca.MX.sym("p", layout.size)
 
-    x_default = np.tile(coordination.coordinate_values(q_default), n)
+    x_default = _default_coordinates(robot, coordination, n)
     grid_kind = terms_mod.SamplesSurface if surface_nlp else terms_mod.Samples1D
     nlp = grid_kind(
         problem=problem, kinematics=kin, coordination=coordination, basis=basis, grid=grid, cost_points=cost_s,
@@ -564,6 +568,12 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
         w_sym=weights_sym, f_base=f_base, p=p_sym, layout=layout, sample_s=all_s, p_value=layout.vector(values),
         x_default=x_default, structure=params.structure_key(problem), synergy=synergy, user_variables=variables,
         build_time=time.perf_counter() - start)
+
+
+def _default_coordinates(robot: Robot, coordination: Coordination, n: int) -> np.ndarray:
+    """The robot's default posture in the coordinates of C, at each of the `n` control points."""
+    q_active = np.array([robot.q_default[j.idx_q] for j in coordination.joints])
+    return np.tile(coordination.coordinate_values(q_active), n)
 
 
 def _initial_guess(x_default, lbx, ubx, phi, n: int, r: int, lift_extra=None, b0=()) -> np.ndarray:

@@ -451,9 +451,8 @@ def _solve_table(nlp: ManifoldNLP, options: dict[str, Any] | None, progress) -> 
 
 def solve_synergies(problem: Problem, options: dict[str, Any] | None = None,
                     progress=None) -> tuple[ManifoldNLP, Solution]:
-    """Build and solve a problem with learned synergies (`solve_problem` does the same)."""
-    nlp = build(problem)
-    return nlp, solve(nlp, options=options, progress=progress)
+    """Build and solve a problem with learned synergies: `solve_problem` (kept for scripts that call it)."""
+    return solve_problem(problem, options=options, progress=progress)
 
 
 def _solve_synergies(nlp: ManifoldNLP, options: dict[str, Any] | None, progress) -> Solution:
