@@ -160,9 +160,14 @@ def find_compiler(candidates: tuple[str, ...] = ("gcc", "cc")) -> str:
 
 def structure_hash(function: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS) -> str:
     """Hash of the serialized NLP function, the CasADi version and the flags."""
+    return _structure_hash_of(hashlib.sha256(function.serialize().encode()).hexdigest(), flags)
+
+
+def _structure_hash_of(function_digest: str, flags: tuple[str, ...]) -> str:
+    """`structure_hash` from the SHA-256 of the serialized function (`ManifoldNLP.function_digest`)."""
     h = hashlib.sha256()
     h.update(f"stsopt-nlp-library/{LIBRARY_FORMAT}/casadi-{ca.__version__}/{' '.join(flags)}\n".encode())
-    h.update(function.serialize().encode())
+    h.update(function_digest.encode())
     return h.hexdigest()[:24]
 
 
@@ -247,16 +252,28 @@ def _load_or_discard(library: Path) -> tuple["CompiledNLP | None", str]:
 
     A damaged (`library_damage`) or unloadable entry is removed, never loaded: it is rebuilt.
     """
-    if not library.exists():
+    try:
+        st = library.stat()
+    except FileNotFoundError:
         return None, ""
-    damage = library_damage(library)
+    # checked once per process while the file stays the same (inode, size, mtime): a solve in a sweep
+    # does not read and hash the whole library again (4.6 ms of a ~60 ms solve, 1.1 MB)
+    same = (str(library), st.st_ino, st.st_size, st.st_mtime_ns)
+    damage = "" if same in _VERIFIED else library_damage(library)
     if not damage:
         try:
-            return CompiledNLP.load(library), ""
+            loaded = CompiledNLP.load(library)
+            _VERIFIED.add(same)
+            return loaded, ""
         except StsoptError as exc:
             damage = str(exc).split("(", 1)[-1].rstrip(")")
+    _VERIFIED.discard(same)
     library.unlink(missing_ok=True)  # stsopt's own cache entry, unusable: build it again
     return None, damage
+
+
+#: libraries whose seal this process checked: (path, inode, size, mtime [ns])
+_VERIFIED: set[tuple] = set()
 
 
 def _damaged_line(library: Path, damage: str, then: str) -> str:
@@ -521,8 +538,8 @@ def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | s
 def nlp_hash(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS) -> str:
     """`structure_hash` of `nlp`'s function, remembered with the NLP."""
     store = nlp.derived().setdefault("hash", {})
-    if flags not in store:
-        store[flags] = structure_hash(nlp.function(), flags)
+    if flags not in store:  # the NLP's one serialization (its identity uses it too)
+        store[flags] = _structure_hash_of(nlp.function_digest(), flags)
     return store[flags]
 
 
