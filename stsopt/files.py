@@ -300,6 +300,15 @@ def write_atomic(path: str | Path, data: str | bytes, error: type[StsoptError] =
     return path
 
 
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 (hex) of the file `path`, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def save_figure(fig, path: str | Path, dpi: int = 150) -> Path:
     """Save a Matplotlib figure as PNG with `write_atomic` and close it."""
     import io

@@ -21,7 +21,6 @@ import contextlib
 import datetime as _dt
 import errno
 import fcntl
-import hashlib
 import json
 import os
 import shutil
@@ -34,7 +33,7 @@ from pathlib import Path
 
 from stsopt.errors import StsoptError
 from stsopt.files import (FULL_DISK_ERRNOS, check_name_length, check_not_an_input, fault_point, file_in_the_way,
-                          fsync_folder, output_mode, sibling_key, write_atomic)
+                          file_sha256, fsync_folder, output_mode, sibling_key, write_atomic)
 
 #: Test-only: `STSOPT_NO_EXCHANGE=1` switches folders with two renames instead of renameat2(RENAME_EXCHANGE).
 NO_EXCHANGE_ENV = "STSOPT_NO_EXCHANGE"
@@ -57,14 +56,6 @@ def _close_locks_in_child() -> None:
 
 
 os.register_at_fork(after_in_child=_close_locks_in_child)
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def read_marker(folder: Path) -> dict | None:
@@ -320,7 +311,7 @@ class OutputFolder:
         for name, digest in self.previous.items():
             path = self.target / name
             if digest is not None and name not in self.volatile and path.is_file() and not path.is_symlink():
-                if _sha256(path) != digest:
+                if file_sha256(path) != digest:
                     raise self.error(f"{self.label}: {name} was changed since stsopt wrote it; writing would "
                                      f"replace it (move it away, or delete it to write anew)")
 
@@ -376,7 +367,7 @@ class OutputFolder:
         for name in written:  # names the claims did not cover
             if os.path.lexists(target / name) and name not in self.previous:
                 raise self.error(self._foreign(name))
-        files = {name: (_sha256(stage / name) if (stage / name).is_file() and name not in self.volatile else None)
+        files = {name: (file_sha256(stage / name) if (stage / name).is_file() and name not in self.volatile else None)
                  for name in written}
         outputs = {k: v for k, v in (old_marker or {}).get("outputs", {}).items() if k != self.command}
         outputs[self.command] = {"files": files, "stsopt_version": _version(),

@@ -20,7 +20,6 @@ import re
 import shlex
 import shutil
 import subprocess
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +30,7 @@ from stsopt.errors import StsoptError
 from stsopt.export.c_templates import example_source, public_header, wrapper_source
 from stsopt.export.format import EXPORT_FORMAT, FUNCTIONS, METADATA, ExportError, export_files
 from stsopt.export.symbolic import SymbolicExport
+from stsopt.files import check_not_an_input, file_sha256, output_mode
 from stsopt.solver.compiled import compile_timeout, find_compiler, run_bounded
 from stsopt.staging import generate_c
 
@@ -139,7 +139,6 @@ def check_out_dir(out: Path, base: str, inputs=()) -> dict[str, str | None]:
         file name -> SHA-256 recorded by the previous export (None when it recorded none);
         empty for a new or empty folder.
     """
-    from stsopt.files import check_not_an_input
 
     try:
         check_not_an_input(out, inputs, "output folder")
@@ -170,7 +169,7 @@ def check_out_dir(out: Path, base: str, inputs=()) -> dict[str, str | None]:
     for name, digest in previous.items():
         path = out / name
         # the library is left out: the README's build line rebuilds it in place from the sources
-        if digest is not None and not name.startswith("lib") and path.is_file() and _sha256(path) != digest:
+        if digest is not None and not name.startswith("lib") and path.is_file() and file_sha256(path) != digest:
             raise ExportError(f"output folder {out}: {name} was changed since stsopt wrote it; exporting would "
                               f"replace it (move it away, or delete it to re-export)")
     return previous
@@ -196,20 +195,13 @@ def previous_export_files(out: Path) -> dict[str, str | None] | None:
     return listed
 
 
-def _sha256(path: Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def file_digests(folder: Path, names) -> dict[str, str]:
     """SHA-256 of each file `names` in `folder` (what `export.json` records)."""
-    return {name: _sha256(folder / name) for name in names}
+    return {name: file_sha256(folder / name) for name in names}
 
 
 def set_modes(folder: Path, names, library: str) -> None:
     """Give every written file the permissions of `stsopt.files.write_atomic` (the library also x)."""
-    from stsopt.files import output_mode
 
     for name in names:
         os.chmod(folder / name, output_mode(executable=name == library))
