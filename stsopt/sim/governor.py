@@ -66,11 +66,16 @@ class ManifoldPendulum:
         return tuple(float(np.interp(s, self.s, v)) for v in (self.x_com, self.dx_com, self.ddx_com,
                                                               self.z_com, self.z_hand))
 
+    def cop_terms(self, s: float, s_dot: float, force: float) -> tuple[float, float]:
+        """(CoP at s'' = 0, d CoP / d s'') [m, m per unit s^2] that the linear inverted pendulum predicts
+        at (s, s') under the hand force [N]: the CoP is affine in s''."""
+        x, dx, ddx, zc, zh = self.at(s)
+        return x + force * zh / (self.mass * GRAVITY) - zc / GRAVITY * ddx * s_dot * s_dot, -zc / GRAVITY * dx
+
     def cop(self, s: float, s_dot: float, s_ddot: float, force: float) -> float:
         """The CoP x [m] the linear inverted pendulum predicts at (s, s', s'') under the hand force [N]."""
-        x, dx, ddx, zc, zh = self.at(s)
-        acc = dx * s_ddot + ddx * s_dot * s_dot
-        return x + force * zh / (self.mass * GRAVITY) - zc / GRAVITY * acc
+        base, slope = self.cop_terms(s, s_dot, force)
+        return base + slope * s_ddot
 
 
 class LipmGovernor(ManifoldController):
@@ -111,9 +116,7 @@ class LipmGovernor(ManifoldController):
     def acceleration_bounds(self, s: float, s_dot: float, force: float) -> tuple[float, float]:
         """The s'' interval that keeps the predicted CoP within the feet by the margin ((-inf, inf) when
         s'' does not move the CoP, or when even s'' = 0 leaves it outside: then the tracker is free)."""
-        x, dx, ddx, zc, zh = self.pendulum.at(s)
-        base = self.pendulum.cop(s, s_dot, 0.0, force)
-        slope = -zc / GRAVITY * dx  # d CoP / d s''
+        base, slope = self.pendulum.cop_terms(s, s_dot, force)
         if abs(slope) < 1e-12:
             return -math.inf, math.inf
         lo, hi = self.feet[0] + self.margin, self.feet[1] - self.margin
