@@ -122,3 +122,16 @@ def small_artifact(tmp_path_factory):
     path = tmp_path_factory.mktemp("artifact") / "small_functional.json"
     stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp)).save(path)
     return path
+
+
+def run_simulate_cli(argv):
+    """`stsopt simulate ...` in-process through its own parser (argv starts with "simulate"); its exit code."""
+    import argparse
+
+    from stsopt.cli.simulate import add_simulate_parser
+
+    parser = argparse.ArgumentParser(prog="stsopt")
+    add_simulate_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    args.command_line = "stsopt " + " ".join(argv)
+    return args.func(args)

@@ -34,6 +34,22 @@ def _random_x(nlp, rng):
     return nlp.x0 + 0.05 * rng.standard_normal(nlp.x0.shape)
 
 
+def _assert_same_nlp(moved, fresh, rng, draws: int) -> None:
+    """`moved` (made by with_values) is the NLP `fresh` (a new build): the same structure, problem,
+    parameters, bounds, initial guess, coordination, and f, g and cost at `draws` random points."""
+    assert moved.structure == fresh.structure and moved.problem == fresh.problem
+    for name in ("lbx", "ubx", "lbg", "ubg", "x0", "x_default", "p_value", "force_samples", "force_weights"):
+        np.testing.assert_allclose(getattr(moved, name), getattr(fresh, name), rtol=0, atol=1e-15, err_msg=name)
+    np.testing.assert_allclose(moved.coordination.matrix, fresh.coordination.matrix, rtol=0, atol=1e-15)
+    for _ in range(draws):
+        x = _random_x(fresh, rng)
+        f_m, g_m = moved.evaluate(x)
+        f_f, g_f = fresh.evaluate(x)
+        assert f_m == pytest.approx(f_f, rel=1e-12, abs=1e-15)
+        np.testing.assert_allclose(g_m, g_f, rtol=1e-12, atol=1e-15)
+        assert moved.cost(x) == pytest.approx(fresh.cost(x), rel=1e-12, abs=1e-15)
+
+
 @pytest.mark.parametrize("base, change", [
     ({}, c) for c in VALUE_CHANGES] + [
     ({"variant": "functional"}, {"zmp.center": -0.01, "force.f_max": 150.0}),
@@ -45,18 +61,7 @@ def _random_x(nlp, rng):
 def test_with_values_equals_a_fresh_build(small, base, change, rng):
     """Same f, g, bounds and initial guess as building the changed problem from scratch."""
     p0 = small.with_overrides(base)
-    moved = stsopt.build(p0).with_values(change)
-    fresh = stsopt.build(p0.with_overrides(change))
-    for name in ("lbx", "ubx", "lbg", "ubg", "x0", "p_value", "force_samples", "force_weights"):
-        np.testing.assert_allclose(getattr(moved, name), getattr(fresh, name), rtol=0, atol=1e-15, err_msg=name)
-    for _ in range(3):
-        x = _random_x(fresh, rng)
-        f_m, g_m = moved.evaluate(x)
-        f_f, g_f = fresh.evaluate(x)
-        assert f_m == pytest.approx(f_f, rel=1e-12, abs=1e-15)
-        np.testing.assert_allclose(g_m, g_f, rtol=1e-12, atol=1e-15)
-        assert moved.cost(x) == pytest.approx(fresh.cost(x), rel=1e-12, abs=1e-15)
-    assert moved.problem == fresh.problem
+    _assert_same_nlp(stsopt.build(p0).with_values(change), stsopt.build(p0.with_overrides(change)), rng, draws=3)
 
 
 #: One case per entry of the value registry (`stsopt.nlp.parameters.VALUE_FIELDS`): the base
@@ -111,18 +116,8 @@ def test_each_registry_value_through_with_values_equals_a_fresh_build(small, fie
     base, value = REGISTRY_CASES[field]
     p0 = small.with_overrides(base)
     built = stsopt.build(p0)
-    moved = built.with_values({field: value})
     fresh = stsopt.build(p0.with_overrides({field: value}))
-    assert moved.structure == fresh.structure and moved.problem == fresh.problem
-    for name in ("lbx", "ubx", "lbg", "ubg", "x0", "x_default", "p_value", "force_samples", "force_weights"):
-        np.testing.assert_allclose(getattr(moved, name), getattr(fresh, name), rtol=0, atol=1e-15, err_msg=name)
-    np.testing.assert_allclose(moved.coordination.matrix, fresh.coordination.matrix, rtol=0, atol=1e-15)
-    for _ in range(2):
-        x = _random_x(fresh, rng)
-        f_m, g_m = moved.evaluate(x)
-        f_f, g_f = fresh.evaluate(x)
-        assert f_m == pytest.approx(f_f, rel=1e-12, abs=1e-15)
-        np.testing.assert_allclose(g_m, g_f, rtol=1e-12, atol=1e-15)
+    _assert_same_nlp(built.with_values({field: value}), fresh, rng, draws=2)
     changed = [k for k in ("p_value", "lbx", "ubx", "lbg", "ubg", "x0")
                if not np.array_equal(getattr(built, k), getattr(fresh, k))]
     from stsopt.nlp.parameters import VALUE_SETTINGS

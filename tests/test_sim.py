@@ -6,7 +6,6 @@ file runs in well under a minute.
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stsopt.cli.simulate import add_simulate_parser, parse_cell, parse_grid
+from stsopt.cli.simulate import parse_cell, parse_grid
 from stsopt.errors import StsoptError
 from stsopt.sim.human import HumanForce, SimulationError
 from stsopt.sim import (
@@ -27,6 +26,8 @@ from stsopt.sim import (
 )
 from stsopt.sim.report import render_strip, results_csv, without_timing
 from stsopt.model.zmp import zmp_simplified
+
+from conftest import run_simulate_cli as run_cli
 
 SHORT = SimSettings(settle=0.5)
 
@@ -251,14 +252,6 @@ def test_grid_is_deterministic_and_independent_of_jobs(functional, frozen):
 
 
 # --- CLI -------------------------------------------------------------------
-def run_cli(argv):
-    parser = argparse.ArgumentParser(prog="stsopt")
-    add_simulate_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    args.command_line = "stsopt " + " ".join(argv)
-    return args.func(args)
-
-
 def test_parse_grid():
     g = parse_grid("M=100:200:11,h=1:4:7")
     np.testing.assert_allclose(g["M"], np.linspace(100, 200, 11))

@@ -26,16 +26,9 @@ from stsopt.sim.report import TIMING_COLUMNS, results_csv, summary_markdown, wit
 from stsopt.sim.rollout import step_time_stats
 
 from conftest import DEFAULT_PROBLEM, SMALL_FUNCTIONAL
+from conftest import run_simulate_cli as run_cli
 
 TINY = SimSettings(settle=0.2)
-
-
-def run_cli(argv):
-    parser = argparse.ArgumentParser(prog="stsopt")
-    add_simulate_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    args.command_line = "stsopt " + " ".join(argv)
-    return args.func(args)
 
 
 @pytest.fixture(scope="module")
