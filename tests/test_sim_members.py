@@ -47,9 +47,11 @@ def artifact_120(tmp_path_factory):
 
 # --- 1. the new members -----------------------------------------------------
 def test_new_members_are_in_standard_with_their_fields():
-    expected = {"noise1N": {"noise_std": 1.0}, "noise3N": {"noise_std": 3.0}, "noise5N": {"noise_std": 5.0},
-                "release5x": {"fall_ratio": 0.2}, "jerky": {"rise_time": 0.5},
-                "noise3N+latency50": {"noise_std": 3.0, "latency": 0.05}}
+    # with the physics step benchmarks/timestep_convergence.py picks for each (docs/simulation.md)
+    expected = {"noise1N": {"noise_std": 1.0, "timestep": 0.0005}, "noise3N": {"noise_std": 3.0, "timestep": 0.0005},
+                "noise5N": {"noise_std": 5.0, "timestep": 0.0005}, "release5x": {"fall_ratio": 0.2, "timestep": 0.001},
+                "jerky": {"rise_time": 0.5, "timestep": 0.001},
+                "noise3N+latency50": {"noise_std": 3.0, "latency": 0.05, "timestep": 0.001}}
     for name, fields in expected.items():
         assert name in ENSEMBLES["standard"], name
         assert MEMBERS[name].overrides == fields, name

@@ -128,8 +128,9 @@ _LEGS_STIFF = "leg=20000/400,torso=20000/400"
 #: every named member (the issue's list)
 MEMBERS = {m.name: m for m in [
     member("default", "documented model: legs and torso 5000/100, arms 500/10"),
-    # at 2 ms these two give step-dependent verdicts (damped 7 / 76 / 77 successes at 2 / 1 / 0.5 ms);
-    # 1 ms is the step benchmarks/timestep_convergence.py picks (>= 75 of 77 cells as at 0.5 ms)
+    # members whose verdicts at 2 ms depend on the step run at the one benchmarks/timestep_convergence.py
+    # picks (>= 75 of 77 cells as at 0.5 ms; docs/simulation.md): damped 7 / 76 / 77 successes at
+    # 2 / 1 / 0.5 ms, noise5N 53 / 58 / 62
     member("damped", "legs and torso kv 400 (5000/400), 1 ms steps", gains=_LEGS_DAMPED, timestep=0.001),
     member("stiff", "legs and torso 20000/400, 1 ms steps", gains=_LEGS_STIFF, timestep=0.001),
     member("effort", "servo torques clamped to the URDF effort limits", effort_limits=True),
@@ -137,17 +138,19 @@ MEMBERS = {m.name: m for m in [
     member("mass-10", "every mass and inertia -10 %", mass_scale=0.9),
     member("com+2cm", "whole-body CoM 2 cm forward", com_shift=0.02),
     member("friction0.6", "sole and floor friction 0.6", friction=0.6),
-    member("noise1N", "force-sensor noise, std 1 N", noise_std=1.0),
-    member("noise3N", "force-sensor noise, std 3 N", noise_std=3.0),
-    member("noise5N", "force-sensor noise, std 5 N", noise_std=5.0),
+    member("noise1N", "force-sensor noise, std 1 N, 0.5 ms steps", noise_std=1.0, timestep=0.0005),
+    member("noise3N", "force-sensor noise, std 3 N, 0.5 ms steps", noise_std=3.0, timestep=0.0005),
+    member("noise5N", "force-sensor noise, std 5 N, 0.5 ms steps", noise_std=5.0, timestep=0.0005),
     member("latency50", "force sensor 50 ms late", latency=0.05),
     member("latency100", "force sensor 100 ms late", latency=0.1),
-    member("noise3N+latency50", "force-sensor noise, std 3 N, and 50 ms late", noise_std=3.0, latency=0.05),
+    member("noise3N+latency50", "force-sensor noise, std 3 N, and 50 ms late, 1 ms steps", noise_std=3.0,
+           latency=0.05, timestep=0.001),
     member("asymmetric", "pull released twice as fast as it rose (fall = h / 2)", fall_ratio=0.5),
-    member("release5x", "pull released 5 times as fast as it rose (fall = h / 5)", fall_ratio=0.2),
-    member("jerky", "pull rises in 0.5 s, falls in h", rise_time=0.5),
+    member("release5x", "pull released 5 times as fast as it rose (fall = h / 5), 1 ms steps", fall_ratio=0.2,
+           timestep=0.001),
+    member("jerky", "pull rises in 0.5 s, falls in h, 1 ms steps", rise_time=0.5, timestep=0.001),
     member("plateau", "pull holds its peak for 1 s", plateau=1.0),
-    member("tremor", "human tremor, std 10 N at the peak (0.5-3 Hz)", tremor=10.0),
+    member("tremor", "human tremor, std 10 N at the peak (0.5-3 Hz), 1 ms steps", tremor=10.0, timestep=0.001),
     member("vertical", "the person also pushes down: fz = -0.3 fx", vertical_ratio=-0.3),
 ]}
 
