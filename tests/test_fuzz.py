@@ -5,11 +5,14 @@ Every run must exit 0, or exit 2 with one line `stsopt: error: ...` (exit 3 `inf
 `not converged` and exit 1 for a failed dense check are also one line), never with a traceback
 or CasADi chatter, never change its input file and never leave a partial output behind.
 
-Bounded: `MAX_EXAMPLES` per test and a `BUDGET` of seconds for the whole module, a third for each
-fuzz test (examples past its share are not run, and counted); `test_fuzz_ran_enough_examples`
-fails when a fuzz test ran fewer than `MIN_EXAMPLES`, so a slow machine cannot turn the fuzzing into
-a pass that checked nothing. The module takes about a minute at most; the commands run in-process
-(`stsopt.cli.main`) on the small functional problem (`SMALL`) without compiling.
+Bounded by `MAX_EXAMPLES` per test (300: about 21 s for the module on a quiet machine, about a
+minute under load); the commands run in-process (`stsopt.cli.main`) on the small functional problem
+(`SMALL`) without compiling. A time `BUDGET` (`$STSOPT_FUZZ_BUDGET` [s], off by default) can cut
+each fuzz test to a third of it; examples past it are not run, and counted. It is off by default
+because an example cut in the middle of a run makes Hypothesis's data generation inconsistent
+(`FlakyStrategyDefinition`, seen on a loaded machine). `test_fuzz_ran_enough_examples` fails when a
+fuzz test ran fewer than `MIN_EXAMPLES`, so a budget cannot turn the fuzzing into a pass that
+checked nothing.
 """
 
 from __future__ import annotations
@@ -37,8 +40,8 @@ SMALL = ["--no-compile", "--set", "basis.n=4", "--set", "sampling.manifold_sampl
          "--set", "sampling.constraint_samples=11", "--set", "sampling.force_samples=5",
          "--set", "solver.options.ipopt.max_iter=200"]
 SMALL_OVERRIDES = SMALL_FUNCTIONAL
-#: Seconds for the whole module; examples after it pass without running.
-BUDGET = float(os.environ.get("STSOPT_FUZZ_BUDGET", "50"))
+#: Seconds for the whole module (a third per fuzz test; off by default, see the module docstring).
+BUDGET = float(os.environ.get("STSOPT_FUZZ_BUDGET", "inf"))
 MAX_EXAMPLES = int(os.environ.get("STSOPT_FUZZ_EXAMPLES", "300"))
 FUZZ = settings(max_examples=MAX_EXAMPLES, deadline=None, database=None, derandomize=not os.environ.get("STSOPT_FUZZ_RANDOM"),
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
