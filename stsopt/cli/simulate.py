@@ -24,6 +24,10 @@ DEFAULT_M_COUNT = 11
 DEFAULT_H = (1.0, 4.0, 7)
 # names for --help (the lists live in stsopt.sim; kept light so that building the parser imports no MuJoCo)
 INTEGRATOR_NAMES = ("implicitfast", "implicit", "euler", "rk4")
+# stsopt.sim.settings.ENGINES and ENGINE_TIMESTEPS (a test checks that they are equal)
+ENGINE_HELP = {"mujoco": "MuJoCo, 2 ms steps (default)",
+               "pybullet": "PyBullet with explicit PD servos, 0.5 ms steps (pip install 'stsopt[pybullet]')"}
+ENGINE_TIMESTEPS = {"mujoco": 0.002, "pybullet": 0.0005}
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
                    "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)"}
@@ -193,9 +197,9 @@ def _labels(manifolds, paths) -> list[str]:
 def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     """Add the `simulate` command to the `stsopt` sub-commands."""
     p = subparsers.add_parser(
-        "simulate", help="physics check in MuJoCo: success grid over human force profiles",
+        "simulate", help="physics check in MuJoCo (or PyBullet): success grid over human force profiles",
         description="Simulate each manifold (and, as the reference, the robot frozen at its default "
-                    "posture) in MuJoCo under human pulls f(t) = M sin(pi t / 2h), 0 <= t <= 2h, for every "
+                    "posture) in MuJoCo (--engine pybullet: in PyBullet) under human pulls f(t) = M sin(pi t / 2h), 0 <= t <= 2h, for every "
                     "(M, h) of the grid; write DIR/results.csv, DIR/grid.png (success per cell, one panel "
                     "per manifold), DIR/timeseries.png for one cell and DIR/summary.md. Exit code 1 if a rollout "
                     "was numerically unstable (NaN/inf state, runaway speed, MuJoCo's warning; marked in "
@@ -235,7 +239,12 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
                    help="servo gains per joint class (leg, torso, arm, other; legs = leg and torso), e.g. "
                         "--gains leg=20000/400,torso=20000/400,arm=500/10 (repeatable; default leg and torso "
                         "5000/100, arm 500/10, other 100/2)")
-    p.add_argument("--timestep", type=float, default=0.002, metavar="S", help="physics step [s] (default 0.002)")
+    p.add_argument("--engine", default="mujoco", choices=list(ENGINE_HELP), metavar="NAME",
+                   help="physics engine: " + "; ".join(f"{k}: {v}" for k, v in ENGINE_HELP.items())
+                        + " (docs/simulation.md, 'A second engine')")
+    p.add_argument("--timestep", type=float, default=None, metavar="S",
+                   help="physics step [s] (default: the engine's, " + ", ".join(
+                       f"{k} {v:g}" for k, v in ENGINE_TIMESTEPS.items()) + ")")
     p.add_argument("--integrator", default="implicitfast", choices=list(INTEGRATOR_NAMES),
                    help="MuJoCo integrator (default implicitfast)")
     p.add_argument("--controller", default="paper", choices=list(CONTROLLER_HELP), metavar="NAME",
@@ -266,8 +275,8 @@ def cmd_simulate(args) -> int:
         exported_posture,
         frozen_default,
         parse_gains,
-        sim_model_for,
     )
+    from stsopt.sim.engine import engine_model_for
     from stsopt.sim.settings import OPEN_BELOW, RANGES, range_text
 
     grid = parse_grid(args.grid) if args.grid is not None else None  # None: from the artifacts' f_max
@@ -275,6 +284,8 @@ def cmd_simulate(args) -> int:
         raise StsoptError(f"--jobs {args.jobs}: expected an integer in [1, {MAX_JOBS}]")
     if args.cell:
         parse_cell(args.cell, grid)  # its form now; inside the default grid once the artifacts are read
+    if args.timestep is None:
+        args.timestep = ENGINE_TIMESTEPS[args.engine]
     for flag, key in (("--settle", "settle"), ("--rate", "control_rate"), ("--noise", "noise_std"),
                       ("--vertical-ratio", "vertical_ratio"), ("--seed", "seed"), ("--timestep", "timestep")):
         value = getattr(args, flag[2:].replace("-", "_"))
@@ -283,7 +294,7 @@ def cmd_simulate(args) -> int:
             raise StsoptError(f"{flag} {value:g}: expected {range_text(key)}")
     settings = SimSettings(settle=args.settle, control_rate=args.rate, vertical_ratio=args.vertical_ratio,
                            noise_std=args.noise, seed=args.seed, gains=parse_gains(args.gains),
-                           timestep=args.timestep, integrator=args.integrator)
+                           timestep=args.timestep, integrator=args.integrator, engine=args.engine)
     members = None
     if args.ensemble and (args.record or args.video):
         raise StsoptError("--record and --video save the time-series cell of a grid; not with --ensemble")
@@ -337,7 +348,7 @@ def cmd_simulate(args) -> int:
                           f"{len(grid['M']) * len(grid['h'])} cells); expected at most {MAX_ROLLOUTS} (more take "
                           f"hours): use a smaller --grid, --ensemble or --no-frozen")
     for m in {m.robot: m for m in manifolds}.values():  # a robot MuJoCo cannot simulate: refuse before any work
-        sim_model_for(m, settings)
+        engine_model_for(m, settings)
         check_stands_at_rest(m, settings)
 
     if members is not None:
@@ -466,7 +477,7 @@ def file_label(label: str) -> str:
 
 def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
     """`--record` and `--video`: DIR/rollout_LABEL.json and .mp4 of each (manifold, rollout) of `items`."""
-    from stsopt.sim import sim_model_for
+    from stsopt.sim.engine import engine_model_for
     from stsopt.sim.recording import save_recording
 
     files, stems = [], set()
@@ -477,7 +488,7 @@ def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
             stem = f"rollout_{file_label(result.label)}-{k}"
         stems.add(stem)
         if args.record:
-            files.append(save_recording(out / f"{stem}.json", manifold, result, sim_model_for(manifold, settings),
+            files.append(save_recording(out / f"{stem}.json", manifold, result, engine_model_for(manifold, settings),
                                         foot_edges).name)
         if args.video:
             from stsopt.view.video import rollout_video

@@ -74,17 +74,14 @@ def _rounded(values: np.ndarray) -> list:
 
 
 def recording_document(manifold: Manifold, result, sim, foot_edges) -> dict:
-    """The recording of a rollout `result` (recorded with `record=True`) of `manifold` on `sim`."""
+    """The recording of a rollout `result` (recorded with `record=True`) of `manifold` (`sim`, the
+    engine's model, is not needed: the series hold the Pinocchio configuration `q`)."""
     from stsopt.sim.reference import kind_of
 
     S = result.series
     if S is None or len(S["t"]) == 0:
         raise SimulationError(f"{result.label}: the rollout has no recorded series to save")
-    from stsopt.model.mujoco import pin_from_qpos
-
-    q_default = manifold.load_robot().q_default
-    q = np.array([pin_from_qpos(q_default, sim.qpos_of_pin, row) for row in S["qpos"]])
-    series = {"t": S["t"], "q": q, "force_x": S["force"], "force_z": S.get("force_vertical", 0.0 * S["force"]),
+    series = {"t": S["t"], "q": S["q"], "force_x": S["force"], "force_z": S.get("force_vertical", 0.0 * S["force"]),
               "force_measured": S["force_measured"], "s": S["s"],
               "s_vertical": S.get("s_vertical", 0.0 * S["s"]), "cop": S["cop"], "cop_margin": S["cop_margin"],
               "zmp_static": S["zmp_static"], "mid_x": S["mid_x"]}

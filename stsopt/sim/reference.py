@@ -19,7 +19,6 @@ import numpy as np
 from stsopt.manifold.manifold import Manifold
 from stsopt.sim.human import SimulationError
 from stsopt.sim.measure import pitch_of
-from stsopt.sim.mjcf import SimModel
 
 
 class FrozenManifold(Manifold):
@@ -107,12 +106,10 @@ class PostureReference:
 
     Attributes:
         iq: Pinocchio `idx_q` of the active joints.
-        act: MuJoCo actuator of each active joint.
-        qpos_adr: MuJoCo `qpos` address of each active joint.
         default: the default posture (full Pinocchio configuration).
     """
 
-    def __init__(self, manifold: Manifold, sim: SimModel):
+    def __init__(self, manifold: Manifold):
         import pinocchio as pin
 
         self.pin = pin
@@ -120,8 +117,6 @@ class PostureReference:
         robot = manifold.load_robot()
         self.robot = robot
         self.iq = [robot.model.joints[robot.joint_id(n)].idx_q for n in manifold.joint_names]
-        self.act = [sim.actuator_of_joint[n] for n in manifold.joint_names]
-        self.qpos_adr = [dict(sim.qpos_of_pin)[i] for i in self.iq]
         self.default = np.asarray(manifold.default_posture, dtype=float)
         self.hands = [robot.frame_id(h) for h in manifold.hand_frames]
         self.data = robot.model.createData()

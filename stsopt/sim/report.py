@@ -272,7 +272,7 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
     images = []
     try:
         for k in picks:
-            data.qpos[:] = S["qpos"][k]
+            data.qpos[:] = sim.qpos(S["q"][k])
             mujoco.mj_forward(model, data)
             renderer.update_scene(data, camera=camera)
             scene = renderer.scene
@@ -329,7 +329,9 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
                  f"{c.base_height_tol:g} m, |trunk pitch - reference| <= {c.pitch_tol:g} rad, sole tilt <= "
                  f"{c.sole_tilt_max:g} rad and lift <= {c.sole_lift_max:g} m, CoP at least "
                  f"{c.cop_margin_min * 1e3:g} mm inside the support polygon.")
-    model = (f"Model: timestep {settings.timestep:g} s ({settings.integrator}), servos kp/kv "
+    engine = (f"MuJoCo, {settings.integrator}" if settings.engine == "mujoco"
+              else f"{settings.engine}, explicit PD servos")
+    model = (f"Model: timestep {settings.timestep:g} s ({engine}), servos kp/kv "
              f"{gains_text(settings.gains)}{', URDF effort limits' if settings.effort_limits else ''}, control {settings.control_rate:g} Hz "
              f"(setpoints: {settings.setpoint}, controller {controller}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
              f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "

@@ -1,6 +1,7 @@
 """One rollout: the manifold controller in MuJoCo under the human force of one (M, h) cell.
 
-`rollout` composes the parts, one physics step at a time:
+`rollout` composes the parts, one physics step at a time, in the engine of
+`SimSettings.engine` (a `stsopt.sim.engine.World`; MuJoCo by default):
 
 - `Setpoints.step`: the controller at its rate (an `Observation`: measured
   force, CoP, base state, time -> `Command`) and the servo targets between its
@@ -8,7 +9,7 @@
   factory or instance);
 - `apply_hand_forces`: the human force at the hand frames;
 - the optional per-step hook `hook(t, sim, data)` (e.g. a push, a recorder);
-- `stsopt.sim.measure.measure`: the state at each monitor tick;
+- `World.measure` (`stsopt.sim.measure.Measurement`): the state at each monitor tick;
 - `stsopt.sim.verdict.Verdict`: the success criterion;
 - `Recorder`: the time series (optional).
 """
@@ -23,7 +24,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
-from stsopt.model.mujoco import import_mujoco
 from stsopt.model.zmp import zmp_full
 from stsopt.sim.control import (
     FLAG_KEYS,
@@ -33,8 +33,8 @@ from stsopt.sim.control import (
 )
 from stsopt.sim.controllers import make_controller
 from stsopt.sim.human import HumanForce
-from stsopt.sim.measure import Measurement, hand_point, measure, sole_positions
-from stsopt.sim.mjcf import SimModel, sim_model_for
+from stsopt.sim.engine import EngineModel, World, engine_model_for, new_world
+from stsopt.sim.measure import Measurement
 from stsopt.sim.reference import Posture, PostureReference
 from stsopt.sim.settings import SimSettings
 from stsopt.sim.verdict import Verdict
@@ -123,36 +123,9 @@ def step_time_stats(seconds) -> tuple[float, float]:
 _SETTLED: dict = {}
 
 
-#: fastest joint or base speed [rad/s, m/s] of a sound simulation: a fall with the soles as the only
-#: colliding geometry reaches about 13 in the second after it (measured on Talos); a diverging servo
-#: or integrator passes 30 within a few steps and hundreds soon after
-MAX_SPEED = 100.0
-
-
-def diverged(data, mujoco, root_qpos: int | None = None) -> bool:
-    """MuJoCo's state is numerically unstable: its instability warning (NaN, inf or huge acceleration;
-    MuJoCo then resets the state) was raised, the position or velocity is not finite, a speed exceeds
-    `MAX_SPEED`, or (with `root_qpos`, the pre-roll at zero force) the free-flyer has sunk below the floor."""
-    if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
-        return True
-    if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
-        return True
-    if float(np.abs(data.qvel).max(initial=0.0)) > MAX_SPEED:
-        return True
-    return root_qpos is not None and float(data.qpos[root_qpos + 2]) < 0.0
-
-
-def quiet_warnings(mujoco) -> None:
-    """MuJoCo's warnings (e.g. of instability) are counted in `data.warning` and reported by stsopt: keep
-    them off the terminal and out of a MUJOCO_LOG.TXT in the working folder."""
-    if getattr(quiet_warnings, "done", False):
-        return
-    mujoco.set_mju_user_warning(lambda message: None)
-    quiet_warnings.done = True
-
-
-def settled_state(sim: SimModel, ref: PostureReference, q_active: np.ndarray, settings: SimSettings) -> np.ndarray:
-    """MuJoCo integration state at the force onset: the robot standing still at q(0).
+def settled_state(sim: EngineModel, ref: PostureReference, q_active: np.ndarray,
+                  settings: SimSettings) -> tuple[object, bool]:
+    """The engine's state at the force onset (`World.save`): the robot standing still at q(0).
 
     Like the robot before the person pulls: it is placed on the floor at its
     default posture (the robot's own standing posture), stands for
@@ -164,36 +137,25 @@ def settled_state(sim: SimModel, ref: PostureReference, q_active: np.ndarray, se
     per process and reused (deterministic). Its last element tells whether the pre-roll diverged
     (`diverged`): the state is then not a standing robot.
     """
-    mujoco = import_mujoco()
-    key = (id(sim), np.asarray(q_active, dtype=float).tobytes(), settings.pre_roll, settings.approach)
+    key = (id(sim), tuple(ref.manifold.joint_names), np.asarray(q_active, dtype=float).tobytes(), settings.pre_roll,
+           settings.approach)
     if key not in _SETTLED:
-        model = sim.model
-        data = mujoco.MjData(model)
-        root_joint = model.body_jntadr[sim.root_body]
-        root_qpos = int(model.jnt_qposadr[root_joint]) if root_joint >= 0 else None
-        q_default = ref.placed(ref.default[ref.iq])
-        data.qpos[:] = sim.qpos(q_default)
-        data.qvel[:] = 0.0
-        for name, a in sim.actuator_of_joint.items():  # every servo holds the default posture
-            data.ctrl[a] = q_default[ref.robot.model.joints[ref.robot.joint_id(name)].idx_q]
+        world = new_world(sim, list(ref.manifold.joint_names))
+        world.reset(ref.placed(ref.default[ref.iq]))
         start = np.array(ref.default[ref.iq])
-        mujoco.mj_forward(model, data)
-        dt = model.opt.timestep
+        dt = world.timestep
         still = 0.5 * (settings.pre_roll - settings.approach)
         for k in range(round(settings.pre_roll / dt)):
             tau = (k * dt - still) / settings.approach if settings.approach > 0 else 1.0
             w = 0.5 - 0.5 * math.cos(math.pi * min(max(tau, 0.0), 1.0))
-            data.ctrl[ref.act] = start + w * (q_active - start)
-            mujoco.mj_step(model, data)
-            if k % 10 == 0 and diverged(data, mujoco, root_qpos):
+            world.set_targets(start + w * (q_active - start))
+            world.step()
+            if k % 10 == 0 and world.diverged(at_rest=True):
                 break
-        unstable = diverged(data, mujoco, root_qpos)
-        size = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION)
-        state = np.empty(size)
-        mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        unstable = world.diverged(at_rest=True)
         if len(_SETTLED) > 64:
             _SETTLED.clear()
-        _SETTLED[key] = (state, unstable)
+        _SETTLED[key] = (world.save(), unstable)
     return _SETTLED[key]
 
 
@@ -208,12 +170,9 @@ class Setpoints:
     """
 
     def __init__(self, controller: Controller, sensor, ref: PostureReference, settings: SimSettings,
-                 dt: float, sim: SimModel | None = None):
+                 dt: float, sim: EngineModel | None = None):
         self.controller, self.sensor, self.ref, self.dt = controller, sensor, ref, dt
         self.mass = sim.mass if sim is not None else ref.robot.mass
-        root_joint = sim.model.body_jntadr[sim.root_body] if sim is not None else -1
-        self.base_qpos = int(sim.model.jnt_qposadr[root_joint]) if root_joint >= 0 else 0
-        self.base_qvel = int(sim.model.jnt_dofadr[root_joint]) if root_joint >= 0 else 0
         self.period = 1.0 / settings.control_rate
         self.interpolate = settings.setpoint == "interpolate"
         self.command: Command = controller.last
@@ -225,27 +184,26 @@ class Setpoints:
         self.target_from = np.array(self.command.q)
         self.step_seconds: list[float] = []
 
-    def observe(self, t: float, data, m: Measurement) -> Observation:
+    def observe(self, t: float, world: World, m: Measurement) -> Observation:
         """The controller's `Observation` at time `t` (CoP of the latest measurement `m`)."""
         ref, f, f_v = self.posture, self.measured, self.measured_vertical
         zmp = (zmp_full(ref.com_x, ref.hand_x, ref.hand_z, f, f_v, self.mass)
                if math.isfinite(f) and math.isfinite(f_v) else math.nan)
-        a, v = self.base_qpos, self.base_qvel
-        return Observation(t=t, force=f, cop=m.cop - m.mid, base_position=np.array(data.qpos[a:a + 3]),
-                           base_quaternion=np.array(data.qpos[a + 3:a + 7]), base_velocity=np.array(data.qvel[v:v + 6]),
+        position, quaternion, velocity = world.base_state()
+        return Observation(t=t, force=f, cop=m.cop - m.mid, base_position=position,
+                           base_quaternion=quaternion, base_velocity=velocity,
                            pitch=m.pitch, zmp_reference=zmp, force_vertical=f_v)
 
-    def step(self, t: float, data, m: Measurement) -> None:
+    def step(self, t: float, world: World, m: Measurement) -> None:
         """Run the controller if its period has come, and set the servo targets of this physics step.
 
         `m` is the latest measurement (its CoP goes into the controller's observation).
         """
-        act = self.ref.act
         if t >= self.next_control - 1e-9:
             self.measured = self.sensor.read(t)
             self.measured_vertical = self.sensor.read_vertical(t)
-            self.target_from = np.array(data.ctrl[act])
-            observation = self.observe(t, data, m)
+            self.target_from = world.targets()
+            observation = self.observe(t, world, m)
             start = time.perf_counter()
             self.command = self.controller.step(observation)
             self.step_seconds.append(time.perf_counter() - start)
@@ -255,21 +213,18 @@ class Setpoints:
         q = self.command.q
         if self.interpolate:
             w = min(1.0, (t - self.tick + self.dt) / self.period)
-            data.ctrl[act] = self.target_from + w * (q - self.target_from)
+            world.set_targets(self.target_from + w * (q - self.target_from))
         else:
-            data.ctrl[act] = q
+            world.set_targets(q)
 
 
-def apply_hand_forces(sim: SimModel, data, human: HumanForce, t: float, mujoco) -> None:
-    """Set `data.qfrc_applied` to the human force at time `t`, shared equally by the hand frames."""
-    fx_hand = human.horizontal(t) / len(sim.hand_points)
-    data.qfrc_applied[:] = 0.0
+def apply_hand_forces(world: World, human: HumanForce, t: float, n_hands: int) -> None:
+    """Apply the human force at time `t` at the hand frames, shared equally by the `n_hands` hands."""
+    fx_hand = human.horizontal(t) / n_hands
     if fx_hand == 0.0:
+        world.set_hand_force(None)
         return
-    force = np.array([fx_hand, 0.0, human.vertical_ratio * fx_hand])
-    torque = np.zeros(3)
-    for body, local in sim.hand_points:
-        mujoco.mj_applyFT(sim.model, data, force, torque, hand_point(data, body, local), body, data.qfrc_applied)
+    world.set_hand_force(np.array([fx_hand, 0.0, human.vertical_ratio * fx_hand]))
 
 
 class Recorder:
@@ -278,17 +233,19 @@ class Recorder:
     SCALARS = ("t", "force", "force_vertical", "force_measured", "s", "s_vertical", "cop_margin", "zmp_static",
                "zmp_reference", "pitch", "pitch_ref", "base_z", "base_z_ref", "mid_x")
 
-    def __init__(self, size: int, n_active: int, n_soles: int, nq: int, mass: float):
+    def __init__(self, size: int, n_active: int, n_soles: int, nq: int, mass: float, n_qpos: int | None = None):
         self.mass = mass
         self.rec = {k: np.full(size, np.nan) for k in self.SCALARS}
         self.rec.update(q_cmd=np.full((size, n_active), np.nan), q_act=np.full((size, n_active), np.nan),
                         cop=np.full((size, 2), np.nan), fz_soles=np.full((size, n_soles), np.nan),
-                        qpos=np.full((size, nq), np.nan))
+                        q=np.full((size, nq), np.nan))
+        if n_qpos is not None:
+            self.rec["qpos"] = np.full((size, n_qpos), np.nan)
         self.k = 0
 
     def add(self, t: float, f_total: np.ndarray, setpoints: Setpoints, m: Measurement, q_act: np.ndarray,
-            qpos: np.ndarray) -> None:
-        """Record one monitor tick."""
+            q: np.ndarray, qpos: np.ndarray | None = None) -> None:
+        """Record one monitor tick (`q`: the Pinocchio configuration; `qpos`: MuJoCo's, when recorded)."""
         rec, k, ref = self.rec, self.k, setpoints.posture
         mid_x = float(m.mid[0])
         rec["t"][k] = t
@@ -307,7 +264,9 @@ class Recorder:
         rec["pitch"][k], rec["pitch_ref"][k] = m.pitch, ref.pitch
         rec["base_z"][k], rec["base_z_ref"][k] = m.base_z, ref.base_z
         rec["fz_soles"][k] = m.fz_soles
-        rec["qpos"][k] = qpos
+        rec["q"][k] = q
+        if qpos is not None:
+            rec["qpos"][k] = qpos
         rec["mid_x"][k] = mid_x
         self.k += 1
 
@@ -340,43 +299,44 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
             joints) [rad], `cop` (x, y relative to the soles' midpoint) [m], `cop_margin` [m],
             `zmp_static` (stsopt's static ZMP of the simulated state) and `zmp_reference`
             (of the commanded posture) [m], `pitch` and `pitch_ref` [rad], `base_z` and
-            `base_z_ref` [m], `fz_soles` [N], `qpos` (MuJoCo) and `mid_x` [m].
+            `base_z_ref` [m], `fz_soles` [N], `q` (the Pinocchio configuration of the simulated robot),
+            `qpos` (MuJoCo's, in the MuJoCo engine only) and `mid_x` [m].
         label: name in the result (default: the manifold's variant).
-        sim: a prebuilt model (default: `sim_model_for(manifold, settings)`).
+        sim: a prebuilt model of `settings.engine` (default: `engine_model_for(manifold, settings)`).
         human: a custom force model (default: `settings.human(peak, rise_time)`).
         controller: a name in `stsopt.sim.controllers.CONTROLLERS` (default `"paper"`: s = f / f_max), a
             factory `(manifold, posture, settings) -> Controller`, or a `Controller` (reset first).
         hook: called as `hook(t, sim, data)` at every physics step after the hand forces are set
-            and before `mj_step` (it may add forces to `data.qfrc_applied` or `data.xfrc_applied`, or
+            and before the step, with `data` the engine's own state (`World.native`; in MuJoCo the
+            `MjData`: the hook may add forces to `data.qfrc_applied` or `data.xfrc_applied`, or
             record); None: no hook.
     """
     settings = settings or SimSettings()
-    mujoco = import_mujoco()
-    quiet_warnings(mujoco)
-    sim = sim or sim_model_for(manifold, settings)
+    sim = sim or engine_model_for(manifold, settings)
     human = human or settings.human(peak, rise_time, n_hands=len(manifold.hand_frames))
-    ref = PostureReference(manifold, sim)
+    ref = PostureReference(manifold)
     controller = make_controller(controller, manifold, posture, settings)
-    model = sim.model
-    data = mujoco.MjData(model)
+    world = new_world(sim, list(manifold.joint_names))
     wall0 = time.perf_counter()
-    dt = model.opt.timestep
+    dt = world.timestep
     setpoints = Setpoints(controller, human.sensor(), ref, settings, dt, sim)
 
     state, unstable = settled_state(sim, ref, setpoints.command.q, settings)
     in_pre_roll = unstable
-    mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
-    data.time = 0.0
-    mujoco.mj_forward(model, data)
-    verdict = Verdict(settings.criterion, manifold.band, sole_positions(sim, data))
-    m = measure(sim, data, mujoco)  # the controller's first observation (read only)
+    world.restore(state)
+    m = world.measure()  # the controller's first observation (read only)
+    verdict = Verdict(settings.criterion, manifold.band, m.soles_xy)
+    n_hands = len(sim.hand_frames)
+    native = world.native
 
     t_end = human.duration
     n_steps = round(t_end / dt)
     monitor_every = max(1, round(1.0 / (settings.monitor_rate * dt)))
     recorder = None
     if record:
-        recorder = Recorder(n_steps // monitor_every + 2, len(ref.iq), len(sim.sole_geoms), model.nq, sim.mass)
+        qpos = getattr(world, "qpos", None)
+        recorder = Recorder(n_steps // monitor_every + 2, len(ref.iq), len(m.fz_soles), ref.robot.model.nq, sim.mass,
+                            n_qpos=None if qpos is None else len(qpos))
     stop_at = -math.inf if unstable else math.inf
     unstable_at = 0.0 if unstable else math.nan
     k = 0
@@ -384,20 +344,21 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         t = k * dt
         if t >= stop_at:
             break
-        setpoints.step(t, data, m)
-        apply_hand_forces(sim, data, human, t, mujoco)
+        setpoints.step(t, world, m)
+        apply_hand_forces(world, human, t, n_hands)
         if hook is not None:
-            hook(t, sim, data)
-        mujoco.mj_step(model, data)
-        if k % monitor_every and not data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:
+            hook(t, sim, native)
+        world.step()
+        if k % monitor_every and not world.warned():
             continue
-        if diverged(data, mujoco):
+        if world.diverged():
             unstable, unstable_at = True, t
             break
-        # quantities of the state mj_step started from (contacts, positions are consistent)
-        m = measure(sim, data, mujoco)
+        # quantities of the state the step started from (contacts, positions are consistent)
+        m = world.measure()
         if recorder is not None:
-            recorder.add(t, human.total(t), setpoints, m, data.qpos[ref.qpos_adr], data.qpos)
+            recorder.add(t, human.total(t), setpoints, m, world.active_positions(), world.configuration(),
+                         getattr(world, "qpos", None))
         if t < 0.0 or verdict.fallen:
             continue
         # criterion, from the force onset until the robot has fallen
@@ -407,7 +368,8 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     failure_time, failure_reason = verdict.failure_time, verdict.failure_reason
     if unstable:
         where = "in the pre-roll" if in_pre_roll else f"at t = {unstable_at:.3f} s"
-        reason = f"numerically unstable simulation {where} (timestep {dt:g} s, {settings.integrator})"
+        engine = settings.integrator if settings.engine == "mujoco" else settings.engine
+        reason = f"numerically unstable simulation {where} (timestep {dt:g} s, {engine})"
         failure_reason = reason if verdict.success else f"{reason}; before: {failure_reason}"
         failure_time = unstable_at if verdict.success else failure_time
     control_median, control_p99 = step_time_stats(setpoints.step_seconds)

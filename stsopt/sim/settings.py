@@ -14,6 +14,10 @@ DEFAULT_GAINS = (("leg", 5000.0, 100.0), ("torso", 5000.0, 100.0), ("arm", 500.0
 INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT", "euler": "mjINT_EULER",
                "rk4": "mjINT_RK4"}
 
+#: physics engines by name (`SimSettings.engine`; `stsopt.sim.engine`)
+ENGINES = {"mujoco": "MuJoCo (default): implicitfast integrator, elliptic friction cone, position servos",
+           "pybullet": "PyBullet (pip install 'stsopt[pybullet]'): explicit PD torques with the same gains"}
+
 GAINS_HINT = ("expected CLASS=KP/KV[,CLASS=KP/KV...] with CLASS in leg, torso, arm, other "
               "(legs = leg and torso), KP > 0, KV >= 0, e.g. leg=20000/400,torso=20000/400,arm=500/10")
 
@@ -149,6 +153,7 @@ class SimSettings:
             com_shift * total mass / root mass along the base x axis).
         after_failure: keep simulating this long after a fall [s] (for figures).
         criterion: success thresholds.
+        engine: physics engine, a name of `ENGINES` (`mujoco` by default; `stsopt.sim.engine`).
     """
 
     timestep: float = 0.002
@@ -179,6 +184,7 @@ class SimSettings:
     com_shift: float = 0.0
     after_failure: float = 0.0
     criterion: Criterion = field(default_factory=Criterion)
+    engine: str = "mujoco"
 
     def __post_init__(self):
         for key, (lo, hi, unit) in RANGES.items():
@@ -205,6 +211,8 @@ class SimSettings:
                 raise SimulationError(f"simulation setting {key} = {value!r}: expected a finite number >= 0")
         if len(self.sole_size) != 3 or min(self.sole_size) <= 0:
             raise SimulationError(f"sole_size = {self.sole_size!r}: expected three lengths > 0 [m]")
+        if self.engine not in ENGINES:
+            raise SimulationError(f"engine = {self.engine!r}: expected one of {', '.join(ENGINES)}")
         if self.integrator not in INTEGRATORS:
             raise SimulationError(f"integrator = {self.integrator!r}: expected one of {', '.join(INTEGRATORS)}")
         if self.setpoint not in ("interpolate", "hold"):
@@ -227,5 +235,5 @@ class SimSettings:
 
     def model_key(self) -> tuple:
         """The settings the compiled model depends on (for caching)."""
-        return (self.timestep, self.integrator, self.sole_size, self.friction, self.impratio, self.gains, self.gain_overrides,
+        return (self.engine, self.timestep, self.integrator, self.sole_size, self.friction, self.impratio, self.gains, self.gain_overrides,
                 self.effort_limits, self.mass_scale, self.com_shift)

@@ -222,7 +222,7 @@ def rollout_video(manifold, result, path: str | Path, settings=None, foot_edges=
     def images():
         for k in picks:
             t0 = time.perf_counter()
-            image = frames.render(S["qpos"][k], decorate(k))
+            image = frames.render(sim.qpos(S["q"][k]), decorate(k))
             margin = S["cop_margin"][k]
             image = _caption(image, [
                 f"{result.label}: M = {result.peak:g} N, h = {result.rise_time:g} s "
