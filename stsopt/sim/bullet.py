@@ -34,8 +34,10 @@ perturbations (`mass_scale`, `com_shift`) are not implemented (refused).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -57,10 +59,29 @@ MAX_SPEED = 100.0
 GRAVITY = 9.81
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Bullet's C code prints its build time at import (stderr) and `argv[0]=` at connection (stdout):
+    keep them off the terminal (file descriptors 1 and 2 go to /dev/null meanwhile)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
 def import_pybullet():
     """The `pybullet` module, or a one-line error saying how to install it."""
     try:
-        import pybullet
+        with _quiet_stdout():
+            import pybullet
     except ImportError:
         raise SimulationError("engine pybullet needs the PyBullet package: pip install 'stsopt[pybullet]'") from None
     return pybullet
@@ -192,7 +213,8 @@ class BulletClient:
         from pybullet_utils.bullet_client import BulletClient as Client
 
         self.pb, self.model = pb, model
-        self.p = p = Client(connection_mode=pb.DIRECT)
+        with _quiet_stdout():
+            self.p = p = Client(connection_mode=pb.DIRECT)
         settings = model.settings
         p.setGravity(0.0, 0.0, -GRAVITY)
         p.setPhysicsEngineParameter(fixedTimeStep=settings.timestep, numSubSteps=0, deterministicOverlappingPairs=1)
