@@ -158,3 +158,16 @@ def test_pybullet_engine_refuses_what_it_does_not_model(pybullet, robust):
 
     with pytest.raises(SimulationError, match="mass_scale and com_shift"):
         bullet_model_for(robust, replace(PYBULLET, mass_scale=1.1))
+
+
+def test_cli_refuses_mujoco_only_options_with_pybullet(tmp_path, small_artifact):
+    from conftest import run_simulate_cli
+
+    from stsopt.errors import StsoptError
+
+    out = tmp_path / "out"
+    for extra, message in ((["--ensemble", "quick"], "--ensemble runs in MuJoCo only"),
+                           (["--integrator", "rk4"], "--integrator rk4: MuJoCo's integrator")):
+        with pytest.raises(StsoptError, match=message):
+            run_simulate_cli(["simulate", str(small_artifact), "--out", str(out), "--engine", "pybullet", *extra])
+        assert not out.exists()

@@ -296,6 +296,12 @@ def cmd_simulate(args) -> int:
                            noise_std=args.noise, seed=args.seed, gains=parse_gains(args.gains),
                            timestep=args.timestep, integrator=args.integrator, engine=args.engine)
     members = None
+    if args.engine != "mujoco" and args.ensemble:
+        raise StsoptError(f"--ensemble runs in MuJoCo only (its members change MuJoCo's step, integrator and "
+                          f"masses); not with --engine {args.engine}")
+    if args.engine != "mujoco" and args.integrator != "implicitfast":
+        raise StsoptError(f"--integrator {args.integrator}: MuJoCo's integrator; --engine {args.engine} "
+                          f"integrates with its own")
     if args.ensemble and (args.record or args.video):
         raise StsoptError("--record and --video save the time-series cell of a grid; not with --ensemble")
     if args.video:

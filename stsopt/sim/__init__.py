@@ -1,10 +1,12 @@
-"""Physics: MuJoCo rollouts of a manifold under human force profiles, the online controller, the grid.
+"""Physics: rollouts (MuJoCo by default, or PyBullet) of a manifold under human force profiles, the online controller, the grid.
 
 Modules, in the order of the data flow:
 
 - `human`: the human force f(t) and its measurement;
 - `settings`: `SimSettings`, `Criterion` (the success thresholds), `DEFAULT_GAINS`;
-- `mjcf`: the MuJoCo model of the robot (`build_sim_model`, `sim_model_for`, `SimModel`);
+- `engine`: the engine protocol (`World`, `engine_model_for`): a rollout sees the physics only through it;
+- `mjcf`: the MuJoCo model of the robot (`build_sim_model`, `sim_model_for`, `SimModel`); `mujoco_world`: its `World`;
+- `bullet`: the PyBullet model and `World` (`SimSettings(engine="pybullet")`, the `stsopt[pybullet]` extra);
 - `measure`: soles, support polygon, CoP from the contact forces (`measure`, `contact_cop`, `polygon_margin`);
 - `reference`: the frozen reference (`frozen_default`), exported postures, the commanded posture placed on the feet;
 - `control`: the controller protocol (`Controller`, `Observation`, `Command`) and the shipped
