@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -134,10 +135,11 @@ def settled_state(sim: EngineModel, ref: PostureReference, q_active: np.ndarray,
     the pre-roll, at zero force. (Dropping the robot straight into q(0) instead
     starts a servo-sag transient that alone can roll the feet onto an edge.)
     The state is the same for every cell of a manifold, so it is computed once
-    per process and reused (deterministic). Its last element tells whether the pre-roll diverged
+    per process and reused (deterministic; computed again in each worker process). Its last element tells whether the pre-roll diverged
     (`diverged`): the state is then not a standing robot.
     """
-    key = (id(sim), tuple(ref.manifold.joint_names), np.asarray(q_active, dtype=float).tobytes(), settings.pre_roll,
+    # per process: another engine's saved state may live in this process's engine only (PyBullet's)
+    key = (id(sim), os.getpid(), tuple(ref.manifold.joint_names), np.asarray(q_active, dtype=float).tobytes(), settings.pre_roll,
            settings.approach)
     if key not in _SETTLED:
         world = new_world(sim, list(ref.manifold.joint_names))
