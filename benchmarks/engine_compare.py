@@ -47,7 +47,7 @@ def read_results(folders: list[str]) -> dict[str, dict[tuple[float, float], dict
     for folder in folders:
         with open(Path(folder) / "results.csv", newline="") as fh:
             for row in csv.DictReader(fh):
-                out.setdefault(row["label"], {})[(float(row["peak"]), float(row["rise_time"]))] = row
+                out.setdefault(row["manifold"], {})[(float(row["M_N"]), float(row["h_s"]))] = row
     return out
 
 
@@ -80,7 +80,7 @@ def cmd_grids(args) -> None:
         s_pb = np.array([_true(pb[label][c]["success"]) for c in cells])
         up_mj = sum(not (_true(mj[label][c]["fell"]) or _true(mj[label][c].get("unstable", "False"))) for c in cells)
         up_pb = sum(not (_true(pb[label][c]["fell"]) or _true(pb[label][c].get("unstable", "False"))) for c in cells)
-        dt_fall = [float(pb[label][c]["fall_time"]) - float(mj[label][c]["fall_time"]) for c in cells
+        dt_fall = [float(pb[label][c]["fall_time_s"]) - float(mj[label][c]["fall_time_s"]) for c in cells
                    if _true(mj[label][c]["fell"]) and _true(pb[label][c]["fell"])]
         fall_text = (f"{len(dt_fall)} cells: mean {np.mean(dt_fall):+.2f}, median {np.median(dt_fall):+.2f}, "
                      f"max abs {np.max(np.abs(dt_fall)):.2f}" if dt_fall else "none fell in both")
@@ -100,9 +100,9 @@ def cmd_grids(args) -> None:
         print("\nCells that disagree (M [N], h [s]: MuJoCo | PyBullet failure reason and time):")
         for label, (M, h), r_mj, r_pb in details:
             def what(r):
-                return "success" if _true(r["success"]) else f"{r['failure_reason']} at {float(r['failure_time']):.2f} s"
-            print(f"- {label} M = {M:g}, h = {h:g}: MuJoCo {what(r_mj)} (worst margin {1e3 * float(r_mj['worst_cop_margin']):.1f} mm) "
-                  f"| PyBullet {what(r_pb)} (worst margin {1e3 * float(r_pb['worst_cop_margin']):.1f} mm)")
+                return "success" if _true(r["success"]) else f"{r['failure_reason']} at {float(r['failure_time_s']):.2f} s"
+            print(f"- {label} M = {M:g}, h = {h:g}: MuJoCo {what(r_mj)} (worst margin {1e3 * float(r_mj['worst_cop_margin_m']):.1f} mm) "
+                  f"| PyBullet {what(r_pb)} (worst margin {1e3 * float(r_pb['worst_cop_margin_m']):.1f} mm)")
 
 
 def _settings(engine: str, **kw):
