@@ -50,7 +50,7 @@ nav:
   - Metrics: metrics.md
   - Benchmark: bench.md
   - Export to C: export.md
-  - Physics check in MuJoCo: simulation.md
+  - Physics check in MuJoCo (and PyBullet): simulation.md
   - Viewer and videos: viewer.md
   - Command line: cli.md
   - Bad input and errors: errors.md
