@@ -1,4 +1,4 @@
-"""`stsopt export ARTIFACT --out DIR [--prefix NAME] [--cflags FLAGS]`.
+"""`stsopt export ARTIFACT --out DIR [--prefix NAME] [--cflags FLAGS] [--mcap]`.
 
 `add_export_parser` registers the command (listed in `stsopt.cli.main.COMMANDS`) with
 `func=cmd_export`. Exit codes as for the other commands: 0 exported, 2 bad input (corrupt or
@@ -31,6 +31,10 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--cflags", metavar="FLAGS", default=None,
                    help="compiler flags as one string, e.g. --cflags='-O3 -march=native' (default: -O2; "
                         "-fPIC -shared -fvisibility=hidden are always added)")
+    p.add_argument("--mcap", action="store_true",
+                   help="also write DIR/manifold.mcap: the manifold as a ROS 2 joint trajectory over s "
+                        "(sensor_msgs/JointState on /manifold/joint_states, stamped t = s seconds, base TF) for "
+                        "ros2 bag play and Foxglove; needs pip install 'stsopt[ros]'")
     p.set_defaults(func=cmd_export)
     return p
 
@@ -40,7 +44,7 @@ def cmd_export(args) -> int:
     from stsopt.export.export import export_manifold
 
     result = export_manifold(args.artifact, args.out, prefix=args.prefix, cflags=args.cflags,
-                             progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+                             progress=lambda msg: print(msg, file=sys.stderr, flush=True), mcap=args.mcap)
     meta = result.metadata
     worst = max(result.self_check.values()) if result.self_check else 0.0
     print(f"{args.artifact}: {meta['robot']} {meta['variant']} manifold exported to {result.out_dir}/")
@@ -49,5 +53,7 @@ def cmd_export(args) -> int:
           + ", ".join(f["c_name"] for f in meta["functions"]))
     print(f"  checked  against the toolkit: largest deviation {worst:.2g} "
           f"(tolerance {meta['self_check_tolerance']:g})")
+    if args.mcap:
+        print(f"  ROS 2    {result.out_dir / 'manifold.mcap'} (joint trajectory over s, for ros2 bag play)")
     print(f"  see {result.out_dir / 'README.md'}; example: {result.out_dir / 'main.c'}")
     return 0

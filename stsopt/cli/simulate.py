@@ -27,6 +27,9 @@ INTEGRATOR_NAMES = ("implicitfast", "implicit", "euler", "rk4")
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
                    "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)"}
+#: `--log` formats
+LOG_FORMATS = {"mcap": "DIR/rollout_LABEL.mcap, a ROS 2 log (joint states commanded and actual, hand wrenches, CoP, "
+                       "static ZMP, base TF) for Foxglove and ros2 bag play; needs pip install 'stsopt[ros]'"}
 # the member names of stsopt.sim.ensemble.ENSEMBLES (a test checks that the two are equal)
 ENSEMBLE_NAMES = {
     "standard": ("default", "damped", "stiff", "effort", "mass+10", "mass-10", "com+2cm", "friction0.6", "noise1N",
@@ -222,6 +225,9 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--video", action="store_true",
                    help="also write each manifold's rollout at --cell as DIR/rollout_LABEL.mp4 (MuJoCo offscreen, "
                         "MUJOCO_GL=egl; 25 fps, 640x480; hand force arrows, CoP and band, caption with t, f, s, margin)")
+    p.add_argument("--log", choices=list(LOG_FORMATS), metavar="FORMAT",
+                   help="also log each manifold's rollout at --cell for the tools of the field: "
+                        + "; ".join(f"{k}: {v}" for k, v in LOG_FORMATS.items()))
     p.add_argument("--no-frozen", action="store_true", help="leave out the frozen default-posture reference")
     p.add_argument("--settle", type=float, default=2.0, metavar="S",
                    help="time after the force returns to zero [s] (default 2)")
@@ -285,8 +291,13 @@ def cmd_simulate(args) -> int:
                            noise_std=args.noise, seed=args.seed, gains=parse_gains(args.gains),
                            timestep=args.timestep, integrator=args.integrator)
     members = None
-    if args.ensemble and (args.record or args.video):
-        raise StsoptError("--record and --video save the time-series cell of a grid; not with --ensemble")
+    if args.ensemble and (args.record or args.video or args.log):
+        raise StsoptError("--record, --video and --log save the time-series cell of a grid; not with --ensemble")
+    if args.log == "mcap":
+        from stsopt.export.ros2 import mcap_unavailable
+
+        if mcap_unavailable():
+            raise StsoptError(f"--log mcap: {mcap_unavailable()}")
     if args.video:
         from stsopt.view.video import video_unavailable
 
@@ -390,7 +401,7 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
         half = 0.5 * settings.sole_size[0]
         edges = (-half, half)
     files.append(timeseries_figure(items, out / "timeseries.png", foot_edges=tuple(edges)).name)
-    if args.record or args.video:
+    if args.record or args.video or args.log:
         files += _save_rollouts(args, items, out, series_settings, tuple(edges))
     if args.render:
         path, reason = render_strip(items[0][0], items[0][1], out / "frames.png", series_settings)
@@ -465,7 +476,8 @@ def file_label(label: str) -> str:
 
 
 def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
-    """`--record` and `--video`: DIR/rollout_LABEL.json and .mp4 of each (manifold, rollout) of `items`."""
+    """`--record`, `--video` and `--log mcap`: DIR/rollout_LABEL.json, .mp4 and .mcap of each (manifold,
+    rollout) of `items`."""
     from stsopt.sim import sim_model_for
     from stsopt.sim.recording import save_recording
 
@@ -479,6 +491,11 @@ def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
         if args.record:
             files.append(save_recording(out / f"{stem}.json", manifold, result, sim_model_for(manifold, settings),
                                         foot_edges).name)
+        if args.log == "mcap":
+            from stsopt.sim.ros_log import save_rollout_log
+
+            files.append(save_rollout_log(out / f"{stem}.mcap", manifold, result, sim_model_for(manifold, settings),
+                                          foot_edges).name)
         if args.video:
             from stsopt.view.video import rollout_video
 

@@ -44,7 +44,6 @@ anything into place.
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import json
 import os
 import shlex
@@ -64,9 +63,10 @@ from stsopt.export.format import (ARTIFACT, EXPORT_FORMAT, EXPORT_FORMAT_VERSION
                                   STATUS_NONFINITE_RESULT, STATUS_OK, ExportError, export_files)
 from stsopt.export.library import ExportedManifold
 from stsopt.export.symbolic import SymbolicExport, build_functions
+from stsopt.export.trajectory import MCAP_FILE, artifact_digest, save_manifold_log
 from stsopt.files import write_atomic
 from stsopt.folders import SENTINEL, OutputFolder
-from stsopt.manifold.manifold import Manifold, canonical_json, load_manifold
+from stsopt.manifold.manifold import Manifold, load_manifold
 from stsopt.version import __version__
 
 #: Largest deviation of the compiled functions from the toolkit that export accepts.
@@ -99,7 +99,8 @@ class ExportResult:
 
 def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path, prefix: str = "",
                     cflags: str | Sequence[str] | None = DEFAULT_CFLAGS, *, compiler: str | None = None,
-                    verify_samples: int = 2001, progress: Callable[[str], None] | None = None) -> ExportResult:
+                    verify_samples: int = 2001, progress: Callable[[str], None] | None = None,
+                    mcap: bool = False) -> ExportResult:
     """Generate, compile and check the C library of a verified manifold.
 
     Everything is built in a staging folder next to `out_dir` (`stsopt.folders.OutputFolder`) and
@@ -119,10 +120,12 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
         compiler: C compiler to use (default: `$CC`, else `gcc`, else `cc`, on PATH).
         verify_samples: s values of the verification that must pass.
         progress: called with one-line progress messages.
+        mcap: also write `manifold.mcap`, the manifold as a ROS 2 joint trajectory over s
+            (`stsopt.export.trajectory`; needs `pip install 'stsopt[ros]'`).
 
     Raises:
         ArtifactError: missing, corrupt or foreign artifact.
-        ExportError: bad prefix or flags, unusable output folder (a file, an input,
+        ExportError: bad prefix or flags, `mcap` without the mcap packages, unusable output folder (a file, an input,
             a foreign non-empty folder, a user file in the way, a changed export file), no compiler,
             artifact not verified, compile failure, or the compiled code
             disagrees with the toolkit.
@@ -130,6 +133,11 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
     log = progress or (lambda msg: None)
     prefix = normalise_prefix(prefix)
     flags = parse_cflags(cflags)
+    if mcap:
+        from stsopt.export.ros2 import mcap_unavailable
+
+        if mcap_unavailable():
+            raise ExportError(f"--mcap: {mcap_unavailable()}")
     manifold = manifold_or_path if isinstance(manifold_or_path, Manifold) else load_manifold(manifold_or_path)
     manifold.load_robot()  # sizes, names and model fingerprint checked before any work
     out = Path(out_dir)
@@ -140,7 +148,7 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
 
     library = f"lib{base}.so"
     volatile = {library, *(name for name in previous if name.startswith("lib"))}  # rebuilt in place by README
-    folder = OutputFolder(out, "export", option="output folder", inputs=inputs, claims=export_files(base),
+    folder = OutputFolder(out, "export", option="output folder", inputs=inputs, claims=export_files(base, mcap),
                           legacy=_legacy_listing, volatile=volatile, log=log, error=ExportError)
     with folder as tmp:  # first: an unwritable or busy folder fails before any work
         if manifold.dims == 2:  # s_h x 41 values of s_v
@@ -177,7 +185,10 @@ def export_manifold(manifold_or_path: Manifold | str | Path, out_dir: str | Path
         metadata = _metadata(info, specs, self_check, report, library, cmd, compile_time)
         write_atomic(tmp / "README.md", readme(info, specs, metadata), error=ExportError)
         manifold.save(tmp / ARTIFACT)
-        names = export_files(base)
+        if mcap:
+            log("writing the joint trajectory over s as ROS 2 messages (MCAP) ...")
+            save_manifold_log(manifold, tmp / MCAP_FILE)
+        names = export_files(base, mcap)
         unexpected = sorted({p.name for p in tmp.iterdir()} - set(names) - {SENTINEL})
         for name in unexpected:  # compiler by-products (none with gcc): not part of the export
             (tmp / name).unlink()
@@ -212,14 +223,10 @@ def _export_info(manifold: Manifold, sym: SymbolicExport, prefix: str, base: str
         "nq": len(sym.q_names), "q_names": sym.q_names, "joint_names": sym.joint_names,
         "hand_frames": sym.hand_frames, "mass": sym.mass, "zmp_model": sym.zmp_model,
         "basis": manifold.basis.to_dict(), "cflags": list(flags), "compiler": cc,
-        "artifact_sha256": _artifact_digest(manifold), "stsopt_version": __version__,
+        "artifact_sha256": artifact_digest(manifold), "stsopt_version": __version__,
         "anchor_sole": manifold.payload["robot"]["anchor_sole"], "compiler_version": compiler_version(cc),
         "dims": manifold.dims, "vertical_range": list(manifold.vertical_range or []),
     }
-
-
-def _artifact_digest(manifold: Manifold) -> str:
-    return hashlib.sha256(canonical_json(manifold.payload).encode()).hexdigest()
 
 
 def _metadata(info: dict, specs: list[dict], self_check: dict, report, library: str, cmd, compile_time) -> dict:

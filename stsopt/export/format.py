@@ -25,16 +25,19 @@ EXPORT_FORMAT_VERSION = 1
 METADATA = "export.json"
 #: The artifact an export was made from, copied into the export folder.
 ARTIFACT = "manifold.json"
+#: The manifold as a ROS 2 joint trajectory over s (`stsopt export --mcap`; `stsopt.export.trajectory`).
+MCAP_FILE = "manifold.mcap"
 
 
-def export_files(base: str) -> list[str]:
-    """The files an export with sources `<base>` writes (the metadata file last).
+def export_files(base: str, mcap: bool = False) -> list[str]:
+    """The files an export with sources `<base>` writes (the metadata file last; with `mcap`, the ROS 2
+    trajectory `manifold.mcap` too).
 
     Only these are replaced when exporting into a previous export; `export.json` lists
     them with their SHA-256, and anything else in the folder is the user's and stays.
     """
     return [f"{base}.h", f"{base}.c", f"{base}_casadi.c", f"{base}_casadi.h", f"lib{base}.so", "main.c",
-            "README.md", ARTIFACT, METADATA]
+            "README.md", ARTIFACT, *([MCAP_FILE] if mcap else []), METADATA]
 
 
 class ExportError(StsoptError):

@@ -276,7 +276,7 @@ class Recorder:
     """The time series of a rollout at the monitor rate (the keys are listed in `rollout`)."""
 
     SCALARS = ("t", "force", "force_vertical", "force_measured", "s", "s_vertical", "cop_margin", "zmp_static",
-               "zmp_reference", "pitch", "pitch_ref", "base_z", "base_z_ref", "mid_x")
+               "zmp_reference", "pitch", "pitch_ref", "base_z", "base_z_ref", "mid_x", "mid_y")
 
     def __init__(self, size: int, n_active: int, n_soles: int, nq: int, mass: float):
         self.mass = mass
@@ -309,6 +309,7 @@ class Recorder:
         rec["fz_soles"][k] = m.fz_soles
         rec["qpos"][k] = qpos
         rec["mid_x"][k] = mid_x
+        rec["mid_y"][k] = float(m.mid[1])
         self.k += 1
 
     def series(self) -> dict:
@@ -340,7 +341,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
             joints) [rad], `cop` (x, y relative to the soles' midpoint) [m], `cop_margin` [m],
             `zmp_static` (stsopt's static ZMP of the simulated state) and `zmp_reference`
             (of the commanded posture) [m], `pitch` and `pitch_ref` [rad], `base_z` and
-            `base_z_ref` [m], `fz_soles` [N], `qpos` (MuJoCo) and `mid_x` [m].
+            `base_z_ref` [m], `fz_soles` [N], `qpos` (MuJoCo) and the soles' midpoint `mid_x`, `mid_y` [m].
         label: name in the result (default: the manifold's variant).
         sim: a prebuilt model (default: `sim_model_for(manifold, settings)`).
         human: a custom force model (default: `settings.human(peak, rise_time)`).
