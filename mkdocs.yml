@@ -50,6 +50,7 @@ nav:
   - Metrics: metrics.md
   - Benchmark: bench.md
   - Export to C: export.md
+  - Deploying with ROS 2: deploy.md
   - Physics check in MuJoCo: simulation.md
   - Viewer and videos: viewer.md
   - Command line: cli.md
