@@ -29,7 +29,9 @@ CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-p
                    "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)"}
 #: `--log` formats
 LOG_FORMATS = {"mcap": "DIR/rollout_LABEL.mcap, a ROS 2 log (joint states commanded and actual, hand wrenches, CoP, "
-                       "static ZMP, base TF) for Foxglove and ros2 bag play; needs pip install 'stsopt[ros]'"}
+                       "static ZMP, base TF) for Foxglove and ros2 bag play; needs pip install 'stsopt[ros]'",
+               "rrd": "DIR/rollout_LABEL.rrd, a Rerun recording with the robot from its URDF (meshes), CoP, static "
+                      "ZMP, hand force arrows and plots; needs pip install 'stsopt[rerun]'"}
 # the member names of stsopt.sim.ensemble.ENSEMBLES (a test checks that the two are equal)
 ENSEMBLE_NAMES = {
     "standard": ("default", "damped", "stiff", "effort", "mass+10", "mass-10", "com+2cm", "friction0.6", "noise1N",
@@ -225,8 +227,8 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--video", action="store_true",
                    help="also write each manifold's rollout at --cell as DIR/rollout_LABEL.mp4 (MuJoCo offscreen, "
                         "MUJOCO_GL=egl; 25 fps, 640x480; hand force arrows, CoP and band, caption with t, f, s, margin)")
-    p.add_argument("--log", choices=list(LOG_FORMATS), metavar="FORMAT",
-                   help="also log each manifold's rollout at --cell for the tools of the field: "
+    p.add_argument("--log", choices=list(LOG_FORMATS), metavar="FORMAT", action="append", default=[],
+                   help="also log each manifold's rollout at --cell for the tools of the field (repeatable): "
                         + "; ".join(f"{k}: {v}" for k, v in LOG_FORMATS.items()))
     p.add_argument("--no-frozen", action="store_true", help="leave out the frozen default-posture reference")
     p.add_argument("--settle", type=float, default=2.0, metavar="S",
@@ -293,11 +295,16 @@ def cmd_simulate(args) -> int:
     members = None
     if args.ensemble and (args.record or args.video or args.log):
         raise StsoptError("--record, --video and --log save the time-series cell of a grid; not with --ensemble")
-    if args.log == "mcap":
+    if "mcap" in args.log:
         from stsopt.export.ros2 import mcap_unavailable
 
         if mcap_unavailable():
             raise StsoptError(f"--log mcap: {mcap_unavailable()}")
+    if "rrd" in args.log:
+        from stsopt.sim.rerun_log import rerun_unavailable
+
+        if rerun_unavailable():
+            raise StsoptError(f"--log rrd: {rerun_unavailable()}")
     if args.video:
         from stsopt.view.video import video_unavailable
 
@@ -476,8 +483,8 @@ def file_label(label: str) -> str:
 
 
 def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
-    """`--record`, `--video` and `--log mcap`: DIR/rollout_LABEL.json, .mp4 and .mcap of each (manifold,
-    rollout) of `items`."""
+    """`--record`, `--video` and `--log mcap|rrd`: DIR/rollout_LABEL.json, .mp4, .mcap and .rrd of each
+    (manifold, rollout) of `items`."""
     from stsopt.sim import sim_model_for
     from stsopt.sim.recording import save_recording
 
@@ -491,11 +498,15 @@ def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
         if args.record:
             files.append(save_recording(out / f"{stem}.json", manifold, result, sim_model_for(manifold, settings),
                                         foot_edges).name)
-        if args.log == "mcap":
+        if "mcap" in args.log:
             from stsopt.sim.ros_log import save_rollout_log
 
             files.append(save_rollout_log(out / f"{stem}.mcap", manifold, result, sim_model_for(manifold, settings),
                                           foot_edges).name)
+        if "rrd" in args.log:
+            from stsopt.sim.rerun_log import save_rollout_rrd
+
+            files.append(save_rollout_rrd(out / f"{stem}.rrd", manifold, result, sim_model_for(manifold, settings)).name)
         if args.video:
             from stsopt.view.video import rollout_video
 
