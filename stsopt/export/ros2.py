@@ -174,6 +174,13 @@ class Ros2Log:
         self._writer.write_message(topic, schema, message, log_time=ns, publish_time=ns, sequence=sequence)
         self.counts[topic] = sequence + 1
 
+    def robot_description(self, robot, t: float = 0.0) -> None:
+        """Log the robot's URDF, as its package ships it, on `/robot_description` (`std_msgs/String`) at
+        `t` [s], as `robot_state_publisher` publishes it; nothing when the URDF file is not there."""
+        path = Path(robot.urdf_path) if robot.urdf_path else None
+        if path is not None and path.is_file():
+            self.write("/robot_description", "std_msgs/msg/String", {"data": path.read_text()}, t)
+
     def metadata(self, name: str, values: dict) -> None:
         """An MCAP metadata record `name` (strings as they are, other values as JSON)."""
         self._writer.add_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(v)

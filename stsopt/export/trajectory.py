@@ -29,8 +29,7 @@ from stsopt.manifold.manifold import Manifold, canonical_json
 from stsopt.version import __version__
 
 #: ROS 2 topics of a manifold trajectory
-TOPICS = {"joint_states": "/manifold/joint_states", "s": "/manifold/s", "tf": "/tf",
-          "robot_description": "/robot_description"}
+TOPICS = {"joint_states": "/manifold/joint_states", "s": "/manifold/s", "tf": "/tf"}
 #: default samples along s (ds = 0.01) and seconds per unit s
 SAMPLES = 101
 DURATION = 1.0
@@ -69,9 +68,7 @@ def manifold_log(manifold: Manifold, samples: int = SAMPLES, duration: float = D
     column = {name: k for k, name in enumerate(names)}
     active = [column[n] for n in manifold.joint_names]
     base = root_link(robot.model)
-    urdf = Path(robot.urdf_path).read_text() if robot.urdf_path and Path(robot.urdf_path).is_file() else ""
-    if urdf:
-        log.write(TOPICS["robot_description"], "std_msgs/msg/String", {"data": urdf}, 0.0)
+    log.robot_description(robot, 0.0)
     s_h = points if manifold.dims == 1 else points[:, 0]
     for k, q in enumerate(q_all):
         t = float(s_h[k]) * duration

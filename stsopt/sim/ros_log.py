@@ -36,7 +36,7 @@ from stsopt.version import __version__
 
 #: ROS 2 topics of a rollout log
 TOPICS = {"joint_states": "/joint_states", "joint_commands": "/joint_commands", "tf": "/tf", "cop": "/cop",
-          "zmp_static": "/zmp_static", "robot_description": "/robot_description"}
+          "zmp_static": "/zmp_static"}
 #: the prefix of the hand wrench topics (`/hand_wrench/<hand frame>`)
 WRENCH_TOPIC = "/hand_wrench"
 
@@ -76,9 +76,7 @@ def rollout_log(manifold: Manifold, result, sim, foot_edges) -> Ros2Log:
     q_default = robot.q_default
     force = np.column_stack([S["force"], 0.0 * S["force"], S.get("force_vertical", 0.0 * S["force"])])
     topics = [topic_name(h) for h in sim.hand_frames]
-    urdf = Path(robot.urdf_path).read_text() if robot.urdf_path and Path(robot.urdf_path).is_file() else ""
-    if urdf:
-        log.write(TOPICS["robot_description"], "std_msgs/msg/String", {"data": urdf}, float(S["t"][0]))
+    log.robot_description(robot, float(S["t"][0]))
     for k, t in enumerate(np.asarray(S["t"], dtype=float)):
         data.qpos[:] = S["qpos"][k]
         mujoco.mj_kinematics(sim.model, data)
