@@ -233,7 +233,7 @@ class Recorder:
     """The time series of a rollout at the monitor rate (the keys are listed in `rollout`)."""
 
     SCALARS = ("t", "force", "force_vertical", "force_measured", "s", "s_vertical", "cop_margin", "zmp_static",
-               "zmp_reference", "pitch", "pitch_ref", "base_z", "base_z_ref", "mid_x")
+               "zmp_reference", "pitch", "pitch_ref", "base_z", "base_z_ref", "mid_x", "mid_y")
 
     def __init__(self, size: int, n_active: int, n_soles: int, nq: int, mass: float, n_qpos: int | None = None):
         self.mass = mass
@@ -270,6 +270,7 @@ class Recorder:
         if qpos is not None:
             rec["qpos"][k] = qpos
         rec["mid_x"][k] = mid_x
+        rec["mid_y"][k] = float(m.mid[1])
         self.k += 1
 
     def series(self) -> dict:
@@ -302,7 +303,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
             `zmp_static` (stsopt's static ZMP of the simulated state) and `zmp_reference`
             (of the commanded posture) [m], `pitch` and `pitch_ref` [rad], `base_z` and
             `base_z_ref` [m], `fz_soles` [N], `q` (the Pinocchio configuration of the simulated robot),
-            `qpos` (MuJoCo's, in the MuJoCo engine only) and `mid_x` [m].
+            `qpos` (MuJoCo's, in the MuJoCo engine only) and the soles' midpoint `mid_x`, `mid_y` [m].
         label: name in the result (default: the manifold's variant).
         sim: a prebuilt model of `settings.engine` (default: `engine_model_for(manifold, settings)`).
         human: a custom force model (default: `settings.human(peak, rise_time)`).
