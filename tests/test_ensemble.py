@@ -17,6 +17,7 @@ from stsopt.errors import StsoptError
 from stsopt.model.mujoco import import_mujoco
 from stsopt.sim import (
     CONTROLLERS,
+    DEFAULT_GAINS,
     Command,
     Controller,
     ManifoldController,
@@ -43,8 +44,10 @@ SHORT = SimSettings(settle=0.3)
 
 # --- simulator options -----------------------------------------------------
 def test_parse_gains():
-    gains = {c: (kp, kv) for c, kp, kv in parse_gains("leg=20000/400,torso=20000/400,arm=500/10")}
+    gains = {c: (kp, kv) for c, kp, kv in parse_gains("leg=20000/400,torso=20000/400,arm=500/10", DEFAULT_GAINS)}
     assert gains == {"leg": (20000.0, 400.0), "torso": (20000.0, 400.0), "arm": (500.0, 10.0), "other": (100.0, 2.0)}
+    # without a base only the named classes: the others are the robot's (stsopt.sim.adapt.servo_gains)
+    assert parse_gains("arm=500/10,leg=20000/400") == (("leg", 20000.0, 400.0), ("arm", 500.0, 10.0))
     assert {c: (kp, kv) for c, kp, kv in parse_gains(["legs=1/2"])}["torso"] == (1.0, 2.0)
     for bad, word in [("hip=1/2", "CLASS"), ("leg=1", "CLASS"), ("leg=-1/2", "KP > 0"), ("leg", "CLASS")]:
         with pytest.raises(SimulationError, match=word):

@@ -77,6 +77,8 @@ REGISTRY_CASES = {
     "zmp.center": ({}, 0.004),
     "zmp.delta": ({}, 0.037),
     "zmp.foot_edges": ({"zmp.release_margin": 0.01}, [-0.12, 0.09]),
+    "zmp.foot_width": ({}, 0.11),
+    "sim.gains": ({}, {"leg": [3000.0, 80.0]}),
     "zmp.release_margin": ({"zmp.release_margin": 0.01}, 0.02),
     "force.f_max": ({}, 163.0),
     "force.vertical_ratio": ({"zmp.model": "full"}, 0.2),

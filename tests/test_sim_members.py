@@ -217,7 +217,7 @@ def test_a_robot_that_falls_before_the_pull_is_named():
     lines = falls_at_rest(result, SimSettings())
     assert len(lines) == 1 and lines[0].startswith("stsopt: note: fallen: every rollout failed at the force onset "
                                                    "(sole tilted 0.149 rad at t = 0.000 s)")
-    assert "0.2 x 0.13 m" in lines[0]
+    assert "its sole boxes and servo gains: the [simulate] line of its robot" in lines[0]
 
 
 def test_a_robot_that_does_not_stand_at_rest_is_refused_before_any_rollout(monkeypatch, small_artifact):
@@ -243,6 +243,7 @@ def test_a_robot_that_does_not_stand_at_rest_is_refused_before_any_rollout(monke
 
     monkeypatch.setattr(stsopt.sim, "rollout", fallen)
     with pytest.raises(SimulationError, match=r"robot 'talos': its default posture falls .*sole tilted "
-                                              r"0.149 rad at t = 0.00 s of 5 s.*0.2 x 0.13 m"):
+                                              r"0.149 rad at t = 0.00 s of 5 s.*sole boxes 0.2 x 0.13 m, x in \[-0.1, 0.1\] m "
+                                              r"\(zmp.foot_edges, zmp.foot_width\); servos kp/kv leg 5000/100"):
         check_stands_at_rest(manifold, SimSettings())
     assert seen == {"peak": 0.0, "duration": REST_CHECK}

@@ -268,6 +268,8 @@ def cmd_simulate(args) -> int:
         parse_gains,
         sim_model_for,
     )
+    from stsopt.sim.adapt import fit_text
+    from stsopt.sim.reference import check_flat_soles
     from stsopt.sim.settings import OPEN_BELOW, RANGES, range_text
 
     grid = parse_grid(args.grid) if args.grid is not None else None  # None: from the artifacts' f_max
@@ -336,9 +338,14 @@ def cmd_simulate(args) -> int:
         raise StsoptError(f"{total} rollouts ({len(members or [None])} member(s) x {len(manifolds)} manifold(s) x "
                           f"{len(grid['M']) * len(grid['h'])} cells); expected at most {MAX_ROLLOUTS} (more take "
                           f"hours): use a smaller --grid, --ensemble or --no-frozen")
+    fits = {}
     for m in {m.robot: m for m in manifolds}.values():  # a robot MuJoCo cannot simulate: refuse before any work
+        check_flat_soles(m)
         sim_model_for(m, settings)
+        fits[m.robot] = fit_text(m, settings)
+        _progress(f"[simulate] {m.robot}: {fits[m.robot]}")
         check_stands_at_rest(m, settings)
+    args.robot_fits = fits  # summary.md names each robot's sole boxes and gains
 
     if members is not None:
         claims = ["results.csv", "ensemble.csv", "ensemble.md", "ensemble.png", "summary.md"]
@@ -361,6 +368,7 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
 
     from stsopt.files import write_atomic
     from stsopt.sim import exported_posture, rollout, run_grid
+    from stsopt.sim.adapt import sole_box
     from stsopt.sim.report import (
         grid_figure,
         render_strip,
@@ -385,10 +393,8 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
     items = [(m, rollout(m, cell[0], cell[1], series_settings, record=True, label=label,
                          posture=exported_posture(e, m) if e else None, controller=args.controller))
              for m, label, e in zip(manifolds, labels, exports)]
-    edges = manifolds[0].payload.get("problem", {}).get("zmp", {}).get("foot_edges")
-    if edges is None:
-        half = 0.5 * settings.sole_size[0]
-        edges = (-half, half)
+    box = sole_box(manifolds[0].payload.get("problem", {}), settings)
+    edges = (box.back, box.front)
     files.append(timeseries_figure(items, out / "timeseries.png", foot_edges=tuple(edges)).name)
     if args.record or args.video:
         files += _save_rollouts(args, items, out, series_settings, tuple(edges))
@@ -399,7 +405,8 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
         else:
             files.append(path.name)
     write_atomic(out / "summary.md", summary_markdown(result, settings, artifacts, files + ["summary.md"],
-                                                      getattr(args, "command_line", ""), args.controller))
+                                                      getattr(args, "command_line", ""), args.controller,
+                                                      robots=getattr(args, "robot_fits", None)))
     files.append("summary.md")
 
     counts, upright, unstable = result.counts(), result.upright_counts(), result.unstable_counts()
@@ -429,7 +436,7 @@ def check_stands_at_rest(manifold, settings) -> None:
     only touches a sole's edge is not a fall).
 
     Raises:
-        SimulationError: naming the robot, what failed and when, and why it may (Talos's soles and gains).
+        SimulationError: naming the robot, what failed and when, and its sole boxes and servo gains.
     """
     from stsopt.sim import frozen_default, rollout
 
@@ -437,11 +444,13 @@ def check_stands_at_rest(manifold, settings) -> None:
                    label="rest")
     if not rest.fell or rest.unstable:  # a CoP touching an edge is not a fall (Romeo's default posture does);
         return                          # numerically unstable settings get their own line after the grid
+    from stsopt.sim.adapt import fit_text
+
     raise SimulationError(
         f"robot {manifold.robot!r}: its default posture falls in the simulation with no force "
-        f"({rest.failure_reason} at t = {rest.failure_time:.2f} s of {REST_CHECK:g} s), so no pull can be judged: "
-        f"the simulation's sole boxes ({settings.sole_size[0]:g} x {settings.sole_size[1]:g} m) and servo gains "
-        f"are Talos's, whatever the robot (docs/simulation.md); this robot cannot be simulated as it is")
+        f"({rest.failure_reason} at t = {rest.failure_time:.2f} s of {REST_CHECK:g} s), so no pull can be judged "
+        f"({fit_text(manifold, settings)}; zmp.foot_edges, zmp.foot_width and sim.gains of the problem set them, "
+        f"docs/simulation.md)")
 
 
 def falls_at_rest(result, settings) -> list[str]:
@@ -454,8 +463,8 @@ def falls_at_rest(result, settings) -> list[str]:
         if rollouts and len(first) == len(rollouts):
             lines.append(f"stsopt: note: {label}: every rollout failed at the force onset ({first[0].failure_reason} "
                          f"at t = {first[0].failure_time:.3f} s), before any pull: the robot does not stand at q(0) "
-                         f"in this simulation. Its sole boxes ({settings.sole_size[0]:g} x {settings.sole_size[1]:g} m) "
-                         f"and servo gains are Talos's, whatever the robot (docs/simulation.md)")
+                         f"in this simulation (its sole boxes and servo gains: the [simulate] line of its robot; "
+                         f"docs/simulation.md)")
     return lines
 
 
@@ -529,7 +538,8 @@ def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts
     files = ["results.csv", "ensemble.csv", "ensemble.md", ensemble_figure(result, out / "ensemble.png").name,
              "summary.md"]
     first = result.grids[members[0].name]
-    summary = summary_markdown(first, settings, artifacts, files, getattr(args, "command_line", ""), args.controller)
+    summary = summary_markdown(first, settings, artifacts, files, getattr(args, "command_line", ""), args.controller,
+                               robots=getattr(args, "robot_fits", None))
     head, _, rest = summary.partition("| manifold |")
     summary = (head + f"Ensemble `{args.ensemble}`: {len(members)} members, {total} rollouts, wall time "
                f"{result.wall_time:.1f} s on {args.jobs} process(es) (the settings below are the base; each member "

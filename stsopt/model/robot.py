@@ -29,6 +29,10 @@ SUPPORTED_ACTIVE_JOINTS = {
     "JointModelPrismaticUnaligned": "prismatic",
 }
 
+#: how far apart [m and rad] the simulation allows the two soles at the postures it starts from (its sole
+#: boxes are flat: a sole tilted more rocks on an edge from the start; `stsopt.sim.reference.check_flat_soles`)
+SIMULATION_SOLE_TOLERANCE = 1e-3
+
 
 @dataclass(frozen=True)
 class ActiveJoint:
@@ -80,6 +84,8 @@ class Robot:
         self.model = wrapper.model
         #: Pinocchio visual geometry (meshes of the URDF), for the viewer (`stsopt.view`)
         self.visual_model = getattr(wrapper, "visual_model", None)
+        #: Pinocchio collision geometry, for the feet of the simulation (`stsopt.model.feet`)
+        self.collision_model = getattr(wrapper, "collision_model", None)
         self._thread_local = threading.local()
         root = self.model.joints[1].shortname() if self.model.njoints > 1 else ""
         if root != "JointModelFreeFlyer":
@@ -183,6 +189,23 @@ class Robot:
         return data
 
     # Numeric placement ----------------------------------------------------
+    def soles_apart(self, q: np.ndarray) -> tuple[str, float, float]:
+        """How far the non-anchor sole is from the anchor sole's ground plane at configuration `q`.
+
+        Returns:
+            (name of the non-anchor sole, its tilt from the anchor sole's plane [rad], its height
+            above that plane [m]).
+        """
+        pin = self.pin
+        q = np.array(q, dtype=float).copy()
+        q[:7] = pin.SE3ToXYZQUAT(pin.SE3.Identity())
+        data = self.create_data()
+        pin.framesForwardKinematics(self.model, data, q)
+        other_id = [f for f in self.sole_frames if f != self.anchor_frame][0]
+        other_in_anchor = data.oMf[self.anchor_frame].actInv(data.oMf[other_id])
+        tilt = float(np.linalg.norm(pin.log3(other_in_anchor.rotation)))
+        return self.model.frames[other_id].name, tilt, float(other_in_anchor.translation[2])
+
     def _ground_anchor_placement(self):
         """World placement of the anchor sole: flat, the soles' midpoint at the origin."""
         pin = self.pin
@@ -190,18 +213,17 @@ class Robot:
         q[:7] = pin.SE3ToXYZQUAT(pin.SE3.Identity())
         data = self.create_data()
         pin.framesForwardKinematics(self.model, data, q)
-        anchor = data.oMf[self.anchor_frame]
         other_id = [f for f in self.sole_frames if f != self.anchor_frame][0]
-        other_in_anchor = anchor.actInv(data.oMf[other_id])
-        tilt = float(np.linalg.norm(pin.log3(other_in_anchor.rotation)))
-        height = float(other_in_anchor.translation[2])
+        other_in_anchor = data.oMf[self.anchor_frame].actInv(data.oMf[other_id])
+        other, tilt, height = self.soles_apart(q)
         tol = self.settings.sole_tolerance
         if tilt > tol or abs(height) > tol:
             raise RobotError(
-                f"robot.soles: at the default posture {self.model.frames[other_id].name} is not flat on the "
-                f"ground plane of {self.model.frames[self.anchor_frame].name} (height {height * 1e3:+.2f} mm, "
-                f"tilt {tilt:.4f} rad; robot.sole_tolerance = {tol:g}); set robot.posture so both soles are "
-                f"flat (e.g. the ankle roll joints) or raise the tolerance")
+                f"robot.soles: at the default posture {other} is not flat on the ground plane of "
+                f"{self.model.frames[self.anchor_frame].name} (height {height:+.5f} m, tilt {tilt:.4f} rad; "
+                f"robot.sole_tolerance = {tol:g} m and rad); set robot.posture so both soles are flat (e.g. the "
+                f"ankle roll joints); a larger tolerance solves, but the simulation refuses soles more than "
+                f"{SIMULATION_SOLE_TOLERANCE:g} m or rad apart")
         midpoint = 0.5 * other_in_anchor.translation
         midpoint[2] = 0.0  # both soles on the ground plane z = 0 (checked above)
         return pin.SE3(np.eye(3), -midpoint)

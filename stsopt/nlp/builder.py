@@ -34,6 +34,7 @@ from stsopt.errors import ProblemError
 from stsopt.model.kinematics import SymbolicKinematics
 from stsopt.nlp.parameters import ParameterLayout
 from stsopt.problem.settings import Problem
+from stsopt.model.feet import resolve_feet
 from stsopt.model.robot import Robot, load_robot
 from stsopt.model.zmp import GRAVITY
 
@@ -264,6 +265,7 @@ class ManifoldNLP:
         """
         if isinstance(problem, dict):
             problem = self.problem.with_overrides(problem)
+        problem = resolve_feet(problem, self.robot)
         key = params.structure_key(problem)
         if key != self.structure:
             diff = sorted(f"{sec}.{k}" for sec in key if isinstance(key[sec], dict)
@@ -474,6 +476,7 @@ def build(problem: Problem, samples: np.ndarray | None = None) -> ManifoldNLP:
     """
     start = time.perf_counter()
     robot = load_robot(problem.robot)
+    problem = resolve_feet(problem, robot)  # zmp.foot_edges / foot_width from the robot's feet where not given
     coordination = build_coordination(robot, problem.joints)
     q_default = np.array([robot.q_default[j.idx_q] for j in coordination.joints])
     synergy = synergies.setup(coordination, problem, q_default)

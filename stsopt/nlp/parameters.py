@@ -148,7 +148,7 @@ PARAMETERS: tuple[Parameter, ...] = (
 #: Where the value of each problem field that is not structure goes:
 #: `parameter` (a block of `p`), `bound` (lbg/ubg/lbx/ubx), `start` (the initial guess or the
 #: starts of a solve), `solve` (how the solver runs; not part of the NLP), `figure` (figures
-#: only) and `label` (names).
+#: only), `simulation` (how `stsopt simulate` models the robot; not part of the NLP) and `label` (names).
 VALUE_SETTINGS: dict[str, tuple[str, ...]] = {
     **{source: ("parameter",) for par in PARAMETERS for source in par.sources},
     "zmp.center": ("parameter", "bound"), "zmp.delta": ("parameter", "bound"),
@@ -156,7 +156,8 @@ VALUE_SETTINGS: dict[str, tuple[str, ...]] = {
     "joints.synergy_seed": ("start",), "joints.synergy_starts": ("start",),
     "solver.name": ("solve",), "solver.options": ("solve",), "solver.tolerance": ("solve",),
     "solver.compile": ("solve",),
-    "zmp.foot_edges": ("figure", "bound"), "zmp.release_margin": ("bound",), "joints.highlight": ("figure",),
+    "zmp.foot_edges": ("figure", "bound", "simulation"), "zmp.release_margin": ("bound",),
+    "zmp.foot_width": ("simulation",), "sim.gains": ("simulation",), "joints.highlight": ("figure",),
     "name": ("label",),
 }
 
@@ -171,7 +172,7 @@ VALUE_FIELDS: tuple[str, ...] = ("name",) + tuple(sorted(k for k in VALUE_SETTIN
 #: variant, how it was solved and what only the figures use.
 COMPARE_IGNORED: tuple[str, ...] = tuple(sorted(
     {"variant", *FORMULATION_SETTINGS,
-     *(k for k, roles in VALUE_SETTINGS.items() if set(roles) & {"label", "solve", "figure"})}))
+     *(k for k, roles in VALUE_SETTINGS.items() if set(roles) & {"label", "solve", "figure", "simulation"})}))
 
 
 def structure_key(problem: Problem) -> dict:

@@ -180,7 +180,11 @@ class ZmpSettings:
         model: `simplified` (paper eq. 2) or `full` (eq. 1, vertical force).
         delta: half-width of the support band [m] (paper: 0.05).
         center: centre of the band along the sagittal axis [m] (0 = sole midpoint).
-        foot_edges: back and front edges of the feet along x [m] (figures, and `release_margin`).
+        foot_edges: back and front edges of the feet along x in the sole frames [m] (the simulation's
+            sole boxes, figures, and `release_margin`); `[]`: from the robot's foot collision geometry
+            (`stsopt.model.feet`), filled in when the NLP is built.
+        foot_width: width of the feet along y [m] (the simulation's sole boxes, centred on the sole
+            frames); 0: from the robot's foot collision geometry, as `foot_edges`.
         release_margin: with a value > 0 [m], the static ZMP without any hand force (x_com) stays
             at least this far in front of the back edge of the feet at every s: a person who lets
             go at once leaves the robot standing on its feet, not on its heels. 0: off (the paper).
@@ -189,7 +193,8 @@ class ZmpSettings:
     model: str = "simplified"
     delta: float = 0.05
     center: float = 0.0
-    foot_edges: list[float] = field(default_factory=lambda: [-0.10, 0.10])
+    foot_edges: list[float] = field(default_factory=list)
+    foot_width: float = 0.0
     release_margin: float = 0.0
 
     def validate(self, p: str) -> None:
@@ -197,12 +202,18 @@ class ZmpSettings:
             _fail(f"{p}.model", self.model, f"one of {list(ZMP_MODELS)}")
         _in_range(f"{p}.delta", self.delta, 0.0, 1.0, "a band half-width [m]", lo_open=True)
         _in_range(f"{p}.center", self.center, -1.0, 1.0, "a position [m]")
-        if len(self.foot_edges) != 2 or not self.foot_edges[0] < self.foot_edges[1] or \
-                not all(-1.0 <= e <= 1.0 for e in self.foot_edges):
-            _fail(f"{p}.foot_edges", self.foot_edges, "[back, front] with -1 <= back < front <= 1 [m]")
-        length = self.foot_edges[1] - self.foot_edges[0]
-        _in_range(f"{p}.release_margin", self.release_margin, 0.0, length, f"0 (off) or a distance [m] below the "
-                  f"foot length {length:g} m")
+        if self.foot_edges and (len(self.foot_edges) != 2 or not self.foot_edges[0] < self.foot_edges[1] or
+                                not all(-1.0 <= e <= 1.0 for e in self.foot_edges)):
+            _fail(f"{p}.foot_edges", self.foot_edges, "[back, front] with -1 <= back < front <= 1 [m], or [] (from "
+                  "the robot's foot collision geometry)")
+        _in_range(f"{p}.foot_width", self.foot_width, 0.0, 1.0, "0 (from the robot's foot collision geometry) or "
+                  "a width [m]")
+        if self.foot_edges:  # else checked once the NLP build has filled them in from the robot
+            length = self.foot_edges[1] - self.foot_edges[0]
+            _in_range(f"{p}.release_margin", self.release_margin, 0.0, length, f"0 (off) or a distance [m] below "
+                      f"the foot length {length:g} m")
+        else:
+            _in_range(f"{p}.release_margin", self.release_margin, 0.0, 1.0, "0 (off) or a distance [m]")
 
     @property
     def band(self) -> tuple[float, float]:
@@ -466,6 +477,35 @@ class SolverSettings:
             _fail(f"{p}.pointwise", self.pointwise, "'independent' or 'joint'")
 
 
+#: the joint classes of the simulation's servos (`stsopt.sim.mjcf.joint_classes`)
+SERVO_CLASSES = ("leg", "torso", "arm", "other")
+#: largest servo gain kp [N m / rad] or kv [N m s / rad] of `sim.gains`
+MAX_GAIN = 1e7
+
+
+@dataclass
+class SimulationSettings:
+    """How `stsopt simulate` models this robot (no part of the NLP).
+
+    Attributes:
+        gains: servo gains per joint class, `{leg = [kp, kv], torso = [kp, kv], arm = [kp, kv],
+            other = [kp, kv]}` [N m/rad, N m s/rad] (classes as `--gains`: legs, torso, arms, the
+            rest); a class not given is scaled from the gains measured on Talos by the robot's
+            mass m and CoM height z at the default posture: kp by m z (the gravity stiffness),
+            kv by m z^1.5 (the same damping ratio). `--gains` overrides on top.
+    """
+
+    gains: dict[str, list[float]] = field(default_factory=dict)
+
+    def validate(self, p: str) -> None:
+        for name, pair in self.gains.items():
+            if name not in SERVO_CLASSES:
+                _fail(f"{p}.gains.{name}", pair, f"a joint class, one of {list(SERVO_CLASSES)}")
+            if len(pair) != 2 or not (0 < pair[0] <= MAX_GAIN and 0 <= pair[1] <= MAX_GAIN):  # NaN fails too
+                _fail(f"{p}.gains.{name}", pair, f"[kp, kv] with 0 < kp <= {MAX_GAIN:g} [N m/rad] and "
+                      f"0 <= kv <= {MAX_GAIN:g} [N m s/rad]")
+
+
 SECTIONS: dict[str, type] = {
     "robot": RobotSettings,
     "joints": JointSettings,
@@ -478,5 +518,6 @@ SECTIONS: dict[str, type] = {
     "conditional": ConditionalSettings,
     "limits": LimitSettings,
     "solver": SolverSettings,
+    "sim": SimulationSettings,
 }
 TOP_LEVEL = ("name", "variant")

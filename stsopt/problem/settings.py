@@ -23,7 +23,7 @@ import numpy as np
 
 from stsopt.checks import expect_mapping
 from stsopt.errors import ProblemError, close_matches
-from stsopt.problem.sections import _fail, MAX_COST_TERMS, SECTIONS, TOP_LEVEL, VARIANTS, RobotSettings, JointSettings, ForceSettings, ZmpSettings, HandSettings, BasisSettings, SamplingSettings, CostSettings, ConditionalSettings, LimitSettings, SolverSettings
+from stsopt.problem.sections import _fail, MAX_COST_TERMS, SECTIONS, TOP_LEVEL, VARIANTS, RobotSettings, JointSettings, ForceSettings, ZmpSettings, HandSettings, BasisSettings, SamplingSettings, CostSettings, ConditionalSettings, LimitSettings, SolverSettings, SimulationSettings
 
 
 @dataclass
@@ -43,6 +43,7 @@ class Problem:
     conditional: ConditionalSettings = field(default_factory=ConditionalSettings)
     limits: LimitSettings = field(default_factory=LimitSettings)
     solver: SolverSettings = field(default_factory=SolverSettings)
+    sim: SimulationSettings = field(default_factory=SimulationSettings)
 
     def validate(self) -> "Problem":
         if not self.name or not all(c.isalnum() or c in "_.-" for c in self.name):

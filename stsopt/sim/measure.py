@@ -74,8 +74,12 @@ def sole_corners(sim: SimModel, data) -> np.ndarray:
 
 
 def sole_positions(sim: SimModel, data) -> np.ndarray:
-    """World (x, y) of the centres of the sole boxes (n_soles x 2) [m]."""
-    return np.array([data.geom_xpos[g][:2] for g in sim.sole_geoms])
+    """World (x, y) of the sole frames (under the centres of the sole boxes when these are centred on
+    them) (n_soles x 2) [m]."""
+    offset = np.array([sim.sole_centre[0], sim.sole_centre[1], 0.0])
+    if not offset.any():
+        return np.array([data.geom_xpos[g][:2] for g in sim.sole_geoms])
+    return np.array([data.geom_xpos[g][:2] - (data.geom_xmat[g].reshape(3, 3) @ offset)[:2] for g in sim.sole_geoms])
 
 
 def hand_point(data, body: int, local: np.ndarray) -> np.ndarray:

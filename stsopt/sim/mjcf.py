@@ -6,13 +6,16 @@ robot's problem gives another simulation. Model settings (measured, see
 docs/simulation.md):
 
 - floating base (MuJoCo free joint on the root link): exact Pinocchio mass and CoM;
-- one box per sole, 0.20 x 0.13 x 0.01 m, its bottom face on the sole frame,
-  the only robot geometry that collides (self-collision and every other
-  robot-floor contact off); floor plane with friction 1.0;
+- one box per sole, 0.01 m thick, its bottom face on the sole frame, its length and width from
+  the artifact's problem (`zmp.foot_edges`, `zmp.foot_width`, filled from the robot's foot
+  collision geometry when not given: `stsopt.sim.adapt`; Talos: 0.20 x 0.13 m), the only robot
+  geometry that collides (self-collision and every other robot-floor contact off); floor plane
+  with friction 1.0;
 - elliptic friction cone, impratio 100, integrator implicitfast, 2 ms steps (`SimSettings.integrator`,
   `SimSettings.timestep`);
-- position servos on every one-dof joint: legs and torso kp 5000 / kv 100,
-  arms 500 / 10, everything else (head, grippers) 100 / 2. The classes come
+- position servos on every one-dof joint, gains per joint class from the problem's `sim.gains`
+  or scaled from the robot's mass and CoM height (`stsopt.sim.adapt`); Talos: legs and torso
+  kp 5000 / kv 100, arms 500 / 10, everything else (head, grippers) 100 / 2. The classes come
   from the kinematic tree, not from joint names: a joint on the path from the
   root to a sole is a leg joint, one on the path to every hand is a torso
   joint, one on the path to some hands an arm joint;
@@ -45,6 +48,7 @@ from stsopt.model.mujoco import (
     scene_spec,
 )
 from stsopt.model.robot import Robot
+from stsopt.sim.adapt import SoleBox, fitted, servo_gains, sole_box
 from stsopt.sim.human import SimulationError
 from stsopt.sim.settings import INTEGRATORS, SimSettings
 
@@ -63,6 +67,7 @@ class SimModel:
         floor_geom: geom id of the floor.
         sole_geoms: geom ids of the sole boxes (order of `robot.sole_frames`).
         sole_half: half sizes of the sole boxes [m].
+        sole_centre: centre of each sole box in its sole frame [m] (x from the foot edges, z half its thickness).
         hand_points: (body id, point in the body frame) of each hand frame.
         hand_frames: names of the hand frames.
         settings: the settings the model was built with.
@@ -77,6 +82,7 @@ class SimModel:
     floor_geom: int
     sole_geoms: list[int]
     sole_half: np.ndarray
+    sole_centre: np.ndarray
     hand_points: list[tuple[int, np.ndarray]]
     hand_frames: list[str]
     settings: SimSettings
@@ -123,13 +129,15 @@ def joint_classes(robot: Robot, hands: Sequence[str]) -> dict[str, str]:
     return classes
 
 
-def _add_soles(spec, robot: Robot, attach, half: np.ndarray, friction: list[float]) -> list[str]:
-    """One collision box per sole frame, its bottom face on the frame; returns the geom names."""
+def _add_soles(spec, robot: Robot, attach, half: np.ndarray, local_centre: np.ndarray,
+               friction: list[float]) -> list[str]:
+    """One collision box per sole frame, its bottom face on the frame, its centre at `local_centre` in
+    the sole frame; returns the geom names."""
     mujoco = import_mujoco()
     names = []
     for k, fid in enumerate(robot.sole_frames):
         body, placement = attach(fid)
-        centre = placement.translation + placement.rotation @ np.array([0.0, 0.0, half[2]])
+        centre = placement.translation + placement.rotation @ local_centre
         quat = robot.pin.Quaternion(placement.rotation)
         name = f"stsopt_sole_{k}"
         spec.body(body).add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=half.tolist(),
@@ -202,16 +210,27 @@ def _perturb_mass(model, root_body: int, settings: SimSettings, mujoco) -> None:
 
 
 def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | None = None,
-                    visual: bool = False) -> SimModel:
+                    visual: bool = False, sole: SoleBox | None = None) -> SimModel:
     """Compile the physics model of `robot` (see the module docstring for its settings).
 
     Args:
         robot: Pinocchio robot (its URDF, sole frames and default posture are used).
         hands: Pinocchio frames where the human force acts.
-        settings: simulation settings (default `SimSettings()`).
+        settings: simulation settings (default `SimSettings()`); joint classes without gains in it
+            get the robot's scaled gains (`stsopt.sim.adapt.scaled_gains`).
         visual: keep the visual meshes and add a sky (for rendering only).
+        sole: the sole box (default: `settings.sole_size`, else the robot's foot collision geometry).
     """
+    from dataclasses import replace
+
+    from stsopt.model.feet import robot_feet
+    from stsopt.sim.adapt import SOLE_THICKNESS
+
     settings = settings or SimSettings()
+    settings = replace(settings, gains=servo_gains({"sim": {}}, robot, settings))
+    if sole is None:
+        sole = (sole_box({}, settings) if settings.sole_size is not None else
+                SoleBox(*robot_feet(robot), SOLE_THICKNESS, "the robot's foot collision geometry"))
     mujoco = import_mujoco()
     friction = [settings.friction, *FLOOR_FRICTION[1:]]
     spec, root = scene_spec(robot, visual, friction=friction)
@@ -233,8 +252,9 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
             raise RobotError(f"frame {frame.name!r}: its joint {robot.model.names[jid]!r} is not in the MuJoCo model")
         return body, frame.placement
 
-    half = 0.5 * np.asarray(settings.sole_size, dtype=float)
-    sole_names = _add_soles(spec, robot, attach, half, friction)
+    half = sole.half
+    centre = np.array([sole.centre_x, 0.0, half[2]])
+    sole_names = _add_soles(spec, robot, attach, half, centre, friction)
     classes = joint_classes(robot, hands)
     actuated = _add_servos(spec, robot, classes, body_of_joint, settings)
     _stabilise_massless_joints(spec, classes, settings)
@@ -256,17 +276,18 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
         joint_class=classes, root_body=name2id(mujoco.mjtObj.mjOBJ_BODY, root),
         floor_geom=name2id(mujoco.mjtObj.mjOBJ_GEOM, FLOOR_NAME),
         sole_geoms=[name2id(mujoco.mjtObj.mjOBJ_GEOM, n) for n in sole_names], sole_half=half,
-        hand_points=hand_points, hand_frames=list(hands), settings=settings)
+        sole_centre=centre, hand_points=hand_points, hand_frames=list(hands), settings=settings)
 
 
 _MODEL_CACHE: dict = {}
 
 
 def sim_model_for(manifold: Manifold, settings: SimSettings | None = None, visual: bool = False) -> SimModel:
-    """The (cached) simulation model of a manifold's robot."""
-    settings = settings or SimSettings()
+    """The (cached) simulation model of a manifold's robot, its sole boxes and servo gains from the
+    manifold's problem (`stsopt.sim.adapt.fitted`)."""
+    settings, sole = fitted(manifold, settings or SimSettings())
     robot = manifold.load_robot()
-    key = (id(robot), tuple(manifold.hand_frames), settings.model_key(), visual)
+    key = (id(robot), tuple(manifold.hand_frames), settings.model_key(), sole, visual)
     if key not in _MODEL_CACHE:
-        _MODEL_CACHE[key] = build_sim_model(robot, manifold.hand_frames, settings, visual=visual)
+        _MODEL_CACHE[key] = build_sim_model(robot, manifold.hand_frames, settings, visual=visual, sole=sole)
     return _MODEL_CACHE[key]

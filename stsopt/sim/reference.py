@@ -142,3 +142,27 @@ class PostureReference:
         R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
         return Posture(q=q, base_z=float(q[2]), pitch=pitch_of(R), com_x=float(com[0]),
                        hand_x=float(hands[:, 0].mean()), hand_z=float(hands[:, 2].mean()))
+
+
+def check_flat_soles(manifold: Manifold) -> None:
+    """Refuse a manifold whose soles are not flat and coplanar at q(0) (at (0, 0) in 2-D): its
+    non-anchor sole more than `SIMULATION_SOLE_TOLERANCE` [rad] tilted from, or [m] off, the anchor
+    sole's ground plane. The simulation's sole boxes are flat: such a sole stands on an edge from the
+    start (a problem with a larger `robot.sole_tolerance` solves; this is where it stops).
+
+    Raises:
+        SimulationError: one line naming the soles, the tilt [rad], the height [m] and the tolerance.
+    """
+    from stsopt.model.robot import SIMULATION_SOLE_TOLERANCE
+
+    robot = manifold.load_robot()
+    q0 = manifold.configuration((0.0, 0.0) if manifold.dims == 2 else 0.0)
+    other, tilt, height = robot.soles_apart(q0)
+    tol = SIMULATION_SOLE_TOLERANCE
+    if tilt > tol or abs(height) > tol:
+        anchor = robot.model.frames[robot.anchor_frame].name
+        raise SimulationError(
+            f"robot {manifold.robot!r}: at q(0) its soles are not flat and coplanar: {other} is tilted {tilt:.4f} rad "
+            f"from the ground plane of {anchor} and {height:+.5f} m off it (the simulation needs both within "
+            f"{tol:g} rad and m; robot.sole_tolerance = {robot.settings.sole_tolerance:g} let the problem solve): "
+            f"set robot.posture so both soles are flat")

@@ -254,13 +254,13 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
     """
     from stsopt.model.mujoco import import_mujoco, side_camera
     from stsopt.sim.measure import hand_point
-    from stsopt.sim.mjcf import build_sim_model
+    from stsopt.sim.mjcf import sim_model_for
 
     S = result.series
     if S is None or len(S["t"]) == 0:
         return None, "the rollout has no recorded series"
     mujoco = import_mujoco()
-    sim = build_sim_model(manifold.load_robot(), manifold.hand_frames, settings, visual=True)
+    sim = sim_model_for(manifold, settings, visual=True)
     model = sim.model
     data = mujoco.MjData(model)
     try:
@@ -304,8 +304,9 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
 
 
 def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[str, str], files: list[str],
-                     command: str = "", controller: str = "paper") -> str:
-    """summary.md: counts per manifold, settings, files, wall time."""
+                     command: str = "", controller: str = "paper", robots: dict[str, str] | None = None) -> str:
+    """summary.md: counts per manifold, settings, files, wall time; `robots`: robot name -> its sole boxes
+    and servo gains (`stsopt.sim.adapt.fit_text`)."""
     total = len(grid.peaks) * len(grid.rise_times)
     counts, upright, unstable = grid.counts(), grid.upright_counts(), grid.unstable_counts()
     lines = ["# stsopt simulate", ""]
@@ -330,10 +331,11 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
                  f"{c.sole_tilt_max:g} rad and lift <= {c.sole_lift_max:g} m, CoP at least "
                  f"{c.cop_margin_min * 1e3:g} mm inside the support polygon.")
     model = (f"Model: timestep {settings.timestep:g} s ({settings.integrator}), servos kp/kv "
-             f"{gains_text(settings.gains)}{', URDF effort limits' if settings.effort_limits else ''}, control {settings.control_rate:g} Hz "
+             f"{gains_text(settings.gains) if settings.gains else 'per robot (below)'}"
+             f"{', URDF effort limits' if settings.effort_limits else ''}, control {settings.control_rate:g} Hz "
              f"(setpoints: {settings.setpoint}, controller {controller}), pre-roll {settings.pre_roll:g} s, settle {settings.settle:g} s, "
              f"friction {settings.friction:g}, impratio {settings.impratio:g}, soles "
-             f"{' x '.join(f'{v:g}' for v in settings.sole_size)} m.")
+             f"{' x '.join(f'{v:g}' for v in settings.sole_size) + ' m' if settings.sole_size else 'per robot (below)'}.")
     worst = max((r for label in grid.labels for r in grid.results[label] if math.isfinite(r.control_ms_p99)),
                 key=lambda r: r.control_ms_p99, default=None)
     timing = ("Control step: the wall time of each controller step (`time.perf_counter` around `Controller.step`), "
@@ -342,7 +344,10 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
               (f"; the largest p99 of a rollout was {worst.control_ms_p99:.3f} ms ({worst.label}, "
                f"M = {worst.peak:g} N, h = {worst.rise_time:g} s)." if worst is not None else ".") +
               " Wall times depend on the machine and its load.")
-    lines += ["", criterion, "", model, "", timing]
+    lines += ["", criterion, "", model]
+    if robots:
+        lines += ["", "Per robot (`stsopt.sim.adapt`):", ""] + [f"- {name}: {text}" for name, text in robots.items()]
+    lines += ["", timing]
     if sum(unstable.values()):
         lines += ["", (f"**{sum(unstable.values())} rollout(s) were numerically unstable** (NaN/inf state, a speed "
                        f"above 100 rad/s or m/s, or MuJoCo's instability warning; column `unstable` of results.csv): "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from stsopt.problem.sections import SERVO_CLASSES
 from stsopt.sim.human import HumanForce, SimulationError
 
 #: servo gains (kp [N m / rad], kv [N m s / rad]) per joint class (facts.md, measured on Talos)
@@ -18,10 +19,12 @@ GAINS_HINT = ("expected CLASS=KP/KV[,CLASS=KP/KV...] with CLASS in leg, torso, a
               "(legs = leg and torso), KP > 0, KV >= 0, e.g. leg=20000/400,torso=20000/400,arm=500/10")
 
 
-def parse_gains(text, base: tuple = DEFAULT_GAINS, what: str = "--gains") -> tuple:
-    """`"leg=20000/400,torso=20000/400"` (or a list of such items) -> `base` with those classes replaced.
+def parse_gains(text, base: tuple = (), what: str = "--gains") -> tuple:
+    """`"leg=20000/400,torso=20000/400"` (or a list of such items) -> `base` with those classes set.
 
-    `legs` sets both `leg` and `torso`. Returns (class, kp, kv) tuples in the order of `base`.
+    `legs` sets both `leg` and `torso`. Returns (class, kp, kv) tuples of the classes in `base` or
+    in `text`, in the order of `SERVO_CLASSES` (a class in neither is left to the robot:
+    `stsopt.sim.adapt.servo_gains`).
 
     Raises:
         SimulationError: naming the offending item and what was expected.
@@ -33,7 +36,7 @@ def parse_gains(text, base: tuple = DEFAULT_GAINS, what: str = "--gains") -> tup
         name, sep, spec = part.partition("=")
         name = name.strip()
         classes = ["leg", "torso"] if name == "legs" else [name]
-        if not sep or any(c not in gains for c in classes):
+        if not sep or any(c not in SERVO_CLASSES for c in classes):
             raise SimulationError(f"{what} {part!r}: {GAINS_HINT}")
         try:
             kp, kv = (float(v) for v in spec.split("/"))
@@ -43,7 +46,7 @@ def parse_gains(text, base: tuple = DEFAULT_GAINS, what: str = "--gains") -> tup
             raise SimulationError(f"{what} {part!r}: expected KP > 0 and KV >= 0 (finite)")
         for c in classes:
             gains[c] = (kp, kv)
-    return tuple((name, kp, kv) for name, (kp, kv) in gains.items())
+    return tuple((name, *gains[name]) for name in SERVO_CLASSES if name in gains)
 
 
 def gains_text(gains: tuple) -> str:
@@ -123,10 +126,12 @@ class SimSettings:
             (in the middle of the pre-roll) and stands still at q(0).
         approach: duration of the move from the default posture to q(0) [s].
         settle: time after the force returns to zero [s].
-        sole_size: box of each sole (length x, width y, thickness z) [m].
+        sole_size: box of each sole (length x, width y, thickness z) [m], centred on the sole frame;
+            None: from the artifact's problem (`zmp.foot_edges`, `zmp.foot_width`; `stsopt.sim.adapt`).
         friction: sliding friction of soles and floor.
         impratio: MuJoCo frictional-to-normal impedance ratio.
-        gains: (class, kp, kv) per joint class `leg`, `torso`, `arm`, `other`.
+        gains: (class, kp, kv) of joint classes `leg`, `torso`, `arm`, `other` that replace the robot's
+            (the problem's `sim.gains`, else scaled from the robot's mass: `stsopt.sim.adapt`); `()`: the robot's.
         gain_overrides: (joint name, kp, kv) for single joints.
         effort_limits: clamp servo torques to the URDF effort limits.
         cutoff: controller low-pass cut-off [Hz] (None: off).
@@ -158,10 +163,10 @@ class SimSettings:
     pre_roll: float = 4.0
     approach: float = 2.0
     settle: float = 2.0
-    sole_size: tuple[float, float, float] = (0.20, 0.13, 0.01)
+    sole_size: tuple[float, float, float] | None = None
     friction: float = 1.0
     impratio: float = 100.0
-    gains: tuple = DEFAULT_GAINS
+    gains: tuple = ()
     gain_overrides: tuple = ()
     effort_limits: bool = False
     cutoff: float | None = None
@@ -203,15 +208,15 @@ class SimSettings:
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0):
                 raise SimulationError(f"simulation setting {key} = {value!r}: expected a finite number >= 0")
-        if len(self.sole_size) != 3 or min(self.sole_size) <= 0:
+        if self.sole_size is not None and (len(self.sole_size) != 3 or not min(self.sole_size) > 0):
             raise SimulationError(f"sole_size = {self.sole_size!r}: expected three lengths > 0 [m]")
         if self.integrator not in INTEGRATORS:
             raise SimulationError(f"integrator = {self.integrator!r}: expected one of {', '.join(INTEGRATORS)}")
         if self.setpoint not in ("interpolate", "hold"):
             raise SimulationError(f"setpoint = {self.setpoint!r}: expected 'interpolate' or 'hold'")
-        classes = {g[0] for g in self.gains}
-        if classes != {"leg", "torso", "arm", "other"}:
-            raise SimulationError(f"gains: classes {sorted(classes)}; expected arm, leg, other, torso")
+        classes = [g[0] for g in self.gains]
+        if len(set(classes)) != len(classes) or not set(classes) <= set(SERVO_CLASSES):
+            raise SimulationError(f"gains: classes {classes}; expected each of {', '.join(SERVO_CLASSES)} at most once")
 
     def human(self, peak: float, rise_time: float, n_hands: int = 2) -> HumanForce:
         """The human force of the grid cell (M = `peak` [N], h = `rise_time` [s]) with these settings' options.
