@@ -233,8 +233,9 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the force noise (default 0)")
     p.add_argument("--gains", "--servo", dest="gains", action="append", default=[], metavar="CLASS=KP/KV,...",
                    help="servo gains per joint class (leg, torso, arm, other; legs = leg and torso), e.g. "
-                        "--gains leg=20000/400,torso=20000/400,arm=500/10 (repeatable; default leg and torso "
-                        "5000/100, arm 500/10, other 100/2)")
+                        "--gains leg=20000/400,torso=20000/400,arm=500/10 (repeatable); the classes not named keep the "
+                        "robot's: the problem's sim.gains, else scaled from its mass and CoM height (Talos: leg and "
+                        "torso 5000/100, arm 500/10, other 100/2)")
     p.add_argument("--timestep", type=float, default=0.002, metavar="S", help="physics step [s] (default 0.002)")
     p.add_argument("--integrator", default="implicitfast", choices=list(INTEGRATOR_NAMES),
                    help="MuJoCo integrator (default implicitfast)")

@@ -1,2 +1,2 @@
-"""The robot model: Pinocchio robot, symbolic kinematics, left/right coordination, static ZMP, MuJoCo model."""
+"""The robot model: Pinocchio robot, symbolic kinematics, left/right coordination, static ZMP, MuJoCo model, the feet from the collision geometry."""
 

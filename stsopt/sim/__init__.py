@@ -4,9 +4,11 @@ Modules, in the order of the data flow:
 
 - `human`: the human force f(t) and its measurement;
 - `settings`: `SimSettings`, `Criterion` (the success thresholds), `DEFAULT_GAINS`;
+- `adapt`: the simulation fitted to the robot: its sole boxes and servo gains (`fitted`, `scaled_gains`);
 - `mjcf`: the MuJoCo model of the robot (`build_sim_model`, `sim_model_for`, `SimModel`);
 - `measure`: soles, support polygon, CoP from the contact forces (`measure`, `contact_cop`, `polygon_margin`);
-- `reference`: the frozen reference (`frozen_default`), exported postures, the commanded posture placed on the feet;
+- `reference`: the frozen reference (`frozen_default`), exported postures, the commanded posture placed on the feet,
+  the soles at q(0) (`check_flat_soles`);
 - `control`: the controller protocol (`Controller`, `Observation`, `Command`) and the shipped
   controllers (`ManifoldController`, filtered, `CopFeedbackController`); `governor`: `LipmGovernor`;
   `controllers`: their registry `CONTROLLERS`;

@@ -16,14 +16,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.robot import Robot
 from stsopt.problem.sections import SERVO_CLASSES
-from stsopt.sim.settings import DEFAULT_GAINS, SimSettings
+from stsopt.sim.settings import DEFAULT_GAINS, SimSettings, gains_text
 
 #: (length, width) of the sole boxes of an artifact without `zmp.foot_width` [m] (Talos's, measured)
 LEGACY_SOLE = (0.20, 0.13)
@@ -120,8 +120,6 @@ def servo_gains(problem: dict, robot: Robot, settings: SimSettings) -> tuple:
 
 def fitted(manifold: Manifold, settings: SimSettings) -> tuple[SimSettings, SoleBox]:
     """`settings` with every class's gains filled in for the manifold's robot, and its sole box."""
-    from dataclasses import replace
-
     problem = manifold.payload.get("problem", {})
     gains = servo_gains(problem, manifold.load_robot(), settings)
     return replace(settings, gains=gains), sole_box(problem, settings)
@@ -130,8 +128,6 @@ def fitted(manifold: Manifold, settings: SimSettings) -> tuple[SimSettings, Sole
 def fit_text(manifold: Manifold, settings: SimSettings) -> str:
     """`sole boxes 0.2 x 0.13 m, x in [-0.1, 0.1] m (...); servos leg 5000/100, ... (...)`: what the
     simulation of this manifold's robot uses, and where it came from."""
-    from stsopt.sim.settings import gains_text
-
     problem = manifold.payload.get("problem", {})
     full, sole = fitted(manifold, settings)
     given = set((problem.get("sim") or {}).get("gains") or {})

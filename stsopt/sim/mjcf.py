@@ -31,7 +31,7 @@ docs/simulation.md):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -48,7 +48,8 @@ from stsopt.model.mujoco import (
     scene_spec,
 )
 from stsopt.model.robot import Robot
-from stsopt.sim.adapt import SoleBox, fitted, servo_gains, sole_box
+from stsopt.model.feet import robot_feet
+from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, servo_gains, sole_box
 from stsopt.sim.human import SimulationError
 from stsopt.sim.settings import INTEGRATORS, SimSettings
 
@@ -221,11 +222,6 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
         visual: keep the visual meshes and add a sky (for rendering only).
         sole: the sole box (default: `settings.sole_size`, else the robot's foot collision geometry).
     """
-    from dataclasses import replace
-
-    from stsopt.model.feet import robot_feet
-    from stsopt.sim.adapt import SOLE_THICKNESS
-
     settings = settings or SimSettings()
     settings = replace(settings, gains=servo_gains({"sim": {}}, robot, settings))
     if sole is None:
