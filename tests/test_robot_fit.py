@@ -255,3 +255,14 @@ def test_icub_manifold_is_refused_before_any_rollout(tmp_path, capsys):
     assert err[-1].startswith("stsopt: error: robot 'icub_reduced': at q(0) its soles are not flat and coplanar: "
                               "r_sole is tilted 0.0255 rad"), err[-1]
     assert not (tmp_path / "sim").exists()
+
+
+def test_compare_draws_the_feet_the_build_filled_in(tmp_path):
+    """`compare` of a problem without foot settings draws the foot edges of its artifacts (the input problem
+    has `[]`)."""
+    from stsopt.cli.main import main
+
+    out = tmp_path / "cmp"
+    assert main(["compare", "romeo_sts", "--variants", "functional", "--set", "basis.n=4", "--no-render",
+                 "--out", str(out)]) == 0
+    assert (out / "zmp_own_force.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -267,10 +267,12 @@ def compare(problem: Problem, out: Path, variants: list[str] | None = None, reus
     evals = {v: r.evaluation for v, r in results.items()}
     f_max = problem.force.f_max
     band = problem.zmp.band
+    # the foot edges as the build filled them in (from the robot's feet when the problem gives none)
+    feet = next(iter(results.values())).manifold.payload["problem"]["zmp"]["foot_edges"]
     progress("drawing figures ...")
     files = [
         figures.joint_angles(evals, names, f_max, highlight, out / "joint_angles.png"),
-        figures.zmp_own_force(evals, band, problem.zmp.foot_edges, f_max, out / "zmp_own_force.png"),
+        figures.zmp_own_force(evals, band, feet, f_max, out / "zmp_own_force.png"),
         figures.stability_maps(evals, band, f_max, out / "stability_maps.png"),
     ]
     method, reason = "none", "posture strip not requested (--no-render)"
