@@ -4,11 +4,13 @@ Modules, in the order of the data flow:
 
 - `human`: the human force f(t) and its measurement;
 - `settings`: `SimSettings`, `Criterion` (the success thresholds), `DEFAULT_GAINS`;
+- `adapt`: the simulation fitted to the robot: its sole boxes and servo gains (`fitted`, `scaled_gains`);
 - `engine`: the engine protocol (`World`, `engine_model_for`): a rollout sees the physics only through it;
 - `mjcf`: the MuJoCo model of the robot (`build_sim_model`, `sim_model_for`, `SimModel`); `mujoco_world`: its `World`;
 - `bullet`: the PyBullet model and `World` (`SimSettings(engine="pybullet")`, the `stsopt[pybullet]` extra);
 - `measure`: soles, support polygon, CoP from the contact forces (`measure`, `contact_cop`, `polygon_margin`);
-- `reference`: the frozen reference (`frozen_default`), exported postures, the commanded posture placed on the feet;
+- `reference`: the frozen reference (`frozen_default`), exported postures, the commanded posture placed on the feet,
+  the soles at q(0) (`check_flat_soles`);
 - `control`: the controller protocol (`Controller`, `Observation`, `Command`) and the shipped
   controllers (`ManifoldController`, filtered, `CopFeedbackController`); `governor`: `LipmGovernor`;
   `controllers`: their registry `CONTROLLERS`;

@@ -41,14 +41,16 @@ import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.mujoco import MASSLESS_INERTIA, MASSLESS_MASS, root_link_name, urdf_text
+from stsopt.model.feet import robot_feet
 from stsopt.model.robot import Robot
+from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, servo_gains, sole_box
 from stsopt.sim.human import SimulationError
 from stsopt.sim.measure import Measurement, convex_hull, pitch_of, polygon_margin
 from stsopt.sim.mjcf import joint_classes
@@ -470,11 +472,23 @@ def _frame_link(robot: Robot, frame_name: str, child_link: dict[str, str], root:
     return link, np.array(placement.translation), np.array(placement.rotation)
 
 
-def build_bullet_model(robot: Robot, hands: Sequence[str], settings: SimSettings | None = None) -> BulletModel:
-    """The PyBullet model of `robot` (see the module docstring); the physics client is made at first use."""
+def build_bullet_model(robot: Robot, hands: Sequence[str], settings: SimSettings | None = None,
+                       sole: SoleBox | None = None) -> BulletModel:
+    """The PyBullet model of `robot` (see the module docstring); the physics client is made at first use.
+
+    Joint classes without gains in `settings` get the robot's scaled gains, and `sole` is the sole box
+    (default: `settings.sole_size`, else the robot's foot collision geometry), as `build_sim_model`.
+    """
     import pinocchio as pin
 
     settings = settings or SimSettings()
+    settings = replace(settings, gains=servo_gains({"sim": {}}, robot, settings))
+    if sole is None:
+        sole = (sole_box({}, settings) if settings.sole_size is not None else
+                SoleBox(*robot_feet(robot), SOLE_THICKNESS, "the robot's foot collision geometry"))
+    if sole.centre_x != 0.0:
+        raise SimulationError(f"engine pybullet: sole boxes not centred on the sole frames ({sole.text()}) are not "
+                              f"implemented; give zmp.foot_edges symmetric about 0 or use --engine mujoco")
     import_pybullet()
     if settings.mass_scale != 1.0 or settings.com_shift != 0.0:
         raise SimulationError("engine pybullet: mass_scale and com_shift are not implemented; expected 1 and 0")
@@ -515,7 +529,7 @@ def build_bullet_model(robot: Robot, hands: Sequence[str], settings: SimSettings
         friction.append(friction_of.get(name, 0.0))
         effort.append(limit if settings.effort_limits and np.isfinite(limit) and limit > 0 else np.inf)
     root = root_link_name(robot)
-    half = 0.5 * np.asarray(settings.sole_size, dtype=float)
+    half = sole.half
     soles = [_frame_link(robot, robot.model.frames[f].name, child_link, root, locked) for f in robot.sole_frames]
     hand_links = [_frame_link(robot, h, child_link, root, locked) for h in hands]
     urdf = bullet_urdf(robot, {link: (position, rotation) for link, position, rotation in soles}, half, locked)
@@ -533,9 +547,9 @@ _MODEL_CACHE: dict = {}
 
 def bullet_model_for(manifold: Manifold, settings: SimSettings | None = None) -> BulletModel:
     """The (cached) PyBullet model of a manifold's robot."""
-    settings = settings or SimSettings(engine="pybullet")
+    settings, sole = fitted(manifold, settings or SimSettings(engine="pybullet"))
     robot = manifold.load_robot()
-    key = (id(robot), tuple(manifold.hand_frames), settings.model_key())
+    key = (id(robot), tuple(manifold.hand_frames), settings.model_key(), sole)
     if key not in _MODEL_CACHE:
-        _MODEL_CACHE[key] = build_bullet_model(robot, manifold.hand_frames, settings)
+        _MODEL_CACHE[key] = build_bullet_model(robot, manifold.hand_frames, settings, sole=sole)
     return _MODEL_CACHE[key]
