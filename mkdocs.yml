@@ -5,7 +5,19 @@ docs_dir: docs
 site_dir: site
 use_directory_urls: false   # site/*.html mirror docs/*.md, so the relative links of the pages work
 theme:
-  name: mkdocs              # built into MkDocs: no extra dependency
+  name: material            # Material for MkDocs (the mkdocs-material package of the docs extra)
+  features:
+    - content.code.copy     # a copy button on every code block
+    - navigation.sections
+    - navigation.top
+    - search.highlight
+    - search.suggest
+    - toc.follow
+  palette:
+    - scheme: default
+      toggle: {icon: material/brightness-7, name: dark mode}
+    - scheme: slate
+      toggle: {icon: material/brightness-4, name: light mode}
 
 strict: true
 validation:
@@ -18,7 +30,10 @@ markdown_extensions:
   - toc:
       permalink: true
   - tables
-  - fenced_code
+  - admonition
+  - pymdownx.highlight:
+      anchor_linenums: false
+  - pymdownx.superfences
 
 plugins:
   - search

@@ -5,6 +5,8 @@ The page in a real browser is tests/test_view_browser.py.
 
 from __future__ import annotations
 
+import re
+
 import socket
 import subprocess
 import sys
@@ -68,8 +70,18 @@ def test_posture_against_pinocchio(functional):
         np.testing.assert_allclose(values, functional.active(s), atol=1e-12)
         assert all(low <= v <= up for _, v, low, up in p.joints)
     assert view.at(260.0).margin < 0 < view.at(150.0).margin  # beyond f_max the posture saturates
-    text = view.at(150.0).readout(functional.band, view.radius)
-    assert "s = 0.750" in text and "margin" in text and functional.joint_names[0] in text
+    p = view.at(150.0)
+    text = p.readout(functional.band, view.radius)
+    assert "s = 0.750" in text and functional.joint_names[0] in text
+    # rendered by a Markdown reader (python-markdown, as MkDocs uses; viser renders GitHub Markdown):
+    # each quantity its own paragraph, the margin named for what it measures, the joints a table
+    import markdown
+
+    html = markdown.markdown(text, extensions=["tables"])
+    paragraphs = re.findall(r"<p>(.*?)</p>", html, flags=re.S)
+    assert len(paragraphs) == 4 and all("\n" not in para for para in paragraphs), paragraphs
+    assert paragraphs[2] == f"ZMP to band edge: {p.margin * 100:+.1f} cm (inside)", paragraphs
+    assert html.count("<tr>") == 1 + len(functional.joint_names), html
 
 
 def test_the_page_has_a_vertical_slider_for_a_2d_manifold(manifold, surface):
@@ -255,6 +267,9 @@ def test_the_page_replays_a_recording(tmp_path, manifold, short_rollout):
         np.testing.assert_allclose(lane.viz.data.oMi[1].translation, rec.series["q"][k][:3], atol=1e-9)
         assert f"fx = {rec.series['force_x'][k]:.0f} N" in lane.readout.content
         assert f"fz = {rec.series['force_z'][k]:.0f} N" in lane.readout.content
+        paragraphs = lane.readout.content.split("\n\n")  # one quantity a paragraph: none run together
+        assert f"CoP to support edge: {rec.series['cop_margin'][k] * 100:+.1f} cm" in paragraphs, paragraphs
+        assert all("\n" not in para for para in paragraphs), paragraphs
         viewer.time.value = 0.0
         viewer.toggle_play()
         import time

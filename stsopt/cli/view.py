@@ -46,8 +46,8 @@ def add_view_parser(subparsers) -> argparse.ArgumentParser:
         description="Serve a web page (viser, Pinocchio's ViserVisualizer) with the robot's meshes at q(s) for "
                     "the force of a slider (two sliders, horizontal and vertical, for a 2-D manifold): the CoM, "
                     "the static ZMP, the support band and foot edges, the hand force arrows, the hand path over "
-                    "s and a readout of s, the ZMP margin, the hand displacement and the joints against their "
-                    "limits. Several artifacts are shown side by side with the same force (or one, chosen in "
+                    "s and a readout of s, the ZMP's distance to the band edge, the hand displacement and the "
+                    "joints against their limits. Several artifacts are shown side by side with the same force (or one, chosen in "
                     "the page). A rollout recording (stsopt simulate --record) is replayed with a time slider "
                     "and play/pause. Open the printed address in a browser; Ctrl-C stops the server.")
     p.add_argument("artifacts", nargs="+", metavar="ARTIFACT",

@@ -221,12 +221,17 @@ def build_mujoco(robot: Robot, visual: bool = True) -> MujocoRobot:
     return compile_scene(robot, spec, root)
 
 
-def side_camera(lookat_z: float = 0.62, distance: float = 2.7):
-    """Free camera looking along +y at the robot from its side: x to the right (forward), z up.
+def side_camera(lookat_z: float = 0.62, distance: float = 2.7, azimuth: float = 90.0, elevation: float = -5.0,
+                lookat_x: float = 0.0):
+    """Free camera looking at the robot from its right side: x to the right (forward), z up.
 
     Args:
         lookat_z: height of the point looked at, above the origin [m].
         distance: distance from that point [m].
+        azimuth: [deg] 90 looks along +y (a pure side view); less turns the camera towards the robot's
+            back, so that the arms on the camera side stand clear of the thighs.
+        elevation: [deg] negative looks down on the floor.
+        lookat_x: forward position of the point looked at [m].
 
     Returns:
         a `mujoco.MjvCamera`.
@@ -234,8 +239,8 @@ def side_camera(lookat_z: float = 0.62, distance: float = 2.7):
     mujoco = import_mujoco()
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.lookat[:] = [0.0, 0.0, lookat_z]
+    camera.lookat[:] = [lookat_x, 0.0, lookat_z]
     camera.distance = distance
-    camera.azimuth = 90.0
-    camera.elevation = -5.0
+    camera.azimuth = azimuth
+    camera.elevation = elevation
     return camera

@@ -142,8 +142,8 @@ def posture_strip(views: dict, band, path: Path) -> Path:
                 if c == 0:
                     ax.set_ylabel(_style(name)["label"])
                 ax.set_title(title)
-        fig.text(0.01, 0.005, "red: CoM; green disc: static ZMP at the own force; green strip: band; "
-                 "blue: hand path over s", fontsize=6)
+        fig.text(0.01, 0.005, "red: CoM; dark green disc: static ZMP at the own force; light green: band; "
+                 "black bars: foot edges; blue: hand path over s (all drawn in front of the robot)", fontsize=6)
         fig.tight_layout(rect=(0, 0.02, 1, 1))
         return _save(fig, path)
 

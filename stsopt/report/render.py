@@ -3,9 +3,10 @@
 The robot's meshes are rendered offscreen (`stsopt.model.mujoco.build_mujoco`,
 `side_camera`); where rendering is unavailable a stick figure is drawn instead.
 
-Markers: CoM (red sphere), static ZMP at the own force (green disc on the
-floor), the support band (green strip) and the path of the hands over s
-(blue line).
+Markers, drawn in front of the robot (y = `MARKER_Y`) so that they are not hidden in its legs: CoM
+(red sphere), static ZMP at the own force (dark green disc) on a strip of floor that shows the support
+band (light green) and the foot edges (black bars), and the path of the hands over s (blue tube).
+The camera (`CAMERA`) frames the robot from its soles to its head, 20 deg behind the pure side view.
 """
 
 from __future__ import annotations
@@ -16,6 +17,19 @@ import numpy as np
 
 from stsopt.manifold.manifold import Manifold
 from stsopt.analysis.evaluate import evaluate_dense, static_zmp
+
+#: the camera of the posture strip (`stsopt.model.mujoco.side_camera`): 20 deg behind the pure side
+#: view, so that the arm on the camera side stands clear of the thigh, slightly from above, so that
+#: the floor markers show, and framed on the robot from the soles to the head
+CAMERA = {"lookat_x": 0.0, "lookat_z": 0.72, "distance": 2.6, "azimuth": 70.0, "elevation": -12.0}
+#: the markers are drawn at this y [m], between the robot and the camera (at their own y they hide in
+#: the legs and hands), on a strip of floor with the band and the foot edges
+MARKER_Y = -0.3
+#: marker sizes [m], readable at a glance in a 420 x 560 tile: CoM sphere radius, ZMP disc radius,
+#: hand path tube radius
+COM_RADIUS, ZMP_RADIUS, PATH_RADIUS = 0.045, 0.04, 0.02
+#: colours (RGBA 0-1): the band strip light green, the ZMP disc dark green, the foot edges black
+BAND_RGBA, ZMP_RGBA, EDGE_RGBA = (0.45, 0.85, 0.45, 0.9), (0.0, 0.45, 0.05, 1.0), (0.05, 0.05, 0.05, 1.0)
 
 
 @dataclass
@@ -88,8 +102,10 @@ def _mujoco_images(manifold, dense, zmp, path, width, height):
     model = mj.model
     data = mujoco.MjData(model)
     renderer = mujoco.Renderer(model, height, width)
-    camera = side_camera(lookat_z=0.62, distance=2.7)
+    camera = side_camera(**CAMERA)
     lo, hi = manifold.band
+    edges = manifold.payload.get("problem", {}).get("zmp", {}).get("foot_edges") or (-0.10, 0.10)
+    foot_edges = (float(edges[0]), float(edges[1]))
     images = []
     for k, q in enumerate(dense["q"]):
         data.qpos[:] = mj.qpos(q)
@@ -106,17 +122,18 @@ def _mujoco_images(manifold, dense, zmp, path, width, height):
             scene.ngeom += 1
             return g
 
-        side = -0.35  # markers drawn on the camera side of the robot
-        add(mujoco.mjtGeom.mjGEOM_BOX, [0.5 * (hi - lo), 0.25, 0.003], [0.5 * (lo + hi), 0.0, 0.004],
-            [0.1, 0.75, 0.2, 0.6])
+        strip = [0.5 * (lo + hi), MARKER_Y, 0.004]
+        add(mujoco.mjtGeom.mjGEOM_BOX, [0.5 * (hi - lo), 0.1, 0.003], strip, BAND_RGBA)
+        for edge in foot_edges:
+            add(mujoco.mjtGeom.mjGEOM_BOX, [0.006, 0.1, 0.005], [edge, MARKER_Y, 0.005], EDGE_RGBA)
         com = dense["com"][k]
-        add(mujoco.mjtGeom.mjGEOM_SPHERE, [0.035, 0, 0], [com[0], side, com[2]], [0.9, 0.1, 0.1, 1])
-        add(mujoco.mjtGeom.mjGEOM_CYLINDER, [0.035, 0.004, 0], [zmp[k], side, 0.004], [0.05, 0.6, 0.1, 1])
+        add(mujoco.mjtGeom.mjGEOM_SPHERE, [COM_RADIUS, 0, 0], [com[0], MARKER_Y, com[2]], [0.9, 0.1, 0.1, 1])
+        add(mujoco.mjtGeom.mjGEOM_CYLINDER, [ZMP_RADIUS, 0.008, 0], [zmp[k], MARKER_Y, 0.012], ZMP_RGBA)
         for a, b in zip(path[:-1], path[1:]):
-            g = add(mujoco.mjtGeom.mjGEOM_CAPSULE, [0.012, 0, 0], [0, 0, 0], [0.1, 0.35, 1.0, 1])
+            g = add(mujoco.mjtGeom.mjGEOM_CAPSULE, [PATH_RADIUS, 0, 0], [0, 0, 0], [0.1, 0.35, 1.0, 1])
             if g is not None:
-                mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.012,
-                                     np.array([a[0], side, a[2]]), np.array([b[0], side, b[2]]))
+                mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, PATH_RADIUS,
+                                     np.array([a[0], MARKER_Y, a[2]]), np.array([b[0], MARKER_Y, b[2]]))
         images.append(renderer.render().copy())
     renderer.close()
     return images

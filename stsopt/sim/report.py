@@ -153,10 +153,13 @@ def grid_figure(grid: GridResult, path: str | Path) -> Path:
     return out
 
 
-def _key_joints(manifold: Manifold, result: RolloutResult, count: int = 4) -> list[int]:
-    """Indices of one joint per coordinate (its largest entry of C not yet shown, the first of a
-    pair; learned synergies have no zeros and share joints), those that move the most in this
-    rollout first. A joint whose row of C is a shown row up to its sign (a mirror twin) is skipped."""
+def shown_joints(items: list[tuple[Manifold, RolloutResult]], count: int = 4) -> list[str]:
+    """The joints of the time-series figure, the same in every column: one joint per coordinate of the
+    first manifold's C (its largest entry not yet shown; learned synergies have no zeros and share
+    joints), a joint whose row of C is a shown row up to its sign (a mirror twin) skipped; those that
+    move the most over all the rollouts first, only joints every manifold has."""
+    manifold = items[0][0]
+    names = manifold.joint_names
     C = np.asarray(manifold.coordination)
     firsts: list[int] = []
     for c in range(C.shape[1]):
@@ -164,51 +167,66 @@ def _key_joints(manifold: Manifold, result: RolloutResult, count: int = 4) -> li
             if abs(C[row, c]) > 0 and not any(np.allclose(np.abs(C[row]), np.abs(C[f])) for f in firsts):
                 firsts.append(int(row))
                 break
-    q = result.series["q_cmd"]
-    span = np.nanmax(q, axis=0) - np.nanmin(q, axis=0) if len(q) else np.zeros(C.shape[0])
-    firsts.sort(key=lambda i: -span[i])
-    return firsts[:count]
+    common = [i for i in firsts if all(names[i] in m.joint_names for m, _ in items)]
+    span = {i: 0.0 for i in common}
+    for m, result in items:
+        q = result.series["q_cmd"]
+        if len(q):
+            for i in common:
+                j = m.joint_names.index(names[i])
+                span[i] += float(np.nanmax(q[:, j]) - np.nanmin(q[:, j]))
+    common.sort(key=lambda i: -span[i])
+    return [names[i] for i in common[:count]]
+
+
+def _outside_legend(ax, handles=None) -> None:
+    """The legend of a row, right of its last panel (never on the data)."""
+    kwargs = {"handles": handles} if handles is not None else {}
+    ax.legend(**kwargs, fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0,
+              frameon=False)
 
 
 def timeseries_figure(items: list[tuple[Manifold, RolloutResult]], path: str | Path,
                       foot_edges: tuple[float, float] | None = None) -> Path:
     """Time series of one cell, one column per manifold.
 
-    Rows: force (applied, measured) [N]; s; key joints commanded (dashed) vs
-    actual (solid) [rad]; CoP x (contact forces) and the static ZMP of the
-    simulated state against the band and the foot edges [m]; trunk (base) pitch
-    actual vs reference [rad].
+    Rows: force (applied, measured) [N]; s; the same key joints in every column, each in its own
+    colour, commanded (dashed) vs actual (solid) [rad]; CoP x (contact forces) and the static ZMP of
+    the simulated state against the band and the foot edges [m]; trunk (base) pitch actual vs
+    reference [rad]. Each row's legend sits right of its last panel.
     """
+    from matplotlib.lines import Line2D
+
     plt = _pyplot()
     n = len(items)
-    fig, axes = plt.subplots(5, n, figsize=(4.6 * n + 0.4, 12.0), squeeze=False, sharex="col")
+    fig, axes = plt.subplots(5, n, figsize=(4.2 * n + 2.6, 12.0), squeeze=False, sharex="col", layout="constrained")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    joints = shown_joints(items)
+    joint_colors = {name: colors[k % len(colors)] for k, name in enumerate(joints)}
     for col, (manifold, result) in enumerate(items):
         S = result.series
         t = S["t"]
+        last = col == n - 1
         ax = axes[0][col]
         status = "success" if result.success else (
             f"failed at {result.failure_time:.2f} s" + (f", fell at {result.fall_time:.2f} s" if result.fell else ""))
         ax.set_title(f"{result.label}: M = {result.peak:g} N, h = {result.rise_time:g} s\n{status}", fontsize=10)
-        ax.plot(t, S["force"], label="applied f (total)")
-        ax.plot(t, S["force_measured"], ":", label="measured")
+        ax.plot(t, S["force"], color=colors[0], label="applied f (total)")
+        ax.plot(t, S["force_measured"], ":", color=colors[1], label="measured")
         ax.axhline(manifold.f_max, color="k", lw=0.8, ls="--", label="f_max")
         ax.set_ylabel("horizontal force [N]")
-        ax.legend(fontsize=7, loc="upper right")
 
         ax = axes[1][col]
         ax.plot(t, S["s"], color=colors[2])
         ax.set_ylim(-0.05, 1.05)
-        ax.set_ylabel("manifold position s [-]")
+        ax.set_ylabel("manifold position s")
 
         ax = axes[2][col]
-        for k, j in enumerate(_key_joints(manifold, result)):
-            c = colors[k % len(colors)]
-            name = manifold.joint_names[j].replace("_joint", "")
-            ax.plot(t, S["q_cmd"][:, j], "--", color=c, lw=1.0)
-            ax.plot(t, S["q_act"][:, j], "-", color=c, lw=1.2, label=name)
-        ax.set_ylabel("joint [rad] (-- command, \u2014 actual)")
-        ax.legend(fontsize=7, loc="best")
+        for name in joints:
+            j = manifold.joint_names.index(name)
+            ax.plot(t, S["q_cmd"][:, j], "--", color=joint_colors[name], lw=1.0)
+            ax.plot(t, S["q_act"][:, j], "-", color=joint_colors[name], lw=1.2)
+        ax.set_ylabel("joint angle [rad]")
 
         ax = axes[3][col]
         lo, hi = manifold.band
@@ -217,26 +235,33 @@ def timeseries_figure(items: list[tuple[Manifold, RolloutResult]], path: str | P
             for e in foot_edges:
                 ax.axhline(e, color="k", lw=1.0, ls="--")
             ax.plot([], [], "k--", lw=1.0, label="foot edges")
-        ax.plot(t, S["cop"][:, 0], lw=1.0, label="CoP (contact forces)")
-        ax.plot(t, S["zmp_static"], lw=1.0, alpha=0.8, label="static ZMP (stsopt, simulated state)")
+        ax.plot(t, S["cop"][:, 0], lw=1.0, color=colors[0], label="CoP (contact forces)")
+        ax.plot(t, S["zmp_static"], lw=1.0, alpha=0.8, color=colors[1], label="static ZMP\n(stsopt, simulated state)")
         span = max(abs(v) for v in (foot_edges or (lo, hi)))
         ax.set_ylim(-1.6 * span, 1.6 * span)  # the support region; a fall leaves it
         ax.set_ylabel("x from the soles' midpoint [m]")
-        ax.legend(fontsize=7, loc="best")
 
         ax = axes[4][col]
-        ax.plot(t, S["pitch"], label="actual")
-        ax.plot(t, S["pitch_ref"], "--", label="reference (commanded posture)")
+        ax.plot(t, S["pitch"], color=colors[0], label="actual")
+        ax.plot(t, S["pitch_ref"], "--", color=colors[1], label="reference\n(commanded posture)")
         ax.set_ylabel("trunk (base) pitch [rad]")
         ax.set_xlabel("time since the force started [s]")
-        ax.legend(fontsize=7, loc="best")
         for row in axes[:, col]:
             if not result.success:
                 row.axvline(result.failure_time, color="#c62828", lw=0.9, ls=":")
             if result.fell:
                 row.axvline(result.fall_time, color="#c62828", lw=1.2)
             row.grid(alpha=0.3)
-    fig.tight_layout()
+        if last:
+            for r in (0, 3, 4):
+                _outside_legend(axes[r][col])
+            _outside_legend(axes[2][col], [Line2D([], [], color=joint_colors[name], label=name.replace("_joint", ""))
+                                           for name in joints]
+                            + [Line2D([], [], color="k", ls="--", lw=1.0, label="commanded"),
+                               Line2D([], [], color="k", lw=1.2, label="actual")])
+            fails = [Line2D([], [], color="#c62828", lw=0.9, ls=":", label="failure"),
+                     Line2D([], [], color="#c62828", lw=1.2, label="fall")]
+            _outside_legend(axes[1][col], fails)
     out = _save_figure(fig, Path(path))
     plt.close(fig)
     return out

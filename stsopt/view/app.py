@@ -175,12 +175,13 @@ class ReplayLane(Lane):
         if self.readout is not None:
             verdict = "success" if rec.success else ("fell" if rec.fell else "failure") + (
                 f" at t = {rec.failure_time:.2f} s" if np.isfinite(rec.failure_time) else "")
-            self.readout.content = (
-                f"**{self.label}** (M = {rec.peak:g} N, h = {rec.rise_time:g} s: {verdict})\n\n"
+            self.readout.content = "\n\n".join([
+                f"**{self.label}** (M = {rec.peak:g} N, h = {rec.rise_time:g} s: {verdict})",
                 f"t = {S['t'][k]:.2f} s, fx = {S['force_x'][k]:.0f} N, fz = {S['force_z'][k]:.0f} N, "
-                f"s = {S['s'][k]:.3f}" + (f", s_v = {S['s_vertical'][k]:.3f}" if rec.manifold.dims == 2 else "")
-                + f"\n\nCoP {cop_x * 100:+.1f} cm, margin {S['cop_margin'][k] * 100:+.1f} cm; "
-                f"static ZMP {S['zmp_static'][k] * 100:+.1f} cm")
+                f"s = {S['s'][k]:.3f}" + (f", s_v = {S['s_vertical'][k]:.3f}" if rec.manifold.dims == 2 else ""),
+                f"CoP x {cop_x * 100:+.1f} cm (contact forces)",
+                f"CoP to support edge: {S['cop_margin'][k] * 100:+.1f} cm",
+                f"static ZMP x {S['zmp_static'][k] * 100:+.1f} cm (simulated state)"])
 
 
 class Viewer:

@@ -34,7 +34,7 @@ class Posture:
         com: centre of mass [m].
         hands: hand frame positions (n_hands x 3) [m].
         zmp: static ZMP x [m].
-        margin: distance of the ZMP inside the support band [m] (negative: outside).
+        margin: distance of the ZMP inside the support band, to its nearer edge [m] (negative: outside).
         hand_displacement: largest distance of a hand from its default position [m].
         joints: (name, value, lower, upper) of each active joint [rad].
     """
@@ -55,22 +55,23 @@ class Posture:
         return self.margin >= -EDGE_TOLERANCE
 
     def readout(self, band: tuple[float, float], radius: float | None = None) -> str:
-        """The readout panel as Markdown: s, ZMP and margin, hand displacement, joints against limits."""
+        """The readout panel as Markdown, one paragraph per quantity (single newlines would run them
+        together): s and the force, the ZMP against the band, its margin to the band edge, the hand
+        displacement, then a table of the joints against their limits."""
         s = self.s if isinstance(self.s, tuple) else (self.s,)
         s_text = ", ".join(f"{v:.3f}" for v in s)
         lo, hi = band
         state = "inside" if self.inside else "**outside**"
-        lines = [f"s = {s_text} &nbsp; f = {self.force[0]:.0f} N" + (f", fv = {self.force[1]:.0f} N"
-                                                                   if len(s) == 2 else ""),
-                 f"ZMP {self.zmp * 100:+.1f} cm, band [{lo * 100:+.1f}, {hi * 100:+.1f}] cm, margin "
-                 f"{round(self.margin * 100, 1) + 0.0:+.1f} cm ({state})",
+        lines = [f"s = {s_text}, f = {self.force[0]:.0f} N" + (f", fv = {self.force[1]:.0f} N" if len(s) == 2 else ""),
+                 f"static ZMP x {self.zmp * 100:+.1f} cm; band [{lo * 100:+.1f}, {hi * 100:+.1f}] cm",
+                 f"ZMP to band edge: {round(self.margin * 100, 1) + 0.0:+.1f} cm ({state})",
                  f"hand displacement {self.hand_displacement * 100:.1f} cm"
                  + (f" of {radius * 100:.0f} cm" if radius else ""),
-                 "", "| joint | q [rad] | limits | used |", "|---|---|---|---|"]
+                 "| joint | q [rad] | limits | used |\n|---|---|---|---|"]
         for name, value, low, up in self.joints:
             used = (value - low) / (up - low) if up > low else 0.0
-            lines.append(f"| {name} | {value:+.3f} | [{low:+.2f}, {up:+.2f}] | {used * 100:.0f} % |")
-        return "\n".join(lines)
+            lines[-1] += f"\n| {name} | {value:+.3f} | [{low:+.2f}, {up:+.2f}] | {used * 100:.0f} % |"
+        return "\n\n".join(lines)
 
 
 class PostureView:

@@ -3,7 +3,7 @@
 `rollout_video` renders a rollout recorded with `record=True` (`stsopt.sim.rollout`) from the side:
 the simulated robot, the hand forces as red arrows (horizontal and vertical components), the support
 band (green) and the foot edges (black) on the floor, the CoP from the contact forces (orange disc,
-drawn in front of the feet at its x) and a caption with the label, t, f, s and the CoP margin. The
+drawn in front of the feet at its x) and a caption with the label, t, f, s and the CoP's distance to the support edge. The
 file is encoded to a temporary name in the target's folder and renamed when complete, so no partial
 MP4 is ever seen. Shadows and reflections are off: 0.06 s a 640 x 480 frame instead of 0.22 s.
 
@@ -24,9 +24,14 @@ FPS = 25
 WIDTH, HEIGHT = 640, 480
 #: arrow length per newton of hand force [m/N]
 ARROW_SCALE = 1.0 / 150.0
-#: markers on the floor are drawn at this y [m], between the feet and the camera (the side view
-#: looks along +y): the CoP's x shows, its y (about 0) would hide under the sole boxes
-MARKER_Y = -0.19
+#: the camera of the videos (`stsopt.model.mujoco.side_camera`): like the posture strip's, 20 deg
+#: behind the pure side view (the arm on the camera side clear of the thigh), the robot filling the frame
+CAMERA = {"lookat_x": 0.0, "lookat_z": 0.68, "distance": 2.75, "azimuth": 70.0, "elevation": -12.0}
+#: the CoP, the ZMP and a strip of floor with the band and the foot edges are drawn at this y [m],
+#: between the feet and the camera: the CoP's x shows, its y (about 0) would hide under the sole boxes
+MARKER_Y = -0.3
+#: radius of the CoP and ZMP discs [m] (readable in a 640 x 480 frame)
+DISC_RADIUS = 0.04
 
 
 @dataclass
@@ -56,7 +61,7 @@ def video_unavailable() -> str:
 class _Frames:
     """A MuJoCo renderer with the side camera and the marker geoms of one frame."""
 
-    def __init__(self, sim, width: int, height: int, lookat_z: float = 0.6, distance: float = 3.2):
+    def __init__(self, sim, width: int, height: int):
         from stsopt.model.mujoco import import_mujoco, side_camera
 
         self.mujoco = mujoco = import_mujoco()
@@ -66,8 +71,7 @@ class _Frames:
         flags = self.renderer.scene.flags  # without shadows and reflections: 0.06 instead of 0.22 s a frame
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        self.camera = side_camera(lookat_z=lookat_z, distance=distance)
-        self.camera.elevation = -16.0  # [deg] from above, so the floor markers show
+        self.camera = side_camera(**CAMERA)
 
     def add(self, geom_type, size, pos, rgba, mat=None):
         scene = self.renderer.scene
@@ -89,15 +93,21 @@ class _Frames:
             mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, width, start, end)
 
     def floor(self, mid_x: float, band, foot_edges, cop=None):
-        """The band and foot edges around x = `mid_x`, the CoP (x, y from the soles' midpoint)."""
+        """The band and foot edges around x = `mid_x` on a strip of floor at y = `MARKER_Y`, and the CoP
+        (x from the soles' midpoint) on it."""
+        from stsopt.report.render import BAND_RGBA, EDGE_RGBA
+
         G = self.mujoco.mjtGeom
         lo, hi = band
-        self.add(G.mjGEOM_BOX, [0.5 * (hi - lo), 0.25, 0.002], [mid_x + 0.5 * (lo + hi), 0.0, 0.003],
-                 [0.1, 0.75, 0.2, 0.6])
+        self.add(G.mjGEOM_BOX, [0.5 * (hi - lo), 0.1, 0.003], [mid_x + 0.5 * (lo + hi), MARKER_Y, 0.004], BAND_RGBA)
         for e in foot_edges:
-            self.add(G.mjGEOM_BOX, [0.004, 0.26, 0.004], [mid_x + e, 0.0, 0.004], [0.05, 0.05, 0.05, 1.0])
+            self.add(G.mjGEOM_BOX, [0.006, 0.1, 0.005], [mid_x + e, MARKER_Y, 0.005], EDGE_RGBA)
         if cop is not None and np.all(np.isfinite(cop)):
-            self.add(G.mjGEOM_CYLINDER, [0.025, 0.006, 0.0], [mid_x + cop[0], MARKER_Y, 0.01], [1.0, 0.55, 0.0, 1.0])
+            self.disc(mid_x + cop[0], (1.0, 0.55, 0.0, 1.0))
+
+    def disc(self, x: float, rgba) -> None:
+        """A marker disc on the floor strip at `x` [m]."""
+        self.add(self.mujoco.mjtGeom.mjGEOM_CYLINDER, [DISC_RADIUS, 0.008, 0.0], [x, MARKER_Y, 0.012], rgba)
 
     def render(self, qpos: np.ndarray, decorate) -> np.ndarray:
         mujoco, data = self.mujoco, self.data
@@ -238,7 +248,7 @@ def rollout_video(manifold, result, path: str | Path, settings=None, foot_edges=
 def sweep_video(manifold, path: str | Path, seconds: float = 4.0, fps: int = FPS, width: int = WIDTH,
                 height: int = HEIGHT, label: str | None = None) -> tuple[Path | None, str, VideoStats | None]:
     """The MP4 of q(s) for s from 0 to 1 and back in `seconds`, with the static ZMP (green disc),
-    the band, the foot edges, the hand force arrows of f = s f_max and a caption (s, f, ZMP margin)."""
+    the band, the foot edges, the hand force arrows of f = s f_max and a caption (s, f, the ZMP's distance to the band edge)."""
     from stsopt.model.mujoco import build_mujoco
     from stsopt.view.posture import PostureView
 
@@ -261,10 +271,8 @@ def sweep_video(manifold, path: str | Path, seconds: float = 4.0, fps: int = FPS
             p = view.at(float(f))
 
             def draw(fr, p=p):
-                G = fr.mujoco.mjtGeom
                 fr.floor(0.0, manifold.band, view.foot_edges)
-                fr.add(G.mjGEOM_CYLINDER, [0.025, 0.006, 0.0], [p.zmp, MARKER_Y, 0.01],
-                       [0.1, 0.6, 0.1, 1.0] if p.inside else [0.85, 0.1, 0.1, 1.0])
+                fr.disc(p.zmp, (0.0, 0.45, 0.05, 1.0) if p.inside else (0.85, 0.1, 0.1, 1.0))
                 per = np.array([p.force[0], 0.0, p.force[1]]) / max(len(p.hands), 1)
                 for h in p.hands:
                     fr.arrow(h, h + ARROW_SCALE * per)
@@ -272,7 +280,7 @@ def sweep_video(manifold, path: str | Path, seconds: float = 4.0, fps: int = FPS
             image = frames.render(mj.qpos(p.q), draw)
             s = p.s if isinstance(p.s, tuple) else (p.s,)
             image = _caption(image, [f"{label or manifold.label}: q(s) for f = s f_max",
-                                     f"s = {', '.join(f'{v:.3f}' for v in s)}   f = {f:5.1f} N   ZMP margin "
+                                     f"s = {', '.join(f'{v:.3f}' for v in s)}   f = {f:5.1f} N   ZMP to band edge "
                                      f"{round(p.margin * 100, 1) + 0.0:+.1f} cm"])
             render[0] += time.perf_counter() - t0
             yield image
