@@ -6,6 +6,10 @@ STAMP_RUN  := $(VENV)/.installed-run
 STAMP_TEST := $(VENV)/.installed-test
 STAMP_DOCS := $(VENV)/.installed-docs
 OUT    ?= out
+# pip without setuptools' editable-install banner (a BuildBackendWarning: "Editable installation. Please
+# be careful with folders in your working directory ...") and MkDocs without Material's MkDocs-2 notice
+PIP    := PYTHONWARNINGS="ignore:Editable installation" $(PY) -m pip install --quiet
+export NO_MKDOCS_2_WARNING := 1
 
 .PHONY: run test install clean
 .PHONY: docs
@@ -16,26 +20,25 @@ $(PY):
 	$(PY) -m pip install --quiet --upgrade pip
 
 $(STAMP_RUN): pyproject.toml | $(PY)
-	$(PY) -m pip install --quiet -e .
+	$(PIP) -e .
 	@touch $@
 
 $(STAMP_TEST): pyproject.toml | $(PY)
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PIP) -e '.[test]'
 	@touch $@ $(STAMP_RUN)
 
 install: $(STAMP_RUN)
 
+# the four variants compared into $(OUT)/report.md, then a 3 x 3 MuJoCo grid into $(OUT)/sim (linked from it)
 run: $(STAMP_RUN)
 	$(VENV)/bin/stsopt run --out $(OUT)
-	$(VENV)/bin/stsopt simulate $(OUT)/talos_sts_conditional.json $(OUT)/talos_sts_robust.json \
-		$(OUT)/talos_sts_functional.json --grid M=100:200:3,h=1:4:3 --out $(OUT)/sim
 
 # two workers (pytest-xdist), one test file each at a time: CI's machine has two cores
 test: $(STAMP_TEST)
 	$(PY) -m pytest -q -n 2 --dist loadfile
 
 $(STAMP_DOCS): pyproject.toml | $(PY)
-	$(PY) -m pip install --quiet -e '.[docs]'
+	$(PIP) -e '.[docs]'
 	@touch $@ $(STAMP_RUN)
 
 # the documentation site (MkDocs + mkdocstrings API reference) into site/; warnings are errors

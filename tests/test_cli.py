@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
 
 import pytest
 
+import stsopt
 from stsopt.cli import main
 
 from conftest import DEFAULT_PROBLEM
@@ -80,6 +82,62 @@ def test_infeasible_problem_exits_3_and_writes_nothing(tmp_path, capsys):
     code, _, err = run(["solve", "--variant", "functional", "--set", "force.f_max=1500", "--out", str(path),
                         "--save-infeasible", *SMALL], capsys)
     assert code == 3 and path.exists()
+
+
+def test_python_m_stsopt_runs_the_command():
+    out = subprocess.run([sys.executable, "-m", "stsopt", "--version"], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == f"stsopt {stsopt.__version__}", out
+
+
+@pytest.mark.parametrize("argv,line", [
+    # a sub-command's usage error: its name once, its own --help
+    (["solve", "--variant", "foo"], "stsopt: error: solve: argument --variant: invalid choice: 'foo' (choose from "
+                                    "'pointwise', 'functional', 'robust', 'conditional') (see stsopt solve --help)"),
+    # an unknown option of a sub-command: that command's --help and its closest options, not stsopt --help
+    (["solve", "--sett", "x"], "stsopt: error: solve: unrecognized arguments: --sett (close matches: --set, --out, "
+                               "--samples, --help) (see stsopt solve --help)"),
+    (["--bogus"], "stsopt: error: unrecognized arguments: --bogus (see stsopt --help)"),
+])
+def test_usage_errors_name_the_command_once(argv, line, capsys):
+    assert main(argv) == 2
+    assert capsys.readouterr().err.strip() == line
+
+
+@pytest.mark.parametrize("line,expected", [
+    ("stsopt sol", ["solve"]),
+    ("stsopt solve --variant c", ["conditional"]),
+    ("stsopt simulate --con", ["--controller"]),
+    ("stsopt compare talos_sts_", ["talos_sts_2d"]),  # the bundled problems (PROBLEM's completer)
+])
+def test_shell_completion(line, expected, tmp_path):
+    """What bash gets from argcomplete (as `register-python-argcomplete stsopt` sets it up)."""
+    pytest.importorskip("argcomplete")
+    answer = tmp_path / "completions.txt"
+    env = {**os.environ, "_ARGCOMPLETE": "1", "_ARGCOMPLETE_IFS": "\n", "COMP_LINE": line,
+           "COMP_POINT": str(len(line)), "_ARGCOMPLETE_STDOUT_FILENAME": str(answer)}
+    out = subprocess.run([sys.executable, "-m", "stsopt"], env=env, cwd=tmp_path, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert answer.read_text().split() == expected
+
+
+@pytest.mark.slow
+def test_run_simulates_and_links_the_simulation(tmp_path, capsys):
+    """`stsopt run` (what `make run` does): the comparison, then the MuJoCo grid into DIR/sim, linked from report.md."""
+    small = ["--set", "basis.n=4", "--set", "sampling.manifold_samples=6", "--set", "sampling.constraint_samples=11",
+             "--set", "sampling.force_samples=5", "--set", "conditional.manifold_samples=6",
+             "--set", "conditional.force_samples=5", "--set", "solver.compile=false"]
+    out = tmp_path / "out"
+    assert main(["run", *small, "--sim-grid", "M=100,h=2", "--out", str(out)]) == 0
+    report = (out / "report.md").read_text()
+    links = re.findall(r"\]\(([^)]+)\)", report)
+    assert {"sim/summary.md", "sim/results.csv", "sim/grid.png", "sim/timeseries.png"} <= set(links), links
+    assert all((out / link).exists() for link in links), [link for link in links if not (out / link).exists()]
+    rows = (out / "sim" / "results.csv").read_text().splitlines()[1:]
+    assert sorted(row.split(",")[0] for row in rows) == ["conditional", "frozen", "functional", "robust"], rows
+    capsys.readouterr()
+    assert main(["run", *small, "--sim-grid", "M=100", "--out", str(tmp_path / "bad")]) == 2  # before any solve
+    assert "--grid" in capsys.readouterr().err and not (tmp_path / "bad").exists()
 
 
 def test_console_script_help_lists_commands():

@@ -131,6 +131,31 @@ def test_report_and_figures_are_written(talos_comparison):
     assert not list(out.glob(".*"))  # no temporary files left
 
 
+@pytest.mark.slow
+def test_report_gives_each_variants_settings(talos_comparison):
+    """The settings table of report.md against what each variant's NLP was built with (and the
+    artifact's weights for the basis size): the conditional variant samples more densely than the others."""
+    text = talos_comparison.report.read_text()
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) == 6 and cells[0] in talos_comparison.results:
+            rows[cells[0]] = cells
+    assert set(rows) == set(talos_comparison.results), text[:1500]
+    problem = stsopt.load_problem(DEFAULT_PROBLEM)
+    for variant, (_, basis, cost, manifold_n, constraint_n, force_n) in rows.items():
+        weights = np.asarray(talos_comparison.results[variant].manifold.payload["weights"])
+        assert basis.endswith(f"n = {weights.shape[1]}"), (variant, basis, weights.shape)
+        if variant == "pointwise":  # one table entry per manifold sample, constrained at its entries
+            assert manifold_n == str(weights.shape[1]) and constraint_n == f"{manifold_n} (its entries)"
+            continue
+        nlp = stsopt.build(problem.with_variant(variant))
+        assert manifold_n == str(len(nlp.cost_samples)), (variant, manifold_n)
+        assert constraint_n == str(len(nlp.constraint_samples)), (variant, constraint_n)
+        assert force_n == ("- (own force only)" if cost == "standard" else str(len(nlp.force_samples))), variant
+    assert rows["conditional"][3] != rows["robust"][3]  # the header used to give the conditional counts for all
+
+
 def _offscreen_rendering_unavailable() -> str:
     """Why MuJoCo cannot render offscreen here (empty when it can)."""
     from stsopt.model.mujoco import import_mujoco

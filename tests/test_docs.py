@@ -66,3 +66,24 @@ def test_readme_links_the_reference_pages():
 @pytest.mark.parametrize("page", _readme_doc_links())
 def test_readme_links_resolve(page):
     assert (ROOT / "docs" / page).exists()
+
+
+def test_counts_of_the_tutorial_examples_are_current():
+    """README.md and docs/index.md say how many worked examples docs/tutorial.md has (its `## N.` sections)."""
+    count = len(re.findall(r"^## \d+\. ", (ROOT / "docs" / "tutorial.md").read_text(), flags=re.M))
+    words = {2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
+    for page in ("README.md", "docs/index.md"):
+        said = re.findall(r"(\w+) worked examples", (ROOT / page).read_text())
+        assert said and all(w == words.get(count, str(count)) for w in said), (page, said, count)
+
+
+def test_generated_lists_name_every_variant_and_room():
+    """The generated text of docs/index.md and docs/api/stsopt.md against the code it comes from."""
+    from stsopt.problem.sections import VARIANTS
+
+    index = (ROOT / "docs" / "index.md").read_text()
+    block = index.split("<!-- generated make-run: begin -->")[1].split("<!-- generated make-run: end -->")[0]
+    assert all(v in block for v in VARIANTS) and "four variants" in block, block
+    api = (ROOT / "docs" / "api" / "stsopt.md").read_text()
+    rooms = [p.name for p in sorted((ROOT / "stsopt").iterdir()) if (p / "__init__.py").exists() and p.name != "cli"]
+    assert all(f"[{room}]({room}.md)" in api for room in rooms), rooms

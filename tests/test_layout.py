@@ -119,3 +119,11 @@ def test_importing_the_cli_loads_no_viewer_or_physics():
             "sys.exit(','.join(heavy) or 0)")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr or run.stdout
+
+
+def test_the_documented_rooms_are_the_subpackages_in_order():
+    """docs/api/stsopt.md lists the rooms from `stsopt.cli.docgen.SUBPACKAGES`: every subpackage, in ROOMS order."""
+    from stsopt.cli.docgen import SUBPACKAGES
+
+    subpackages = [room for room in ROOMS if (PACKAGE / room / "__init__.py").exists()]
+    assert SUBPACKAGES == subpackages

@@ -10,6 +10,7 @@ installed (``pip install -e '.[docs]'``).
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from html.parser import HTMLParser
@@ -59,7 +60,8 @@ def site(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     out = tmp_path_factory.mktemp("site")
     result = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file",
                              str(ROOT / "mkdocs.yml"), "--site-dir", str(out)],
-                            cwd=ROOT, capture_output=True, text=True, timeout=300)
+                            cwd=ROOT, capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
     return out, result
 
 
@@ -111,3 +113,64 @@ def test_every_relative_link_resolves(site):
                 if unquote(parts.fragment) not in ids:
                     broken.append((page.relative_to(out), link, "no such anchor"))
     assert not broken, "broken links:\n" + "\n".join(f"{p}: {link} ({why})" for p, link, why in broken)
+
+
+def _theme_files() -> set[str]:
+    """Every file of the site's theme, relative to its folders (what a docs/ file of the same path replaces)."""
+    import yaml
+    from mkdocs.theme import Theme
+
+    config = yaml.safe_load((ROOT / "mkdocs.yml").read_text())
+    theme = Theme(name=config["theme"]["name"])
+    return {p.relative_to(folder).as_posix() for folder in map(Path, theme.dirs) for p in folder.rglob("*")
+            if p.is_file()}
+
+
+def test_no_docs_file_replaces_a_theme_file(site):
+    """A docs/ file with a theme file's path replaces it in the site (docs/img/grid.png did: the
+    success-grid figure became the background tiled behind every page of the mkdocs theme)."""
+    pytest.importorskip("mkdocs")
+    clashes = sorted({p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs").rglob("*") if p.is_file()}
+                     & _theme_files())
+    assert not clashes, f"docs/ files that replace files of the theme: {clashes}"
+
+
+def figure_pixels(png: bytes) -> int:
+    """Pixels of the simulation figures' success green (#43a047; the theme has no such green, and its grey
+    text shares the figures' failure grey): 97224 of 960000 in the page with the tiled figure, 0 without."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+    green = (np.abs(image - [0x43, 0xA0, 0x47]).max(axis=2) < 12)
+    return int(green.sum())
+
+
+def test_the_built_site_in_a_browser(site):
+    """Headless Chromium (as the viewer's browser test) opens the built home page: it has the theme's
+    search box and no image behind the text (the page has no figure, so none of the grid figure's
+    colours may show). STSOPT_SITE_SHOTS=DIR keeps the screenshot."""
+    from cdp import Browser, find_browser
+
+    browser_path = find_browser()
+    if browser_path is None:
+        pytest.skip("no Chromium found (chromium, chromium-browser, google-chrome): install Debian's chromium")
+    out, result = site
+    assert result.returncode == 0
+    browser = Browser(browser_path, 1400, 900)
+    try:
+        browser.open((out / "index.html").as_uri())
+        backgrounds = browser.evaluate("[...document.querySelectorAll('*')].map(e => getComputedStyle(e)"
+                                       ".backgroundImage).filter(b => b.includes('.png') || b.includes('.jpg'))")
+        assert backgrounds == [], backgrounds
+        assert browser.evaluate("document.querySelector('input[type=search], .md-search__input') !== null")
+        assert "stsopt documentation" in (browser.evaluate("document.body.innerText") or "")
+        png = browser.screenshot()
+    finally:
+        browser.close()
+    if os.environ.get("STSOPT_SITE_SHOTS"):
+        Path(os.environ["STSOPT_SITE_SHOTS"]).mkdir(parents=True, exist_ok=True)
+        (Path(os.environ["STSOPT_SITE_SHOTS"]) / "site_index.png").write_bytes(png)
+    assert figure_pixels(png) < 200, figure_pixels(png)

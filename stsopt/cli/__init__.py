@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK (argcomplete's global completion: `activate-global-python-argcomplete`)
 """The command line (`stsopt ...`): `main` plus one module per command that registers its sub-parser."""
 
 from stsopt.cli.common import default_problem_path

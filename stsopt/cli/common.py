@@ -30,9 +30,19 @@ def problem_help() -> str:
             f"for the file")
 
 
+def complete_problem(prefix: str, **kwargs) -> list[str]:
+    """Shell completions of PROBLEM (argcomplete): the bundled problems, then TOML files and folders."""
+    from argcomplete.completers import FilesCompleter
+
+    from stsopt.problem.loading import bundled_problems
+
+    return [n for n in bundled_problems() if n.startswith(prefix)] + list(FilesCompleter(["toml"])(prefix, **kwargs))
+
+
 def add_problem_args(p: argparse.ArgumentParser) -> None:
     """Add PROBLEM and `--set KEY=VALUE` to a command's parser."""
-    p.add_argument("problem", nargs="?", metavar="PROBLEM", help=problem_help())
+    action = p.add_argument("problem", nargs="?", metavar="PROBLEM", help=problem_help())
+    action.completer = complete_problem  # shell completion (argcomplete)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a problem field, e.g. --set zmp.delta=0.04 (repeatable; "
                         "values in TOML syntax)")
@@ -67,6 +77,11 @@ def check_number(option: str, value: float, lo: float, hi: float, what: str, lo_
     ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
     if not ok:
         raise StsoptError(f"{option} {value:g}: expected {what} in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
+
+
+def counted(n: int, singular: str, plural: str | None = None) -> str:
+    """`1 rollout`, `2 rollouts` (`plural` when adding an s is wrong: process, processes)."""
+    return f"{n} {singular if n == 1 else plural or singular + 's'}"
 
 
 def log(msg: str) -> None:

@@ -8,6 +8,12 @@ from pathlib import Path
 from stsopt.cli.common import EXIT_VERIFY_FAILED, add_problem_args, load, log, table
 from stsopt.errors import StsoptError
 from stsopt.folders import output_folder
+from stsopt.problem.sections import VARIANTS
+
+#: the variants `stsopt run` simulates, in the order of the grid figure (the frozen reference is added)
+SIMULATED = ("conditional", "robust", "functional")
+#: the grid of `stsopt run`'s MuJoCo check: 3 peak forces x 3 rise times
+RUN_GRID = "M=100:200:3,h=1:4:3"
 
 
 def add_compare_parser(subparsers) -> argparse.ArgumentParser:
@@ -45,11 +51,18 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
 
 def add_run_parser(subparsers) -> argparse.ArgumentParser:
     """Add the `run` command (the full comparison with its defaults) to the `stsopt` sub-commands."""
-    p = subparsers.add_parser("run", help="the main job: the full comparison on a problem (default: Talos)",
-                              description="Run the full comparison of the three variants on a problem and "
-                                          "print where the report is (what `make run` does).")
+    variants = ", ".join(VARIANTS)
+    p = subparsers.add_parser("run", help="the main job: the full comparison on a problem (default: Talos) and a "
+                                          "small MuJoCo check",
+                              description=f"Run the full comparison of the {len(VARIANTS)} variants ({variants}) on "
+                                          f"a problem, then simulate the {', '.join(SIMULATED)} artifacts in MuJoCo "
+                                          f"on a small grid of human pulls into DIR/sim (linked from "
+                                          f"DIR/report.md), and print where the report is (what `make run` does).")
     add_problem_args(p)
     p.add_argument("--out", metavar="DIR", default="out", help="output folder (default: out)")
+    p.add_argument("--sim-grid", metavar="GRID", default=RUN_GRID,
+                   help=f"the grid of stsopt simulate (default: {RUN_GRID}, 9 cells)")
+    p.add_argument("--no-sim", action="store_true", help="skip the MuJoCo check (report without DIR/sim)")
     p.set_defaults(func=cmd_run)
     return p
 
@@ -92,8 +105,9 @@ def cmd_compare(args) -> int:
         return _compare_surface(args, problem, out, variants if args.variants else None)
     with output_folder(out, "compare", inputs=[*args.reuse, *([args.problem] if args.problem else [])],
                        claims=["report.md", "metrics.csv"], log=log) as stage:
+        simulation = "sim" if getattr(args, "simulate_after", False) and problem.dims == 1 else None
         result = compare(problem, stage, variants=variants, reuse=[Path(p) for p in args.reuse],
-                         render=render, command=args.command_line, progress=log)
+                         render=render, command=args.command_line, progress=log, simulation=simulation)
         if getattr(args, "video", False):
             _sweep_videos(result, stage)
     rows = [{
@@ -110,7 +124,23 @@ def cmd_compare(args) -> int:
     # the pointwise table is only constrained at its entries; leaving the band between
     # them is a finding of the comparison, not a failure of the command
     ok = all(r.report.passed for v, r in result.results.items() if v != "pointwise")
+    if simulation:
+        code = _simulate(args, [out / result.results[v].artifact.name for v in SIMULATED], out / simulation)
+        if code:
+            return code
     return 0 if ok else EXIT_VERIFY_FAILED
+
+
+def _simulate(args, artifacts: list[Path], out: Path) -> int:
+    """`stsopt simulate ARTIFACTS --grid --out` (the MuJoCo check of `stsopt run`), parsed like the command."""
+    from stsopt.cli.simulate import add_simulate_parser
+
+    parser = argparse.ArgumentParser(prog="stsopt")
+    add_simulate_parser(parser.add_subparsers(dest="command"))
+    sim_args = parser.parse_args(["simulate", *map(str, artifacts), "--grid", args.sim_grid, "--out", str(out)])
+    sim_args.command_line = f"stsopt simulate {' '.join(map(str, artifacts))} --grid {args.sim_grid} --out {out}"
+    log(f"[run] MuJoCo check: {sim_args.command_line}")
+    return sim_args.func(sim_args)
 
 
 def _compare_surface(args, problem, out: Path, variants: list[str] | None) -> int:
@@ -149,8 +179,14 @@ def _sweep_videos(result, out: Path) -> None:
 
 
 def cmd_run(args) -> int:
-    """Run `stsopt run`: `stsopt compare` of all four variants, rendered, nothing reused."""
+    """Run `stsopt run`: `stsopt compare` of every variant, rendered, nothing reused, then (unless
+    `--no-sim`) `stsopt simulate` of the conditional, robust and functional artifacts into DIR/sim."""
+    from stsopt.cli.simulate import parse_grid
+
+    if not args.no_sim:
+        parse_grid(args.sim_grid)  # a bad grid is refused before anything is solved
     args.variants = None
     args.reuse = []
     args.no_render = False
+    args.simulate_after = not args.no_sim
     return cmd_compare(args)

@@ -26,7 +26,7 @@ from stsopt.cli.solve import add_solve_parser
 from stsopt.cli.sweep import add_sweep_parser
 from stsopt.cli.verify import add_verify_parser
 from stsopt.cli.view import add_view_parser
-from stsopt.errors import InfeasibleError, SolverError, StsoptError
+from stsopt.errors import InfeasibleError, SolverError, StsoptError, close_matches
 from stsopt.processes import terminate_on_signals
 from stsopt.version import __version__
 
@@ -42,9 +42,20 @@ class OneLineParser(argparse.ArgumentParser):
     other bad input; `--help` shows the usage."""
 
     def error(self, message: str):
-        prog = self.prog if self.prog != "stsopt" else ""
-        print(f"stsopt: error: {prog + ': ' if prog else ''}{message} (see {self.prog} --help)", file=sys.stderr)
+        command = self.prog.removeprefix("stsopt").strip()  # a sub-command's prog is "stsopt solve"
+        print(f"stsopt: error: {command + ': ' if command else ''}{message} (see {self.prog} --help)", file=sys.stderr)
         sys.exit(EXIT_BAD_INPUT)
+
+
+def _refuse_unknown(parser: argparse.ArgumentParser, args, extras: list[str]) -> None:
+    """Unrecognised arguments, refused by the command's own parser (its --help is the one to read),
+    with the command's closest options for a misspelt one."""
+    sub = parser._subparsers._group_actions[0].choices.get(getattr(args, "command", None) or "")
+    target = sub or parser
+    options = [o for a in target._actions for o in a.option_strings if o.startswith("--")]
+    hints = [close_matches(e, options) for e in extras if e.startswith("-")]
+    hint = next((h for h in hints if h != "no close match"), "")
+    target.error(f"unrecognized arguments: {' '.join(extras)}" + (f" ({hint})" if hint else ""))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -140,8 +151,14 @@ def _main(argv: list[str] | None = None) -> int:
     traceback, and give their exit code (2 for bad input). `--help` and `--version` return 0.
     """
     parser = build_parser()
+    if "_ARGCOMPLETE" in os.environ:  # the shell asks for completions (argcomplete; docs/cli.md): print, exit
+        import argcomplete
+
+        argcomplete.autocomplete(parser)
     try:
-        args = parser.parse_args(argv)
+        args, extras = parser.parse_known_args(argv)
+        if extras:
+            _refuse_unknown(parser, args, extras)
     except SystemExit as exc:  # --help, --version (0) or a usage error (2, already printed)
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     args.command_line = _command_line(argv)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from stsopt.errors import SimulationError, StsoptError
+from stsopt.cli.common import counted
 
 #: the paper's grid (Talos, f_max = 200 N): the default grid of an artifact of that f_max
 DEFAULT_GRID = "M=100:200:11,h=1:4:7"
@@ -370,9 +371,9 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
     )
 
     total = len(manifolds) * len(grid["M"]) * len(grid["h"])
-    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.jobs} process(es)"
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else counted(min(args.jobs, total), "process", "processes")
     _progress(f"[simulate] {len(manifolds)} manifold(s) x {len(grid['M'])} M x {len(grid['h'])} h = {total} "
-              f"rollouts on {where}")
+              f"{'rollout' if total == 1 else 'rollouts'} on {where}")
     result = run_grid(manifolds, grid["M"], grid["h"], settings, jobs=args.jobs, labels=labels, progress=True,
                       exports=exports, controller=args.controller, scheduler=args.scheduler)
     files = [write_results_csv(result, out / "results.csv", variants, artifacts).name,
@@ -411,7 +412,7 @@ def _run_single(args, manifolds, exports, labels, variants, artifacts, grid, set
         for label in labels:
             print(f"{label:<{width}}  {counts[label]:>3}/{cells:<3}  {upright[label]:>3}/{cells:<8}  "
                   f"{unstable[label]:>3}/{cells}")
-        print(f"\n{total} rollouts in {result.wall_time:.1f} s on {where}; "
+        print(f"\n{counted(total, 'rollout')} in {result.wall_time:.1f} s on {where}; "
               f"results in {args.out}/ ({', '.join(files)})")
         for line in falls_at_rest(result, settings):
             print(line, file=sys.stderr)
@@ -518,7 +519,7 @@ def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts
     cells = len(grid["M"]) * len(grid["h"])
     total = len(members) * len(manifolds) * cells
     _progress(f"[simulate] ensemble of {len(members)} member(s) x {len(manifolds)} manifold(s) x {cells} cells = "
-              f"{total} rollouts on {args.jobs} process(es)")
+              f"{counted(total, 'rollout')} on {counted(min(args.jobs, total), 'process', 'processes')}")
     result = run_ensemble(manifolds, grid["M"], grid["h"], members, settings, jobs=args.jobs, labels=labels,
                           progress=True, exports=exports, controller=args.controller, scheduler=args.scheduler)
     write_atomic(out / "results.csv", ensemble_results_csv(result, variants, artifacts))
@@ -532,15 +533,15 @@ def _run_ensemble(args, members, manifolds, exports, labels, variants, artifacts
     summary = summary_markdown(first, settings, artifacts, files, getattr(args, "command_line", ""), args.controller)
     head, _, rest = summary.partition("| manifold |")
     summary = (head + f"Ensemble `{args.ensemble}`: {len(members)} members, {total} rollouts, wall time "
-               f"{result.wall_time:.1f} s on {args.jobs} process(es) (the settings below are the base; each member "
+               f"{result.wall_time:.1f} s on {counted(min(args.jobs, total), 'process', 'processes')} (the settings below are the base; each member "
                f"changes the fields named in ensemble.csv).\n\n" + table + "\nFirst member:\n\n| manifold |" + rest)
     write_atomic(out / "summary.md", summary)
-    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.jobs} process(es)"
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else counted(min(args.jobs, total), "process", "processes")
     unstable = sum(sum(grid.unstable_counts().values()) for grid in result.grids.values())
 
     def finish() -> int:
         print(table)
-        print(f"{total} rollouts in {result.wall_time:.1f} s on {where}; results in {args.out}/ "
+        print(f"{counted(total, 'rollout')} in {result.wall_time:.1f} s on {where}; results in {args.out}/ "
               f"({', '.join(files)})")
         return _unstable_exit(unstable, total, settings)
     return finish

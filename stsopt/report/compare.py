@@ -239,11 +239,13 @@ def markdown_table(rows: list[dict], columns=METRIC_TABLE) -> str:
 
 def compare(problem: Problem, out: Path, variants: list[str] | None = None, reuse: list[Path] | None = None,
             render: bool = True, command: str = "", progress: Callable[[str], None] = print,
-            solved: dict[str, Manifold] | None = None) -> Comparison:
+            solved: dict[str, Manifold] | None = None, simulation: str | None = None) -> Comparison:
     """Solve/reuse, verify, measure and report the variants of `problem` into `out`.
 
     Args:
         solved: variants already solved by the caller (a sweep), by variant name.
+        simulation: the subfolder of `out` the caller simulates the artifacts into right after
+            (`stsopt run`): report.md links its summary, results and figures.
     """
     variants = parse_variants(variants)
     check_highlight(problem)
@@ -286,8 +288,50 @@ def compare(problem: Problem, out: Path, variants: list[str] | None = None, reus
     write_atomic(out / "metrics.csv", csv_text(rows))
     files.append(out / "metrics.csv")
     report = out / "report.md"
-    write_atomic(report, _report_text(problem, results, rows, files, highlight, method, reason, command))
+    text = _report_text(problem, results, rows, files, highlight, method, reason, command)
+    write_atomic(report, text + (simulation_section(simulation) if simulation else ""))
     return Comparison(out=out, results=results, report=report, render_method=method, files=files)
+
+
+def simulation_section(folder: str) -> str:
+    """The report's section on the MuJoCo check that `stsopt run` writes into `folder` (relative links)."""
+    return "\n".join([
+        "", "## Physics check in MuJoCo", "",
+        f"The conditional, robust and functional artifacts under human pulls in MuJoCo (`stsopt simulate`, "
+        f"docs/simulation.md of stsopt): [{folder}/summary.md]({folder}/summary.md) (counts and settings), "
+        f"[{folder}/results.csv]({folder}/results.csv) (one row per rollout).", "",
+        f"![simulation grid]({folder}/grid.png)", "",
+        "Success per cell of peak force M and rise time h, one panel per manifold, the frozen default posture last.",
+        "", f"![time series]({folder}/timeseries.png)", "",
+        "One cell over time: force, s, joints, CoP and static ZMP, trunk pitch.", ""])
+
+
+def variant_settings(problem: Problem, variant: str) -> dict[str, str]:
+    """What one variant of `problem` was solved with: its basis, cost and sample counts (the
+    pointwise table: one entry per manifold sample, constrained at its entries only; the standard
+    cost: the ZMP at the own force only, no force samples)."""
+    p = problem.with_variant(variant)
+    pointwise = variant == "pointwise"
+    constraint = p.manifold_samples if pointwise else p.sampling.constraint_samples
+    return {
+        "variant": variant,
+        "basis": f"{p.basis_kind} n = {p.basis_size}",
+        "cost": p.cost_kind,
+        "manifold": str(p.manifold_samples),
+        "constraint": f"{constraint}" + (" (its entries)" if pointwise else ""),
+        "force": "- (own force only)" if p.cost_kind == "standard" else str(p.force_samples),
+    }
+
+
+#: the columns of the per-variant settings table of report.md: (key of `variant_settings`, title)
+SETTINGS_COLUMNS = [("variant", "variant"), ("basis", "basis"), ("cost", "cost"), ("manifold", "manifold samples"),
+                    ("constraint", "constraint samples"), ("force", "force samples")]
+
+
+def variant_settings_table(problem: Problem, variants: list[str]) -> str:
+    """The Markdown table of `variant_settings` for each variant."""
+    rows = [variant_settings(problem, v) for v in variants]
+    return markdown_table(rows, [(key, title, "{}") for key, title in SETTINGS_COLUMNS])
 
 
 def _report_text(problem, results, rows, files, highlight, method, reason, command) -> str:
@@ -299,9 +343,9 @@ def _report_text(problem, results, rows, files, highlight, method, reason, comma
         + (f" with `{command}`." if command else "."),
         "",
         f"Robot `{p.robot.name}`; f_max = {p.force.f_max:g} N; band [{p.zmp.band[0]:+g}, {p.zmp.band[1]:+g}] m; "
-        f"hand radius {p.hands.radius:g} m; basis {p.basis.kind} n = {p.basis.n}; "
-        f"{p.manifold_samples} manifold samples, {p.sampling.constraint_samples} constraint samples, "
-        f"{p.force_samples} force samples; ZMP model {p.zmp.model}; limits on {p.limits.mode}.",
+        f"hand radius {p.hands.radius:g} m; ZMP model {p.zmp.model}; limits on {p.limits.mode}.",
+        "",
+        variant_settings_table(p, list(results)),
         "",
         "## Metrics",
         "",
@@ -324,7 +368,8 @@ def _report_text(problem, results, rows, files, highlight, method, reason, comma
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     captions = {
         "joint_angles.png": f"Joint angle against the applied force for each variant, one panel per active "
-                            f"joint; `{highlight}` highlighted (the paper's Fig. 3a).",
+                            f"joint, a left/right pair that mirrors each other in every variant drawn once and "
+                            f"titled with both names; `{highlight}` highlighted (the paper's Fig. 3a).",
         "zmp_own_force.png": "Static ZMP at the own force f = s f_max, with the support band and the foot edges "
                              "(the paper's Fig. 3b).",
         "stability_maps.png": "Static ZMP over (manifold position s, applied force p); black contours are the "

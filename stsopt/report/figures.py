@@ -34,16 +34,46 @@ def _save(fig, path: Path) -> Path:
     return save_figure(fig, path, dpi=DPI)
 
 
+def mirror_twins(evals: dict[str, ManifoldEvaluation], joint_names: list[str],
+                 atol: float = 1e-9) -> dict[int, tuple[int, int]]:
+    """Joints whose curve is another joint's, or its negative, in every variant (left/right mirror
+    twins of a coordination matrix): {twin index: (index of the joint shown, sign)}, the first of
+    each pair shown. Checked on the evaluated curves themselves, samples and dense."""
+    twins: dict[int, tuple[int, int]] = {}
+    for j in range(len(joint_names)):
+        for i in range(j):
+            if i in twins:
+                continue
+            for sign in (1, -1):
+                if all(np.allclose(e.q_dense[:, j], sign * e.q_dense[:, i], rtol=0.0, atol=atol)
+                       and np.allclose(e.q_samples[:, j], sign * e.q_samples[:, i], rtol=0.0, atol=atol)
+                       for e in evals.values()):
+                    twins[j] = (i, sign)
+                    break
+            if j in twins:
+                break
+    return twins
+
+
 def joint_angles(evals: dict[str, ManifoldEvaluation], joint_names: list[str], f_max: float,
                  highlight: str, path: Path) -> Path:
-    """Joint angle vs applied force, one panel per active joint (paper Fig. 3a)."""
-    n = len(joint_names)
+    """Joint angle vs applied force, one panel per active joint (paper Fig. 3a).
+
+    A mirror twin (`mirror_twins`: the right joint equal to the left one, or to its negative, in every
+    variant) gets no panel of its own: its pair's panel is titled with both names. Every panel has
+    its force tick labels.
+    """
+    twins = mirror_twins(evals, joint_names)
+    pairs = {i: (j, sign) for j, (i, sign) in twins.items()}
+    shown = [k for k in range(len(joint_names)) if k not in twins]
+    n = len(shown)
     cols = min(4, n)
     rows = int(np.ceil(n / cols))
     with plt.rc_context(RC):
-        fig, axes = plt.subplots(rows, cols, figsize=(7.0, 1.45 * rows + 0.5), sharex=True, squeeze=False)
-        for k, name in enumerate(joint_names):
-            ax = axes.flat[k]
+        fig, axes = plt.subplots(rows, cols, figsize=(7.0, 1.6 * rows + 0.5), squeeze=False)
+        for slot, k in enumerate(shown):
+            ax = axes.flat[slot]
+            name = joint_names[k]
             for variant, e in evals.items():
                 st = _style(variant)
                 if variant == "pointwise":
@@ -51,22 +81,27 @@ def joint_angles(evals: dict[str, ManifoldEvaluation], joint_names: list[str], f
                 else:
                     st.pop("marker", None)
                     ax.plot(e.s_dense * f_max, e.q_dense[:, k], **st)
-            ax.set_title(name + (" (highlighted)" if name == highlight else ""),
-                         fontweight="bold" if name == highlight else "normal")
-            if name == highlight:
+            title = name.replace("_joint", "")
+            if k in pairs:
+                twin, sign = pairs[k]
+                title += f" = {'' if sign > 0 else '-'}{joint_names[twin].replace('_joint', '')}"
+            highlighted = highlight in (name, joint_names[pairs[k][0]] if k in pairs else None)
+            ax.set_title(title, fontweight="bold" if highlighted else "normal")
+            if highlighted:
                 for spine in ax.spines.values():
                     spine.set_linewidth(2.0)
                     spine.set_color("#d62728")
             ax.grid(alpha=0.3)
-            if k % cols == 0:
+            ax.set_xlim(0, f_max)
+            if slot % cols == 0:
                 ax.set_ylabel("angle [rad]")
+            if slot + cols >= n:  # the lowest panel of its column
+                ax.set_xlabel("applied force f [N]")
         for ax in axes.flat[n:]:
             ax.set_visible(False)
-        for ax in axes[-1]:
-            ax.set_xlabel("applied force f [N]")
         handles, labels = axes.flat[0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="upper center", ncol=len(labels), frameon=False)
-        fig.tight_layout(rect=(0, 0, 1, 0.96))
+        fig.tight_layout(rect=(0, 0, 1, 0.95))
         return _save(fig, path)
 
 

@@ -176,7 +176,7 @@ def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: 
     for task, result in zip(tasks, out):
         results[labels[task[1]]].append(result)
     return GridResult(labels=labels, peaks=peaks, rise_times=rise_times, results=results,
-                      wall_time=wall, jobs=jobs)
+                      wall_time=wall, jobs=max(1, min(jobs, len(tasks))))
 
 
 def references_of(manifolds: Sequence[Manifold], labels: Sequence[str],
@@ -245,6 +245,7 @@ def run_tasks(tasks: list[tuple], references: list, settings: SimSettings | list
     t0 = time.perf_counter()
     # longest rollouts first: better load balance, same results
     order = sorted(tasks, key=lambda task: -task[3])
+    jobs = max(1, min(jobs, len(tasks)))  # no idle workers: one rollout runs in this process
     if scheduler is not None:
         _run_dask(order, (references, settings, controller, hook), scheduler, out, bar)
     elif jobs == 1:

@@ -338,7 +338,7 @@ def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[st
         lines += [f"Command: `{command}`", ""]
     lines += [(f"Grid: M in {[float(f'{v:g}') for v in grid.peaks]} N x h in "
                f"{[float(f'{v:g}') for v in grid.rise_times]} s ({total} cells per manifold); "
-               f"{grid.jobs} worker process(es), wall time {grid.wall_time:.1f} s."), "",
+               f"{grid.jobs} worker process{'' if grid.jobs == 1 else 'es'}, wall time {grid.wall_time:.1f} s."), "",
               ("| manifold | artifact | success | did not fall | unstable | median worst CoP margin [mm] | "
                "left the band | control step median / p99 [ms] |"),
               "|---|---|---|---|---|---|---|---|"]
