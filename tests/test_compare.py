@@ -156,6 +156,67 @@ def test_report_gives_each_variants_settings(talos_comparison):
     assert rows["conditional"][3] != rows["robust"][3]  # the header used to give the conditional counts for all
 
 
+def test_joint_angles_draws_a_mirror_pair_once_with_tick_labels_on_every_panel(tmp_path):
+    """Five joints, two of them mirror twins (one equal, one negated in every variant): three panels,
+    titled with both names, each with its own force tick labels; a joint equal to another in one variant
+    only is not a twin."""
+    from types import SimpleNamespace
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from stsopt.report import figures
+
+    rng = np.random.default_rng(3)
+    names = ["a_joint", "a_twin_joint", "b_joint", "b_mirror_joint", "c_joint"]
+
+    def evaluation(c_equals_a: bool):
+        dense, samples = rng.normal(size=(101, 5)), rng.normal(size=(11, 5))
+        for q in (dense, samples):
+            q[:, 1], q[:, 3] = q[:, 0], -q[:, 2]
+            if c_equals_a:
+                q[:, 4] = q[:, 0]
+        return SimpleNamespace(s_dense=np.linspace(0, 1, 101), q_dense=dense, s_samples=np.linspace(0, 1, 11),
+                               q_samples=samples)
+
+    evals = {"functional": evaluation(True), "robust": evaluation(False)}
+    assert figures.mirror_twins(evals, names) == {1: (0, 1), 3: (2, -1)}
+    captured = {}
+    original = Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        captured["fig"] = fig
+        return original(fig, *args, **kwargs)
+
+    Figure.savefig = keep
+    try:
+        figures.joint_angles(evals, names, 200.0, "b_mirror_joint", tmp_path / "joint_angles.png")
+    finally:
+        Figure.savefig = original
+    fig = captured["fig"]
+    FigureCanvasAgg(fig).draw()
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in shown] == ["a = a_twin", "b = -b_mirror", "c"]
+    assert shown[1].title.get_fontweight() == "bold"  # the highlighted twin's pair
+    for ax in shown:
+        assert [t.get_text() for t in ax.get_xticklabels() if t.get_text()], ax.get_title()
+        assert ax.get_xlabel() == "applied force f [N]"
+
+
+@pytest.mark.slow
+def test_talos_mirror_pairs_keep_pitch_signs_and_flip_roll_and_yaw(talos_comparison):
+    """Talos' URDF mirrors pitch joints with their sign and flips roll and yaw (verified facts): the
+    pairs the figure finds on the solved curves."""
+    from stsopt.report.figures import mirror_twins
+
+    names = talos_comparison.results["functional"].manifold.joint_names
+    evals = {v: r.evaluation for v, r in talos_comparison.results.items()}
+    pairs = {names[j]: (names[i], sign) for j, (i, sign) in mirror_twins(evals, names).items()}
+    flips = {"arm_right_1_joint", "arm_right_2_joint", "arm_right_3_joint"}
+    assert pairs == {name: (name.replace("right", "left"), -1 if name in flips else 1)
+                     for name in names if "right" in name}
+
+
 def _offscreen_rendering_unavailable() -> str:
     """Why MuJoCo cannot render offscreen here (empty when it can)."""
     from stsopt.model.mujoco import import_mujoco

@@ -459,3 +459,54 @@ def test_romeo_artifact_simulates(tmp_path):
     import csv
 
     assert [r["unstable"] for r in csv.DictReader((out / "results.csv").open())] == ["false"]
+
+
+def test_timeseries_figure_same_joints_and_colours_nothing_clipped(tmp_path, robust, functional, frozen, sim):
+    """timeseries.png: every column draws the same joints in the same colours; no label or legend leaves
+    the figure, y-labels of neighbouring rows do not overlap, and no legend covers a panel."""
+    from matplotlib.figure import Figure
+
+    from stsopt.sim import report
+
+    items = [(m, rollout(m, 120.0, 0.6, SHORT, record=True, label=label))
+             for m, label in ((robust, "robust"), (functional, "functional"), (frozen, "frozen"))]
+    shown = report.shown_joints(items)
+    assert len(shown) == 4 and len(set(shown)) == 4
+    assert not any(name.replace("right", "left") in shown for name in shown if "right" in name)  # one per pair
+    captured = {}
+    original = Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        captured["fig"] = fig
+        return original(fig, *args, **kwargs)
+
+    Figure.savefig = keep
+    try:
+        report.timeseries_figure(items, tmp_path / "timeseries.png", foot_edges=(-0.1, 0.1))
+    finally:
+        Figure.savefig = original
+    fig = captured["fig"]
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)  # the figure was closed after saving: draw it again, at the same dpi
+    fig.set_dpi(130)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    axes = np.array(fig.axes).reshape(5, len(items))
+    colours = [[line.get_color() for line in ax.get_lines() if line.get_linestyle() == "-" and len(line.get_xdata()) > 2]
+               for ax in axes[2]]
+    assert all(c == colours[0] for c in colours) and len(set(colours[0])) == 4, colours
+    box = fig.bbox
+    for col in range(len(items)):
+        labels = [axes[row][col].yaxis.label.get_window_extent(renderer) for row in range(5)]
+        for bb in labels:
+            assert box.x0 <= bb.x0 and bb.x1 <= box.x1 and box.y0 <= bb.y0 and bb.y1 <= box.y1, (col, bb)
+        for a, b in zip(labels[:-1], labels[1:]):
+            assert not a.overlaps(b), (col, a, b)
+    panels = [ax.get_window_extent(renderer) for ax in fig.axes]
+    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    assert len(legends) == 5
+    for legend in legends:
+        bb = legend.get_window_extent(renderer)
+        assert bb.x1 <= box.x1 and bb.y0 >= box.y0, bb
+        assert not any(bb.overlaps(p) for p in panels), bb
