@@ -20,11 +20,13 @@ $(PY):
 	$(PY) -m pip install --quiet --upgrade pip
 
 $(STAMP_RUN): pyproject.toml | $(PY)
-	$(PIP) -e .
+	@echo "$(PY) -m pip install -e ."
+	@$(PIP) -e .
 	@touch $@
 
 $(STAMP_TEST): pyproject.toml | $(PY)
-	$(PIP) -e '.[test]'
+	@echo "$(PY) -m pip install -e '.[test]'"
+	@$(PIP) -e '.[test]'
 	@touch $@ $(STAMP_RUN)
 
 install: $(STAMP_RUN)
@@ -38,7 +40,8 @@ test: $(STAMP_TEST)
 	$(PY) -m pytest -q -n 2 --dist loadfile
 
 $(STAMP_DOCS): pyproject.toml | $(PY)
-	$(PIP) -e '.[docs]'
+	@echo "$(PY) -m pip install -e '.[docs]'"
+	@$(PIP) -e '.[docs]'
 	@touch $@ $(STAMP_RUN)
 
 # the documentation site (MkDocs + mkdocstrings API reference) into site/; warnings are errors

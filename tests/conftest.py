@@ -135,3 +135,28 @@ def run_simulate_cli(argv):
     args = parser.parse_args(argv)
     args.command_line = "stsopt " + " ".join(argv)
     return args.func(args)
+
+
+def drawn_figure(draw, dpi: float = 100):
+    """The Matplotlib figure that `draw()` saves (and closes), drawn again on an Agg canvas at `dpi`:
+    (figure, renderer), for checks of where its labels and legends ended up."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    captured = {}
+    original = Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        captured["fig"] = fig
+        return original(fig, *args, **kwargs)
+
+    Figure.savefig = keep
+    try:
+        draw()
+    finally:
+        Figure.savefig = original
+    fig = captured["fig"]
+    canvas = FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)
+    canvas.draw()
+    return fig, canvas.get_renderer()

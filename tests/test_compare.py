@@ -17,7 +17,7 @@ from stsopt.cli import main
 from stsopt.report.compare import comparable_metrics, compare
 from stsopt.report.figures import DPI
 
-from conftest import DEFAULT_PROBLEM
+from conftest import DEFAULT_PROBLEM, drawn_figure
 
 
 # Metric functions on hand-built data ----------------------------------------
@@ -162,9 +162,6 @@ def test_joint_angles_draws_a_mirror_pair_once_with_tick_labels_on_every_panel(t
     only is not a twin."""
     from types import SimpleNamespace
 
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     from stsopt.report import figures
 
     rng = np.random.default_rng(3)
@@ -181,20 +178,8 @@ def test_joint_angles_draws_a_mirror_pair_once_with_tick_labels_on_every_panel(t
 
     evals = {"functional": evaluation(True), "robust": evaluation(False)}
     assert figures.mirror_twins(evals, names) == {1: (0, 1), 3: (2, -1)}
-    captured = {}
-    original = Figure.savefig
-
-    def keep(fig, *args, **kwargs):
-        captured["fig"] = fig
-        return original(fig, *args, **kwargs)
-
-    Figure.savefig = keep
-    try:
-        figures.joint_angles(evals, names, 200.0, "b_mirror_joint", tmp_path / "joint_angles.png")
-    finally:
-        Figure.savefig = original
-    fig = captured["fig"]
-    FigureCanvasAgg(fig).draw()
+    fig, _ = drawn_figure(lambda: figures.joint_angles(evals, names, 200.0, "b_mirror_joint",
+                                                       tmp_path / "joint_angles.png"))
     shown = [ax for ax in fig.axes if ax.get_visible()]
     assert [ax.get_title() for ax in shown] == ["a = a_twin", "b = -b_mirror", "c"]
     assert shown[1].title.get_fontweight() == "bold"  # the highlighted twin's pair

@@ -27,7 +27,7 @@ from stsopt.sim import (
 from stsopt.sim.report import render_strip, results_csv, without_timing
 from stsopt.model.zmp import zmp_simplified
 
-from conftest import run_simulate_cli as run_cli
+from conftest import drawn_figure, run_simulate_cli as run_cli
 
 SHORT = SimSettings(settle=0.5)
 
@@ -303,6 +303,13 @@ def test_cli_end_to_end(tmp_path, artifacts, capsys):
     assert rows[0].startswith("manifold,variant,artifact,M_N,h_s,success,fell")
     printed = capsys.readouterr().out
     assert "frozen" in printed and "functional" in printed
+    assert "\n6 rollouts in " in printed and " s on 1 process; results in " in printed, printed
+    code = run_cli(["simulate", str(artifacts["robust"]), "--grid", "M=60,h=0.5", "--no-frozen", "--jobs", "2",
+                    "--settle", "0.3", "--out", str(tmp_path / "one")])
+    captured = capsys.readouterr()
+    assert code == 0 and "1 rollout in " in captured.out and " s on 1 process; " in captured.out, captured.out
+    assert "= 1 rollout on 1 process" in captured.err, captured.err  # a second worker would have nothing to do
+    assert "1 worker process," in (tmp_path / "one" / "summary.md").read_text()
 
 
 def _offscreen_gl() -> str:
@@ -464,8 +471,6 @@ def test_romeo_artifact_simulates(tmp_path):
 def test_timeseries_figure_same_joints_and_colours_nothing_clipped(tmp_path, robust, functional, frozen, sim):
     """timeseries.png: every column draws the same joints in the same colours; no label or legend leaves
     the figure, y-labels of neighbouring rows do not overlap, and no legend covers a panel."""
-    from matplotlib.figure import Figure
-
     from stsopt.sim import report
 
     items = [(m, rollout(m, 120.0, 0.6, SHORT, record=True, label=label))
@@ -473,25 +478,8 @@ def test_timeseries_figure_same_joints_and_colours_nothing_clipped(tmp_path, rob
     shown = report.shown_joints(items)
     assert len(shown) == 4 and len(set(shown)) == 4
     assert not any(name.replace("right", "left") in shown for name in shown if "right" in name)  # one per pair
-    captured = {}
-    original = Figure.savefig
-
-    def keep(fig, *args, **kwargs):
-        captured["fig"] = fig
-        return original(fig, *args, **kwargs)
-
-    Figure.savefig = keep
-    try:
-        report.timeseries_figure(items, tmp_path / "timeseries.png", foot_edges=(-0.1, 0.1))
-    finally:
-        Figure.savefig = original
-    fig = captured["fig"]
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    canvas = FigureCanvasAgg(fig)  # the figure was closed after saving: draw it again, at the same dpi
-    fig.set_dpi(130)
-    canvas.draw()
-    renderer = canvas.get_renderer()
+    fig, renderer = drawn_figure(lambda: report.timeseries_figure(items, tmp_path / "timeseries.png",
+                                                                   foot_edges=(-0.1, 0.1)), dpi=130)
     axes = np.array(fig.axes).reshape(5, len(items))
     colours = [[line.get_color() for line in ax.get_lines() if line.get_linestyle() == "-" and len(line.get_xdata()) > 2]
                for ax in axes[2]]
