@@ -237,7 +237,7 @@ def rollout_video(manifold, result, path: str | Path, settings=None, foot_edges=
             image = _caption(image, [
                 f"{result.label}: M = {result.peak:g} N, h = {result.rise_time:g} s "
                 f"({'success' if result.success else 'fell' if result.fell else 'failure'})",
-                f"t = {t[k]:5.2f} s   f = {S['force'][k]:5.1f} N   s = {S['s'][k]:.3f}   CoP margin "
+                f"t = {t[k]:5.2f} s   f = {S['force'][k]:5.1f} N   s = {S['s'][k]:.3f}   CoP to support edge "
                 + (f"{margin * 100:+.1f} cm" if np.isfinite(margin) else "-")])
             render[0] += time.perf_counter() - t0
             yield image
