@@ -17,7 +17,7 @@ from stsopt.cli import main
 from stsopt.report.compare import comparable_metrics, compare
 from stsopt.report.figures import DPI
 
-from conftest import DEFAULT_PROBLEM
+from conftest import DEFAULT_PROBLEM, drawn_figure
 
 
 # Metric functions on hand-built data ----------------------------------------
@@ -129,6 +129,77 @@ def test_report_and_figures_are_written(talos_comparison):
         assert (out / link).exists(), link
     assert len((out / "metrics.csv").read_text().splitlines()) == 1 + len(talos_comparison.results)
     assert not list(out.glob(".*"))  # no temporary files left
+
+
+@pytest.mark.slow
+def test_report_gives_each_variants_settings(talos_comparison):
+    """The settings table of report.md against what each variant's NLP was built with (and the
+    artifact's weights for the basis size): the conditional variant samples more densely than the others."""
+    text = talos_comparison.report.read_text()
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) == 6 and cells[0] in talos_comparison.results:
+            rows[cells[0]] = cells
+    assert set(rows) == set(talos_comparison.results), text[:1500]
+    problem = stsopt.load_problem(DEFAULT_PROBLEM)
+    for variant, (_, basis, cost, manifold_n, constraint_n, force_n) in rows.items():
+        weights = np.asarray(talos_comparison.results[variant].manifold.payload["weights"])
+        assert basis.endswith(f"n = {weights.shape[1]}"), (variant, basis, weights.shape)
+        if variant == "pointwise":  # one table entry per manifold sample, constrained at its entries
+            assert manifold_n == str(weights.shape[1]) and constraint_n == f"{manifold_n} (its entries)"
+            continue
+        nlp = stsopt.build(problem.with_variant(variant))
+        assert manifold_n == str(len(nlp.cost_samples)), (variant, manifold_n)
+        assert constraint_n == str(len(nlp.constraint_samples)), (variant, constraint_n)
+        assert force_n == ("- (own force only)" if cost == "standard" else str(len(nlp.force_samples))), variant
+    assert rows["conditional"][3] != rows["robust"][3]  # the header used to give the conditional counts for all
+
+
+def test_joint_angles_draws_a_mirror_pair_once_with_tick_labels_on_every_panel(tmp_path):
+    """Five joints, two of them mirror twins (one equal, one negated in every variant): three panels,
+    titled with both names, each with its own force tick labels; a joint equal to another in one variant
+    only is not a twin."""
+    from types import SimpleNamespace
+
+    from stsopt.report import figures
+
+    rng = np.random.default_rng(3)
+    names = ["a_joint", "a_twin_joint", "b_joint", "b_mirror_joint", "c_joint"]
+
+    def evaluation(c_equals_a: bool):
+        dense, samples = rng.normal(size=(101, 5)), rng.normal(size=(11, 5))
+        for q in (dense, samples):
+            q[:, 1], q[:, 3] = q[:, 0], -q[:, 2]
+            if c_equals_a:
+                q[:, 4] = q[:, 0]
+        return SimpleNamespace(s_dense=np.linspace(0, 1, 101), q_dense=dense, s_samples=np.linspace(0, 1, 11),
+                               q_samples=samples)
+
+    evals = {"functional": evaluation(True), "robust": evaluation(False)}
+    assert figures.mirror_twins(evals, names) == {1: (0, 1), 3: (2, -1)}
+    fig, _ = drawn_figure(lambda: figures.joint_angles(evals, names, 200.0, "b_mirror_joint",
+                                                       tmp_path / "joint_angles.png"))
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in shown] == ["a = a_twin", "b = -b_mirror", "c"]
+    assert shown[1].title.get_fontweight() == "bold"  # the highlighted twin's pair
+    for ax in shown:
+        assert [t.get_text() for t in ax.get_xticklabels() if t.get_text()], ax.get_title()
+        assert ax.get_xlabel() == "applied force f [N]"
+
+
+@pytest.mark.slow
+def test_talos_mirror_pairs_keep_pitch_signs_and_flip_roll_and_yaw(talos_comparison):
+    """Talos' URDF mirrors pitch joints with their sign and flips roll and yaw (verified facts): the
+    pairs the figure finds on the solved curves."""
+    from stsopt.report.figures import mirror_twins
+
+    names = talos_comparison.results["functional"].manifold.joint_names
+    evals = {v: r.evaluation for v, r in talos_comparison.results.items()}
+    pairs = {names[j]: (names[i], sign) for j, (i, sign) in mirror_twins(evals, names).items()}
+    flips = {"arm_right_1_joint", "arm_right_2_joint", "arm_right_3_joint"}
+    assert pairs == {name: (name.replace("right", "left"), -1 if name in flips else 1)
+                     for name in names if "right" in name}
 
 
 def _offscreen_rendering_unavailable() -> str:
