@@ -26,7 +26,9 @@ DEFAULT_H = (1.0, 4.0, 7)
 INTEGRATOR_NAMES = ("implicitfast", "implicit", "euler", "rk4")
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
-                   "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)"}
+                   "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)",
+                   "wbc": "a whole-body QP (pink): soles fixed, CoM from the measured force, posture, hands at the grip",
+                   "wbc+manifold": "the same QP with q(s) as posture target and the manifold's CoM as CoM target"}
 # the member names of stsopt.sim.ensemble.ENSEMBLES (a test checks that the two are equal)
 ENSEMBLE_NAMES = {
     "standard": ("default", "damped", "stiff", "effort", "mass+10", "mass-10", "com+2cm", "friction0.6", "noise1N",
@@ -241,6 +243,11 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--controller", default="paper", choices=list(CONTROLLER_HELP), metavar="NAME",
                    help="online controller: " + "; ".join(f"{k}: {v}" for k, v in CONTROLLER_HELP.items())
                         + " (default paper)")
+    p.add_argument("--wbc", action="append", default=[], metavar="KEY=VALUE,...",
+                   help="settings of the wbc and wbc+manifold controllers (stsopt.sim.settings.WbcSettings): rate "
+                        "[Hz] (default 100), com_cost, com_gain (0.05), posture_cost (0.1), posture_gain (0.05), "
+                        "hand_cost (1), hand_orientation_cost (0), damping, solver (daqp); e.g. "
+                        "--wbc rate=200,com_gain=0.025 (repeatable)")
     p.add_argument("--ensemble", metavar="NAME|FILE",
                    help="run the grid for every member of an ensemble: " + ", ".join(
                        f"{k} ({len(v)} members)" for k, v in ENSEMBLE_NAMES.items())
@@ -284,6 +291,15 @@ def cmd_simulate(args) -> int:
     settings = SimSettings(settle=args.settle, control_rate=args.rate, vertical_ratio=args.vertical_ratio,
                            noise_std=args.noise, seed=args.seed, gains=parse_gains(args.gains),
                            timestep=args.timestep, integrator=args.integrator)
+    if args.wbc and not args.controller.startswith("wbc"):
+        raise StsoptError(f"--wbc {','.join(args.wbc)}: sets the wbc and wbc+manifold controllers; expected "
+                          f"--controller wbc or wbc+manifold (not {args.controller})")
+    if args.controller.startswith("wbc"):
+        from stsopt.sim.settings import parse_wbc
+        from stsopt.sim.wbc import check_wbc
+
+        settings = replace(settings, wbc=parse_wbc(args.wbc)) if args.wbc else settings
+        check_wbc(settings.wbc)  # the library and its QP solver installed: refuse before any work
     members = None
     if args.ensemble and (args.record or args.video):
         raise StsoptError("--record and --video save the time-series cell of a grid; not with --ensemble")

@@ -133,10 +133,12 @@ class Controller:
 
     Attributes a rollout uses: `last` (the current `Command`, the one before
     the first tick included), `flags` (counts of `FLAG_KEYS`; missing keys
-    count 0) and `reset()` (called once before the first tick).
+    count 0), `reset()` (called once before the first tick) and `tick_rate`
+    (the rate [Hz] the rollout calls `step` at; None, the default: `SimSettings.control_rate`).
     """
 
     last: Command
+    tick_rate: float | None = None
 
     def reset(self) -> None:
         """Back to the state before the first tick."""

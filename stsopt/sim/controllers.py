@@ -4,7 +4,9 @@
 -> Controller` and a line of description; `make_controller` turns a name, a
 factory or a `Controller` instance into the controller of one rollout. The
 controllers themselves: `stsopt.sim.control` (the paper's, filtered, CoP
-feedback) and `stsopt.sim.governor` (`smoothed`).
+feedback), `stsopt.sim.governor` (`smoothed`) and `stsopt.sim.wbc` (the
+whole-body QP `wbc` and its hybrid with the manifold, `wbc+manifold`; they need
+the optional `wbc` extra).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Callable
 from stsopt.sim.control import Controller, CopFeedbackController, ManifoldController
 from stsopt.sim.governor import smoothed
 from stsopt.sim.human import SimulationError
+from stsopt.sim.wbc import wbc, wbc_manifold
 
 
 def _paper(manifold, posture, settings) -> ManifoldController:
@@ -39,6 +42,10 @@ CONTROLLERS: dict[str, tuple[Callable, str]] = {
     "smoothed": (smoothed, "s tracks the force filtered 1 Hz on the rise, 2 Hz on the fall, as a critically damped "
                            "second-order system (12 rad/s) with an inverted-pendulum CoP bound on its acceleration; "
                            "a falling target followed at once"),
+    "wbc": (wbc, "a whole-body QP (pink, 100 Hz): soles fixed, the CoM where the static ZMP of the measured force "
+                 "stays at the support centre, the default posture, the hands at the grip (SimSettings.wbc)"),
+    "wbc+manifold": (wbc_manifold, "the same QP with the manifold as reference: q(s) as the posture target and "
+                                   "x_com(s) as the CoM target, s = f / f_max"),
 }
 
 

@@ -31,6 +31,7 @@ CSV_COLUMNS = [
     ("worst_cop_margin_m", "worst_cop_margin"), ("left_band", "left_band"), ("band_excess_m", "band_excess"),
     ("cop_min_m", "cop_min"), ("cop_max_m", "cop_max"), ("max_slip_m", "max_slip"),
     ("max_base_error_m", "max_base_error"), ("max_pitch_error_rad", "max_pitch_error"),
+    ("max_hand_drift_m", "max_hand_drift"),
     ("n_invalid_input", "n_invalid_input"), ("n_saturated", "n_saturated"),
     ("n_invalid_posture", "n_invalid_posture"), ("n_clipped", "n_clipped"), ("sim_time_s", "sim_time"),
     ("unstable", "unstable"),

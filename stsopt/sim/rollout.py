@@ -62,6 +62,8 @@ class RolloutResult:
         max_slip: largest horizontal displacement of a sole [m].
         max_base_error: largest |base height| deviation [m].
         max_pitch_error: largest |pitch| deviation [rad].
+        max_hand_drift: largest distance of a hand frame from its position at the force onset (the
+            person's grip), until the end or the fall [m].
         flags: controller flag counts (invalid_input, saturated, invalid_posture, clipped).
         sim_time: simulated time [s].
         wall_time: its cost [s] (not deterministic).
@@ -89,6 +91,7 @@ class RolloutResult:
     max_slip: float
     max_base_error: float
     max_pitch_error: float
+    max_hand_drift: float
     flags: dict
     sim_time: float
     wall_time: float
@@ -214,7 +217,7 @@ class Setpoints:
         root_joint = sim.model.body_jntadr[sim.root_body] if sim is not None else -1
         self.base_qpos = int(sim.model.jnt_qposadr[root_joint]) if root_joint >= 0 else 0
         self.base_qvel = int(sim.model.jnt_dofadr[root_joint]) if root_joint >= 0 else 0
-        self.period = 1.0 / settings.control_rate
+        self.period = 1.0 / (getattr(controller, "tick_rate", None) or settings.control_rate)
         self.interpolate = settings.setpoint == "interpolate"
         self.command: Command = controller.last
         self.posture: Posture = ref.posture(self.command.q)
@@ -368,8 +371,8 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
     data.time = 0.0
     mujoco.mj_forward(model, data)
-    verdict = Verdict(settings.criterion, manifold.band, sole_positions(sim, data))
     m = measure(sim, data, mujoco)  # the controller's first observation (read only)
+    verdict = Verdict(settings.criterion, manifold.band, sole_positions(sim, data), hands_start=m.hands)
 
     t_end = human.duration
     n_steps = round(t_end / dt)
@@ -419,6 +422,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         left_band=bool(verdict.band_excess > 0.0), band_excess=float(max(verdict.band_excess, 0.0)),
         cop_range=(float(verdict.cop_min), float(verdict.cop_max)), max_slip=float(verdict.max_slip),
         max_base_error=float(verdict.max_base), max_pitch_error=float(verdict.max_pitch),
+        max_hand_drift=float(verdict.max_hand_drift),
         flags={k: int(controller.flags.get(k, 0)) for k in FLAG_KEYS}, sim_time=float(min(k * dt, t_end)), wall_time=time.perf_counter() - wall0,
         series=recorder.series() if recorder is not None else None, unstable=bool(unstable),
         control_ms_median=control_median, control_ms_p99=control_p99)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from stsopt.sim.human import HumanForce, SimulationError
 
@@ -91,6 +91,90 @@ def range_text(key: str) -> str:
 
 
 @dataclass(frozen=True)
+class WbcSettings:
+    """Settings of the whole-body QP controllers `wbc` and `wbc+manifold` (`stsopt.sim.wbc`).
+
+    Costs are pink's: a task's weight per unit of its error ([cost] / [m] or [cost] / [rad]).
+    Gains are pink's task gains in (0, 1]: the fraction of a task's error corrected per control step
+    (time constant period / gain).
+
+    Attributes:
+        rate: QP rate [Hz] (its own rate, not `SimSettings.control_rate`).
+        com_cost: weight of the CoM's x and y error [cost / m].
+        com_gain: gain of the CoM task.
+        posture_cost: weight of the posture error [cost / rad].
+        posture_gain: gain of the posture task.
+        hand_cost: weight of the hands' position error from the grip [cost / m].
+        hand_orientation_cost: weight of the hands' orientation error [cost / rad].
+        damping: pink's Tikhonov damping of the QP.
+        solver: the QP solver's name in qpsolvers (e.g. daqp, proxqp, quadprog).
+    """
+
+    rate: float = 100.0
+    com_cost: float = 10.0
+    com_gain: float = 0.05
+    posture_cost: float = 0.1
+    posture_gain: float = 0.05
+    hand_cost: float = 1.0
+    hand_orientation_cost: float = 0.0
+    damping: float = 1e-6
+    solver: str = "daqp"
+
+    def __post_init__(self):
+        for key in WBC_KEYS:
+            value = getattr(self, key)
+            lo, hi, unit, open_below = WBC_RANGES[key]
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                    and lo <= value <= hi) or (open_below and value == lo):
+                raise SimulationError(f"controller setting {key} = {value!r}: expected a finite number in "
+                                      f"{'(' if open_below else '['}{lo:g}, {hi:g}]{' ' + unit if unit else ''}")
+        if not (isinstance(self.solver, str) and self.solver):
+            raise SimulationError(f"controller setting solver = {self.solver!r}: expected a QP solver name "
+                                  f"of qpsolvers (e.g. daqp)")
+
+
+#: (low, high, unit, low excluded) of each numeric `WbcSettings` field
+WBC_RANGES = {
+    "rate": (1.0, 1000.0, "Hz", False),
+    "com_cost": (0.0, 1e6, "cost/m", False),
+    "com_gain": (0.0, 1.0, "", True),
+    "posture_cost": (0.0, 1e6, "cost/rad", False),
+    "posture_gain": (0.0, 1.0, "", True),
+    "hand_cost": (0.0, 1e6, "cost/m", False),
+    "hand_orientation_cost": (0.0, 1e6, "cost/rad", False),
+    "damping": (0.0, 1e3, "", False),
+}
+WBC_KEYS = tuple(WBC_RANGES)
+
+WBC_HINT = ("expected KEY=VALUE[,KEY=VALUE...] with KEY in " + ", ".join((*WBC_KEYS, "solver")) +
+            ", e.g. rate=200,com_gain=0.02")
+
+
+def parse_wbc(text, base: WbcSettings | None = None, what: str = "--wbc") -> WbcSettings:
+    """`"rate=200,com_gain=0.02"` (or a list of such items) -> `base` (default `WbcSettings()`) with those
+    fields replaced.
+
+    Raises:
+        SimulationError: naming the offending item and what was expected.
+    """
+    base = base or WbcSettings()
+    items = [text] if isinstance(text, str) else list(text)
+    changes = {}
+    for part in (p.strip() for item in items for p in str(item).split(",")):
+        key, sep, value = (s.strip() for s in part.partition("="))
+        if not sep or key not in (*WBC_KEYS, "solver") or not value:
+            raise SimulationError(f"{what} {part!r}: {WBC_HINT}")
+        if key == "solver":
+            changes[key] = value
+            continue
+        try:
+            changes[key] = float(value)
+        except ValueError:
+            raise SimulationError(f"{what} {part!r}: {key} must be a number; {WBC_HINT}") from None
+    return replace(base, **changes)
+
+
+@dataclass(frozen=True)
 class Criterion:
     """Thresholds of the success criterion (the checks are in `stsopt.sim.verdict`).
 
@@ -149,6 +233,7 @@ class SimSettings:
             com_shift * total mass / root mass along the base x axis).
         after_failure: keep simulating this long after a fall [s] (for figures).
         criterion: success thresholds.
+        wbc: settings of the whole-body QP controllers (`wbc`, `wbc+manifold`).
     """
 
     timestep: float = 0.002
@@ -179,6 +264,7 @@ class SimSettings:
     com_shift: float = 0.0
     after_failure: float = 0.0
     criterion: Criterion = field(default_factory=Criterion)
+    wbc: WbcSettings = field(default_factory=WbcSettings)
 
     def __post_init__(self):
         for key, (lo, hi, unit) in RANGES.items():

@@ -20,7 +20,8 @@ robot recovered (`fell` False) or fell later.
 
 `Verdict` also keeps the worst CoP margin, whether the CoP left the
 problem's band [delta-, delta+] (relative to the soles' midpoint), the
-largest sole slip and the largest base and pitch errors.
+largest sole slip, the largest base and pitch errors and the largest hand
+drift from the person's grip (the hands' positions at the force onset).
 """
 
 from __future__ import annotations
@@ -72,12 +73,17 @@ class Verdict:
         max_slip: largest horizontal displacement of a sole from its start [m].
         max_base: largest |base height - reference| [m].
         max_pitch: largest |pitch - reference| [rad].
+        max_hand_drift: largest distance of a hand from its position at the force onset (the grip) [m]
+            (NaN without `hands_start`).
     """
 
-    def __init__(self, crit: Criterion, band: tuple[float, float], soles_start: np.ndarray):
+    def __init__(self, crit: Criterion, band: tuple[float, float], soles_start: np.ndarray,
+                 hands_start: np.ndarray | None = None):
         self.crit = crit
         self.band = band
         self.soles_start = soles_start
+        self.hands_start = None if hands_start is None else np.array(hands_start, dtype=float)
+        self.max_hand_drift = math.nan if hands_start is None else 0.0
         self.failure_time, self.failure_reason = math.nan, ""
         self.fallen, self.fall_time = False, math.nan
         self.worst_margin, self.band_excess = math.inf, 0.0
@@ -101,6 +107,9 @@ class Verdict:
         self.max_slip = max(self.max_slip, slip)
         self.max_base = max(self.max_base, abs(m.base_z - ref.base_z))
         self.max_pitch = max(self.max_pitch, abs(m.pitch - ref.pitch))
+        if self.hands_start is not None:
+            drift = float(np.max(np.linalg.norm(m.hands - self.hands_start, axis=1)))
+            self.max_hand_drift = max(self.max_hand_drift, drift)
         reason = fall_reason(m, ref, self.crit)
         falls = bool(reason)
         if falls:
