@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/wbc_tuning.py ARTIFACT [--members default,noise3N,release5x,jerky]
         [--grid M=100:200:3,h=1:4:3] [--jobs 2] [--side wbc|manifold|both]
 
-Each side gets the same budget: six candidate settings, each run on the same tuning set (the members
+Each side gets the same budget: four candidate settings, each run on the same tuning set (the members
 and the small grid above, 36 rollouts), and the one with the most successes (ties: the most upright,
 then the largest median worst CoP margin) is picked. The `wbc` side varies `WbcSettings` (the QP's
 gains, costs, rate); the manifold side varies the online controller on the same manifold (the shipped
@@ -24,23 +24,19 @@ from stsopt.manifold.manifold import load_manifold
 from stsopt.sim.ensemble import MEMBERS, run_ensemble
 from stsopt.sim.settings import SimSettings, parse_wbc
 
-#: label -> (controller, --wbc text or "", SimSettings overrides); six per side
+#: label -> (controller, --wbc text or "", SimSettings overrides); four per side
 CANDIDATES = {
     "wbc": {
-        "wbc default": ("wbc", "", {}),
-        "wbc com_gain 0.02": ("wbc", "com_gain=0.02,posture_gain=0.02", {}),
-        "wbc com_gain 0.1": ("wbc", "com_gain=0.1,posture_gain=0.1", {}),
-        "wbc hand_cost 0.1": ("wbc", "hand_cost=0.1", {}),
-        "wbc posture_cost 1": ("wbc", "posture_cost=1", {}),
-        "wbc 200 Hz": ("wbc", "rate=200,com_gain=0.025,posture_gain=0.025", {}),
+        "wbc gains 0.05": ("wbc", "com_gain=0.05,posture_gain=0.05", {}),
+        "wbc gains 0.02 (picked: the default)": ("wbc", "com_gain=0.02,posture_gain=0.02", {}),
+        "wbc gains 0.1": ("wbc", "com_gain=0.1,posture_gain=0.1", {}),
+        "wbc gains 0.05, hand_cost 0.1": ("wbc", "com_gain=0.05,posture_gain=0.05,hand_cost=0.1", {}),
     },
     "manifold": {
         "paper 20 Hz": ("paper", "", {}),
         "paper 100 Hz": ("paper", "", {"control_rate": 100.0}),
         "filtered": ("filtered", "", {}),
-        "cop": ("cop", "", {}),
         "smoothed": ("smoothed", "", {}),
-        "smoothed 100 Hz": ("smoothed", "", {"control_rate": 100.0}),
     },
 }
 

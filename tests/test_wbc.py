@@ -238,3 +238,16 @@ def test_parse_wbc_replaces_only_the_fields_given():
     assert settings == replace(WbcSettings(), rate=200.0, com_gain=0.025)
     with pytest.raises(SimulationError, match="posture_gain = -1.0"):
         parse_wbc("posture_gain=-1")
+
+
+def test_without_the_library_the_command_says_how_to_install_it(tmp_path, small_artifact, monkeypatch, capsys):
+    import sys
+
+    from stsopt.cli import main
+
+    monkeypatch.setitem(sys.modules, "pink", None)  # `import pink` raises ImportError
+    out = tmp_path / "out"
+    code = main(["simulate", str(small_artifact), "--grid", "M=100,h=1", "--controller", "wbc", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "pip install 'stsopt[wbc]'" in err and "Traceback" not in err, err
+    assert len([line for line in err.strip().splitlines() if not line.startswith("[")]) == 1 and not out.exists()

@@ -245,7 +245,7 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
                         + " (default paper)")
     p.add_argument("--wbc", action="append", default=[], metavar="KEY=VALUE,...",
                    help="settings of the wbc and wbc+manifold controllers (stsopt.sim.settings.WbcSettings): rate "
-                        "[Hz] (default 100), com_cost, com_gain (0.05), posture_cost (0.1), posture_gain (0.05), "
+                        "[Hz] (default 100), com_cost (10), com_gain (0.02), posture_cost (0.1), posture_gain (0.02), "
                         "hand_cost (1), hand_orientation_cost (0), damping, solver (daqp); e.g. "
                         "--wbc rate=200,com_gain=0.025 (repeatable)")
     p.add_argument("--ensemble", metavar="NAME|FILE",

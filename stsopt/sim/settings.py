@@ -101,7 +101,8 @@ class WbcSettings:
     Attributes:
         rate: QP rate [Hz] (its own rate, not `SimSettings.control_rate`).
         com_cost: weight of the CoM's x and y error [cost / m].
-        com_gain: gain of the CoM task.
+        com_gain: gain of the CoM task (0.02 at 100 Hz: a 0.5 s time constant; picked by
+            `benchmarks/wbc_tuning.py`, docs/simulation.md).
         posture_cost: weight of the posture error [cost / rad].
         posture_gain: gain of the posture task.
         hand_cost: weight of the hands' position error from the grip [cost / m].
@@ -112,9 +113,9 @@ class WbcSettings:
 
     rate: float = 100.0
     com_cost: float = 10.0
-    com_gain: float = 0.05
+    com_gain: float = 0.02
     posture_cost: float = 0.1
-    posture_gain: float = 0.05
+    posture_gain: float = 0.02
     hand_cost: float = 1.0
     hand_orientation_cost: float = 0.0
     damping: float = 1e-6
