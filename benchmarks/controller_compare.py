@@ -1,7 +1,7 @@
 """An ensemble for one controller, member by member, with results.csv rewritten after each member.
 
     .venv/bin/python benchmarks/controller_compare.py ARTIFACT --controller wbc --out DIR
-        [--ensemble standard] [--grid M=110:190:3,h=1.5:3.5:3] [--jobs 2] [--wbc KEY=VALUE,...]
+        [--ensemble standard] [--members A,B,...] [--grid M=110:190:3,h=1.5:3.5:3] [--jobs 2] [--wbc KEY=VALUE,...]
 
 The same rollouts as `stsopt simulate ARTIFACT --ensemble NAME --no-frozen --controller C --out DIR`
 (same members, settings and cells; results do not depend on how the members are grouped, since every
@@ -31,6 +31,7 @@ def main() -> None:
     parser.add_argument("--controller", default="paper")
     parser.add_argument("--out", required=True)
     parser.add_argument("--ensemble", default="standard")
+    parser.add_argument("--members", default="", help="only these members of the ensemble, in this order (A,B,...)")
     parser.add_argument("--grid", default="M=110:190:3,h=1.5:3.5:3")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--wbc", default="")
@@ -44,7 +45,11 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     label = manifold.variant
     done, grids, start = [], {}, time.perf_counter()
-    for member in load_ensemble(args.ensemble):
+    members = load_ensemble(args.ensemble)
+    if args.members:
+        by_name = {m.name: m for m in members}
+        members = [by_name[name] for name in args.members.split(",")]
+    for member in members:
         result = run_ensemble([manifold], grid["M"], grid["h"], [member], settings, jobs=args.jobs, labels=[label],
                               progress=False, controller=args.controller)
         done.append(member)
