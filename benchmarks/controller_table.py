@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/controller_table.py paper=DIR wbc=DIR wbc+manifold=DIR [--goal paper,wbc]
 
-Each DIR is the output of `stsopt simulate ARTIFACT --ensemble NAME --controller C --out DIR` on the same
+Each DIR (or DIR+DIR+...: their results.csv rows together) is the output of `stsopt simulate ARTIFACT --ensemble NAME --controller C --out DIR` on the same
 manifold, ensemble and grid. Prints one Markdown row per member: per controller success / did not fall,
 the worst CoP margin over the member's cells [mm] (the smallest of the rollouts' worst margins; 0 or less:
 the CoP reached an edge somewhere) and the largest hand drift from the grip [cm]; then the control step
@@ -20,12 +20,14 @@ from pathlib import Path
 import numpy as np
 
 
-def read(folder: str) -> dict[str, list[dict]]:
-    """results.csv rows of an ensemble run, by member (in file order)."""
+def read(folders: str) -> dict[str, list[dict]]:
+    """results.csv rows of an ensemble run (folders joined by +), by member (in file order); only members
+    measured on the same cells in each folder are expected."""
     rows: dict[str, list[dict]] = {}
-    with (Path(folder) / "results.csv").open() as f:
-        for row in csv.DictReader(f):
-            rows.setdefault(row["member"], []).append(row)
+    for folder in folders.split("+"):
+        with (Path(folder) / "results.csv").open() as f:
+            for row in csv.DictReader(f):
+                rows.setdefault(row["member"], []).append(row)
     return rows
 
 
@@ -45,7 +47,10 @@ def main() -> None:
     runs = dict(item.split("=", 1) for item in args.runs)
     data = {name: read(folder) for name, folder in runs.items()}
     names = list(runs)
-    members = list(next(iter(data.values())))
+    members = [m for m in next(iter(data.values())) if all(m in d for d in data.values())]  # in every run
+    left = sorted({m for d in data.values() for m in d} - set(members))
+    if left:
+        print(f"members not in every run, left out: {', '.join(left)}\n")
     head = ["member"] + [f"{n} success / upright" for n in names] + [f"{n} worst margin [mm] / drift [cm]"
                                                                      for n in names]
     print("| " + " | ".join(head) + " |")
@@ -71,7 +76,7 @@ def main() -> None:
     print("|---|---|---|---|")
     medians = {}
     for n in names:
-        rows = [r for rs in data[n].values() for r in rs if r["control_ms_median"]]
+        rows = [r for m in members for r in data[n][m] if r["control_ms_median"]]
         med = np.median([float(r["control_ms_median"]) for r in rows])
         p99 = [float(r["control_ms_p99"]) for r in rows]
         medians[n] = med
