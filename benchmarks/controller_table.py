@@ -64,7 +64,7 @@ def main() -> None:
             totals[n][1] += s[n]["upright"]
             totals[n][2] += s[n]["cells"]
         cells = [f"{s[n]['success']} / {s[n]['upright']}" for n in names]
-        extremes = [f"{1e3 * s[n]['margin']:.1f} / {1e2 * s[n]['drift']:.1f}" for n in names]
+        extremes = [f"{round(1e3 * s[n]['margin'], 1) + 0.0:.1f} / {1e2 * s[n]['drift']:.1f}" for n in names]
         print(f"| {member} | " + " | ".join(cells + extremes) + " |")
         if args.goal:
             a, b = args.goal.split(",")
