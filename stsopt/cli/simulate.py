@@ -31,7 +31,9 @@ ENGINE_HELP = {"mujoco": "MuJoCo, 2 ms steps (default)",
 ENGINE_TIMESTEPS = {"mujoco": 0.002, "pybullet": 0.0005}
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
-                   "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)"}
+                   "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)",
+                   "wbc": "a whole-body QP (pink): soles fixed, CoM from the measured force, posture, hands at the grip",
+                   "wbc+manifold": "the same QP with q(s) as posture target and the manifold's CoM as CoM target"}
 #: `--log` formats
 LOG_FORMATS = {"mcap": "DIR/rollout_LABEL.mcap, a ROS 2 log (joint states commanded and actual, hand wrenches, CoP, "
                        "static ZMP, base TF) for Foxglove and ros2 bag play; needs pip install 'stsopt[ros]'",
@@ -260,6 +262,11 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--controller", default="paper", choices=list(CONTROLLER_HELP), metavar="NAME",
                    help="online controller: " + "; ".join(f"{k}: {v}" for k, v in CONTROLLER_HELP.items())
                         + " (default paper)")
+    p.add_argument("--wbc", action="append", default=[], metavar="KEY=VALUE,...",
+                   help="settings of the wbc and wbc+manifold controllers (stsopt.sim.settings.WbcSettings): rate "
+                        "[Hz] (default 100), com_cost (10), com_gain (0.02), posture_cost (0.1), posture_gain (0.02), "
+                        "hand_cost (1), hand_orientation_cost (0), damping, solver (daqp); e.g. "
+                        "--wbc rate=200,com_gain=0.025 (repeatable)")
     p.add_argument("--ensemble", metavar="NAME|FILE",
                    help="run the grid for every member of an ensemble: " + ", ".join(
                        f"{k} ({len(v)} members)" for k, v in ENSEMBLE_NAMES.items())
@@ -307,6 +314,15 @@ def cmd_simulate(args) -> int:
     settings = SimSettings(settle=args.settle, control_rate=args.rate, vertical_ratio=args.vertical_ratio,
                            noise_std=args.noise, seed=args.seed, gains=parse_gains(args.gains),
                            timestep=args.timestep, integrator=args.integrator, engine=args.engine)
+    if args.wbc and not args.controller.startswith("wbc"):
+        raise StsoptError(f"--wbc {','.join(args.wbc)}: sets the wbc and wbc+manifold controllers; expected "
+                          f"--controller wbc or wbc+manifold (not {args.controller})")
+    if args.controller.startswith("wbc"):
+        from stsopt.sim.settings import parse_wbc
+        from stsopt.sim.wbc import check_wbc
+
+        settings = replace(settings, wbc=parse_wbc(args.wbc)) if args.wbc else settings
+        check_wbc(settings.wbc)  # the library and its QP solver installed: refuse before any work
     members = None
     if args.engine != "mujoco" and args.ensemble:
         raise StsoptError(f"--ensemble runs in MuJoCo only (its members change MuJoCo's step, integrator and "

@@ -63,6 +63,8 @@ class RolloutResult:
         max_slip: largest horizontal displacement of a sole [m].
         max_base_error: largest |base height| deviation [m].
         max_pitch_error: largest |pitch| deviation [rad].
+        max_hand_drift: largest distance of a hand frame from its position at the force onset (the
+            person's grip), until the end or the fall [m].
         flags: controller flag counts (invalid_input, saturated, invalid_posture, clipped).
         sim_time: simulated time [s].
         wall_time: its cost [s] (not deterministic).
@@ -90,6 +92,7 @@ class RolloutResult:
     max_slip: float
     max_base_error: float
     max_pitch_error: float
+    max_hand_drift: float
     flags: dict
     sim_time: float
     wall_time: float
@@ -175,7 +178,7 @@ class Setpoints:
                  dt: float, sim: EngineModel | None = None):
         self.controller, self.sensor, self.ref, self.dt = controller, sensor, ref, dt
         self.mass = sim.mass if sim is not None else ref.robot.mass
-        self.period = 1.0 / settings.control_rate
+        self.period = 1.0 / (getattr(controller, "tick_rate", None) or settings.control_rate)
         self.interpolate = settings.setpoint == "interpolate"
         self.command: Command = controller.last
         self.posture: Posture = ref.posture(self.command.q)
@@ -328,7 +331,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
     in_pre_roll = unstable
     world.restore(state)
     m = world.measure()  # the controller's first observation (read only)
-    verdict = Verdict(settings.criterion, manifold.band, m.soles_xy)
+    verdict = Verdict(settings.criterion, manifold.band, m.soles_xy, hands_start=m.hands)
     n_hands = len(sim.hand_frames)
     native = world.native
 
@@ -384,6 +387,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         left_band=bool(verdict.band_excess > 0.0), band_excess=float(max(verdict.band_excess, 0.0)),
         cop_range=(float(verdict.cop_min), float(verdict.cop_max)), max_slip=float(verdict.max_slip),
         max_base_error=float(verdict.max_base), max_pitch_error=float(verdict.max_pitch),
+        max_hand_drift=float(verdict.max_hand_drift),
         flags={k: int(controller.flags.get(k, 0)) for k in FLAG_KEYS}, sim_time=float(min(k * dt, t_end)), wall_time=time.perf_counter() - wall0,
         series=recorder.series() if recorder is not None else None, unstable=bool(unstable),
         control_ms_median=control_median, control_ms_p99=control_p99)
