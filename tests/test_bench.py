@@ -116,20 +116,21 @@ def test_bench_command_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
     first = capsys.readouterr().err
     assert "bench: 1 problems x 2 solvers x 1 settings x 1 repeats = 2 runs; expected about " in first
     assert first.index("bench: 1 problems") < first.index("[####")  # the estimate comes before the first run
-    calls = []
+    log = tmp_path / "calls.txt"  # the runs happen in the bench's worker process: it writes down its calls
 
-    def stub(ctx, problem, solver, settings, repeat):  # stands in for the solves run_bench would do
-        calls.append((solver, repeat))
+    def stub(ctx, problem, solver, settings, repeat, on_solve=None):  # stands in for the solves run_bench would do
+        with open(log, "a") as fh:
+            fh.write(f"{solver} {repeat}\n")
         return {"problem": problem, "solver": solver, "settings": settings, "repeat": repeat,
                 "status": "not applicable", "solver_success": False, "reason": "stub"}
 
     monkeypatch.setattr(bench_run, "run_one", stub)
     assert main(argv) == 0
-    assert calls == []  # everything was already done
+    assert not log.exists()  # everything was already done
     err = capsys.readouterr().err
     assert "resuming: 2 rows" in err and "= 2 runs (2 done, 0 to run); expected about 0 s" in err
     assert main([*argv, "--repeats", "2"]) == 0
-    assert calls == [("ipopt", 1), ("slsqp_exact", 1)]  # only the runs not in results.csv
+    assert log.read_text().split("\n") == ["ipopt 1", "slsqp_exact 1", ""]  # only the runs not in results.csv
     assert len(bench.read_rows(tmp_path / "results.csv")) == 4
     assert "= 4 runs (2 done, 2 to run)" in capsys.readouterr().err
 
@@ -150,9 +151,11 @@ def test_expected_seconds_charges_at_most_the_time_limit():
 
     assert expected("slsqp_fd", repeats=4) > expected("slsqp_fd", repeats=2) > expected("ipopt", repeats=2)
     # a slow solver is charged the time limit, not its typical time
-    assert expected("slsqp_fd", time_limit=1.0) <= bench.PROBLEM_BUILD + bench.RUN_OVERHEAD + 1.0 + 1e-9
+    # (and its stopped worker's successor rebuilds the problem)
+    assert expected("slsqp_fd", time_limit=1.0) <= 2 * bench.PROBLEM_BUILD + bench.RUN_OVERHEAD + 1.0 + 1e-9
     # a run with a neighbour also solves warm: two solves
-    assert expected("slsqp_fd", "talos_robust", 1.0) == pytest.approx(expected("slsqp_fd", "talos_robust_n7", 1.0) + 1.0)
+    assert expected("slsqp_fd", "talos_robust", 1.0) == pytest.approx(
+        expected("slsqp_fd", "talos_robust_n7", 1.0) + 1.0 + bench.PROBLEM_BUILD)
     # the cold compile of ipopt_compiled, once per problem
     assert expected("ipopt_compiled", repeats=3) >= bench.COMPILE_TIME
     assert expected("blocksqp") == pytest.approx(bench.PROBLEM_BUILD)  # not applicable: nothing runs
@@ -209,3 +212,43 @@ def test_list_shows_the_quick_set(capsys):
 def test_bench_bad_input(argv, message, capsys):
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def _sleepy_solver(monkeypatch, cold_sleep: float, warm_sleep: float) -> None:
+    """Register `sleepy`: IPOPT's run after sleeping `cold_sleep` (no start) or `warm_sleep` (a start) seconds."""
+    import time
+
+    ipopt = SOLVERS["ipopt"]
+
+    def run(nlp, st, x0, time_limit, reuse):
+        time.sleep(cold_sleep if x0 is None else warm_sleep)  # ignores its time limit, like CasADi's SQP methods
+        return ipopt.run(nlp, st, x0, time_limit, reuse)
+
+    monkeypatch.setitem(SOLVERS, "sleepy", bench_run.Solver("sleepy", "sleeps, then IPOPT", run))
+
+
+def test_a_solve_past_the_time_limit_is_stopped_and_charged_the_limit(monkeypatch, tmp_path):
+    """A solver that ignores the limit is stopped in its worker process; the run is charged the limit,
+    fails the check, and the next run (in a fresh worker) still solves."""
+    from stsopt.bench.worker import TIMED_OUT
+
+    _sleepy_solver(monkeypatch, cold_sleep=600.0, warm_sleep=0.0)
+    lines = []
+    bench.run_bench(stsopt.load_problem(DEFAULT_PROBLEM), tmp_path, [TINY], ["sleepy", "ipopt"], ["default"],
+                    time_limit=0.5, progress=lines.append)
+    rows = {r["solver"]: r for r in bench.read_rows(tmp_path / "results.csv")}
+    assert rows["sleepy"]["status"] == TIMED_OUT and float(rows["sleepy"]["solve_time"]) == 0.5
+    assert rows["sleepy"]["success"] == "False" and rows["sleepy"]["solver_success"] == "False"
+    assert rows["ipopt"]["status"] == "Solve_Succeeded" and rows["ipopt"]["success"] == "True"
+    assert "1 solves stopped at the time limit" in lines[-1]
+
+
+def test_a_warm_solve_past_the_time_limit_keeps_the_cold_result(monkeypatch, tmp_path):
+    """Stopped in its warm solve, a run keeps its cold result and is charged the limit for the warm one."""
+    _sleepy_solver(monkeypatch, cold_sleep=0.0, warm_sleep=600.0)
+    monkeypatch.setitem(bench.NEIGHBOURS, TINY, TINY)
+    bench.run_bench(stsopt.load_problem(DEFAULT_PROBLEM), tmp_path, [TINY], ["sleepy"], ["default"],
+                    time_limit=2.0, progress=lambda line: None)
+    (row,) = bench.read_rows(tmp_path / "results.csv")
+    assert row["status"] == "Solve_Succeeded" and row["success"] == "True", row
+    assert float(row["warm_time"]) == 2.0 and "warm solve stopped" in row["reason"]

@@ -24,9 +24,9 @@ DEFAULT_PROBLEMS = [p for p in PROBLEMS if not p.endswith("_tiny")]
 #: A neighbouring problem of the same size whose solution warm-starts the warm runs.
 NEIGHBOURS = {"talos_robust": "talos_functional", "talos_functional": "talos_robust"}
 
-#: `stsopt bench --quick`: a small set that finishes in about a minute on a 2-core machine (docs/bench.md).
-#: `ipopt_compiled` is left out: its cold compile alone takes 12-30 s per problem. The SLSQP runs on
+#: `stsopt bench --quick`: a small set that finishes in about a minute on a 2-core machine (docs/bench.md),
+#: plus `ipopt_compiled`'s compile (12-30 s per problem) when the compile cache is cold. The SLSQP runs on
 #: talos_robust stop at the time limit. Explicit `--problems`/`--solvers`/... override these entries.
 QUICK: dict = {"problems": ["talos_robust", "talos_functional"],
-               "solvers": ["ipopt", "slsqp_exact", "slsqp_fd"],
+               "solvers": ["ipopt", "ipopt_compiled", "slsqp_exact", "slsqp_fd"],
                "settings": ["default"], "repeats": 2, "time_limit": 4.0}

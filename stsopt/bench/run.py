@@ -21,6 +21,7 @@ import numpy as np
 from stsopt.bench.aggregate import finalize
 from stsopt.bench.problems import NEIGHBOURS, PROBLEMS, QUICK
 from stsopt.bench.report import write_report
+from stsopt.bench.worker import RunWorker
 from stsopt.errors import StsoptError, close_matches
 from stsopt.files import prepare_output_dir, write_atomic
 from stsopt.nlp.builder import ManifoldNLP, build
@@ -46,8 +47,6 @@ TYPICAL_SOLVE: dict[str, tuple[float, float]] = {
     "slsqp_fd": (34.2, 18.4),
     "trust_constr": (60.0, 60.0),  # 40 s when it converged within the limit
 }
-#: Solvers whose adapter passes no time limit (CasADi's SQP methods): charged their typical time, uncapped.
-UNCAPPED = {"sqpmethod_qrqp", "sqpmethod_qpoases", "sqpmethod_osqp", "feasiblesqpmethod"}
 #: The rest of a run [s]: solver construction and the independent check (same measurement).
 RUN_OVERHEAD = 0.1
 #: `ipopt_compiled`: generating and compiling the NLP functions, once per NLP structure with a cold
@@ -125,8 +124,13 @@ def _neighbour_start(ctx: BenchContext, problem: str, solver: Solver) -> np.ndar
     return ctx.nlp(problem, solver.lifted).complete(ctx.warm_x[neighbour])
 
 
-def run_one(ctx: BenchContext, problem: str, solver_name: str, settings: str, repeat: int) -> dict:
+def run_one(ctx: BenchContext, problem: str, solver_name: str, settings: str, repeat: int,
+            on_solve: Callable[[str, dict], None] | None = None) -> dict:
     """One cold solve (fresh solver) and one warm solve (reused solver, neighbour's solution as start).
+
+    Args:
+        on_solve: called with ("cold" or "warm", the row so far) just before each solve starts
+            (the worker process uses it to stop a solve at the time limit: `stsopt.bench.worker`).
 
     Returns:
         The row of the run (the `COLUMNS` it knows; `finalize` fills in the checks). A solver that
@@ -138,6 +142,8 @@ def run_one(ctx: BenchContext, problem: str, solver_name: str, settings: str, re
         return {**row, "status": "not applicable", "solver_success": False, "reason": solver.unavailable}
     nlp = ctx.nlp(problem, solver.lifted)
     fresh: dict = {k: v for k, v in ctx.reuse.items() if k[0] == "scipy-fns"}  # a fresh solver, cached derivatives
+    announce = on_solve or (lambda phase, so_far: None)
+    announce("cold", row)
     try:
         cold = solver.solve(nlp, settings, None, ctx.time_limit, fresh)
     except Exception as exc:  # noqa: BLE001 - a solver crash is a result to report
@@ -150,6 +156,7 @@ def run_one(ctx: BenchContext, problem: str, solver_name: str, settings: str, re
                violation=violation, reason="")
     start = _neighbour_start(ctx, problem, solver)
     if start is not None:
+        announce("warm", row)
         try:
             warm = solver.solve(nlp, settings, start, ctx.time_limit, fresh)
             row.update(warm_time=warm.solve_time, warm_iterations=warm.iterations)
@@ -211,10 +218,11 @@ def select(names: list[str] | None, known: dict, what: str) -> list[str]:
 def expected_seconds(todo: list[tuple], time_limit: float) -> float:
     """Expected wall time of the (problem, solver, settings, repeat) runs in `todo`, from `TYPICAL_SOLVE`.
 
-    Each solve is charged min(typical, time limit) (uncapped for `UNCAPPED` solvers); a run on a problem
-    with a neighbour also does a warm solve. Every problem adds `PROBLEM_BUILD`, and `ipopt_compiled`
-    `COMPILE_TIME` once per problem (as if the compile cache were cold). Figures are the same for every
-    problem and setting.
+    Each solve is charged min(typical, time limit): a solve still running then is stopped
+    (`stsopt.bench.worker`), and its worker's successor rebuilds the problem (`PROBLEM_BUILD`); a run on
+    a problem with a neighbour also does a warm solve. Every problem adds `PROBLEM_BUILD`, and
+    `ipopt_compiled` `COMPILE_TIME` once per problem (as if the compile cache were cold). Figures are the
+    same for every problem and setting.
     """
     cap = max(time_limit, 0.0)
     total = 0.0
@@ -227,7 +235,7 @@ def expected_seconds(todo: list[tuple], time_limit: float) -> float:
             continue
         cold, warm = TYPICAL_SOLVE.get(s, (time_limit, time_limit))
         solves = [cold] + ([warm] if p in NEIGHBOURS else [])
-        total += RUN_OVERHEAD + sum(t if s in UNCAPPED else min(t, cap) for t in solves)
+        total += RUN_OVERHEAD + sum(min(t, cap) + (PROBLEM_BUILD if t >= cap else 0.0) for t in solves)
     return total
 
 
@@ -280,21 +288,30 @@ def run_bench(base: Problem, out: Path, problems: list[str], solvers: list[str],
     done = {_key(r) for r in rows}
     todo = [(p, s, st, k) for p in problems for st in settings for s in solvers for k in range(repeats)
             if (p, s, st, k) not in done]
-    ctx = BenchContext(base=base, time_limit=time_limit, nlps={}, reuse={}, warm_x={})
+    def make_context() -> BenchContext:
+        return BenchContext(base=base, time_limit=time_limit, nlps={}, reuse={}, warm_x={})
+
+    worker = RunWorker(make_context, lambda ctx, *task, on_solve: run_one(ctx, *task, on_solve=on_solve),
+                       time_limit)
     if done:
         progress(f"resuming: {len(done)} rows already in {csv_path}, {len(todo)} to run")
     progress(plan_line(problems, solvers, settings, repeats, time_limit, todo))
     start = time.perf_counter()
-    for i, (p, s, st, k) in enumerate(todo, 1):
-        row = run_one(ctx, p, s, st, k)
-        rows.append(row)
-        write_rows(csv_path, rows)  # after every run: an interrupted bench resumes here
-        elapsed = time.perf_counter() - start
-        t = row.get("solve_time")
-        tt = f"{t:.3f} s" if isinstance(t, float) else "-"
-        bar = "#" * int(30 * i / len(todo))
-        progress(f"[{bar:<30}] {i}/{len(todo)} {p} {s} {st} #{k}: {row.get('status', '')[:40]} {tt} "
-                 f"({elapsed:.0f} s elapsed)")
+    try:
+        for i, (p, s, st, k) in enumerate(todo, 1):
+            row = worker.do((p, s, st, k))
+            rows.append(row)
+            write_rows(csv_path, rows)  # after every run: an interrupted bench resumes here
+            elapsed = time.perf_counter() - start
+            t = row.get("solve_time")
+            tt = f"{t:.3f} s" if isinstance(t, float) else "-"
+            bar = "#" * int(30 * i / len(todo))
+            progress(f"[{bar:<30}] {i}/{len(todo)} {p} {s} {st} #{k}: {row.get('status', '')[:40]} {tt} "
+                     f"({elapsed:.0f} s elapsed)")
+    finally:
+        worker.close()
+    progress(f"bench: {len(todo)} runs in {time.perf_counter() - start:.0f} s, {worker.restarts} solves stopped "
+             f"at the time limit")
     rows = finalize(read_rows(csv_path) if not todo else rows)
     write_rows(csv_path, rows)
     return write_report(out, rows, time_limit)
