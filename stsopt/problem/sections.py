@@ -446,6 +446,9 @@ class SolverSettings:
         pointwise: how the pointwise table is solved: `independent` (the
             paper's lookup table: one NLP per force sample, each started from
             the default posture) or `joint` (one NLP holding all postures).
+        memory: start an IPOPT solve from the nearest stored solution of the
+            same NLP structure and store each solved one (`true`, default;
+            `stsopt.solver.memory`), or always start cold (`false`).
     """
 
     name: str = "ipopt"
@@ -454,6 +457,7 @@ class SolverSettings:
     lifted: bool = True
     compile: Any = "auto"
     pointwise: str = "independent"
+    memory: bool = True
 
     def validate(self, p: str) -> None:
         if not self.name:
@@ -464,6 +468,8 @@ class SolverSettings:
             _fail(f"{p}.compile", self.compile, 'true, false or "auto"')
         if self.pointwise not in ("independent", "joint"):
             _fail(f"{p}.pointwise", self.pointwise, "'independent' or 'joint'")
+        if not isinstance(self.memory, bool):
+            _fail(f"{p}.memory", self.memory, "true or false")
 
 
 SECTIONS: dict[str, type] = {

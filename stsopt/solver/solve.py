@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from stsopt.nlp.builder import ManifoldNLP, build
+from stsopt.solver import memory
 from stsopt.solver.compiled import check_compiled, make_nlpsol
 from stsopt.checks import expect_mapping, expect_type, real_values, shown
 from stsopt.errors import InfeasibleError, InputError, InputTypeError, ProblemError, SolverError, close_matches
@@ -312,13 +313,60 @@ def solve_route(nlp: ManifoldNLP, x0=None) -> str:
 
 
 def _solve_once(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress,
-                warm_start: "Solution | None") -> Solution:
-    """One `nlpsol` solve of `nlp` (the primitive under `solve`)."""
+                warm_start: "Solution | None", from_memory: bool = True) -> Solution:
+    """One solve of `nlp`, from `x0`, `warm_start` or the solution memory (`stsopt.solver.memory`).
+
+    With `solver.memory` (IPOPT, no `x0`, no `warm_start`) the solve starts from the nearest stored
+    solution of the same structure; when that warm solve fails, `nlp` is solved again cold and the
+    better of the two is kept (`stats["memory_start"]` says which). A successful solve is stored.
+    `from_memory = False` (the pointwise table's entries, each solved from the default posture) skips it.
+    """
+    settings = nlp.problem.solver
+    start = None
+    if (warm_start is not None and len(warm_start.x) == nlp.x.numel() and bool(warm_start.multipliers)
+            and len(warm_start.multipliers["lam_g"]) == nlp.g.numel()):  # same structure, not only same x
+        start = (warm_start.x if x0 is None else x0, warm_start.multipliers["lam_x"], warm_start.multipliers["lam_g"])
+    use_memory = (from_memory and settings.memory and settings.name == "ipopt" and x0 is None
+                  and warm_start is None)
+    found = memory.nearest(nlp) if use_memory else None
+    if found is not None:
+        start = (found[0].x, found[0].lam_x, found[0].lam_g)
+    solution = _solve_nlpsol(nlp, x0, options, progress, start)
+    if found is not None:
+        entry, dist = found
+        where = "shipped" if memory.SHIPPED in entry.source.parents else "stored"
+        solution.stats["memory_start"] = f"{where} solution {entry.source.name} at distance {dist:.3g}"
+        solution.stats["memory_distance"] = dist
+        if not solution.success:
+            cold = _solve_nlpsol(nlp, x0, options, progress, None)
+            better = cold.success or (not solution.feasible and cold.max_violation < solution.max_violation)
+            kept, other = (cold, solution) if better else (solution, cold)
+            kept.stats["memory_start"] = (f"{solution.stats['memory_start']}: the warm solve failed "
+                                          f"({solution.status}); kept the {'cold' if better else 'warm'} solve "
+                                          f"({kept.status}, NLP objective {kept.nlp_objective:.6g} against "
+                                          f"{other.nlp_objective:.6g})")
+            kept.stats["memory_distance"] = dist
+            kept.solve_time = solution.solve_time + cold.solve_time
+            kept.iterations = max(solution.iterations, 0) + max(cold.iterations, 0)
+            solution = kept
+    elif use_memory:
+        solution.stats["memory_start"] = "cold: no stored solution of this structure"
+    if use_memory and solution.success:
+        memory.remember(nlp, solution.x, solution.multipliers["lam_x"], solution.multipliers["lam_g"],
+                        solution.nlp_objective)
+    return solution
+
+
+def _solve_nlpsol(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress, start) -> Solution:
+    """One `nlpsol` solve of `nlp` (the primitive under `solve`).
+
+    Args:
+        start: None, or (x, lam_x, lam_g) to start from (IPOPT gets `WARM_START_OPTIONS`).
+    """
     settings = nlp.problem.solver
     user = dict(settings.options)
     user.update(options or {})
-    warm = (warm_start is not None and len(warm_start.x) == nlp.x.numel() and bool(warm_start.multipliers)
-            and len(warm_start.multipliers["lam_g"]) == nlp.g.numel())  # same structure, not only same x
+    warm = start is not None
     if warm and settings.name == "ipopt":
         user = {**WARM_START_OPTIONS, **user}
     opts = solver_options(settings.name, user)
@@ -338,9 +386,7 @@ def _solve_once(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress,
     args = {"x0": nlp.x0 if x0 is None else x0, "p": nlp.p_value,
             "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
     if warm:
-        args["x0"] = warm_start.x if x0 is None else x0
-        args["lam_x0"] = warm_start.multipliers["lam_x"]
-        args["lam_g0"] = warm_start.multipliers["lam_g"]
+        args["x0"], args["lam_x0"], args["lam_g0"] = start
     t1 = time.perf_counter()
     with casadi_chatter() as chatter:
         out = solver(**args)
@@ -423,7 +469,7 @@ def _solve_table(nlp: ManifoldNLP, options: dict[str, Any] | None, progress) -> 
     compiled = []
     warnings: list[str] = []
     for s in nlp.cost_samples:
-        sol = _solve_once(table_entry(single, float(s)), None, options, progress, None)
+        sol = _solve_once(table_entry(single, float(s)), None, options, progress, None, from_memory=False)
         columns.append(sol.weights[:, 0])
         iterations += max(sol.iterations, 0)
         build_time += sol.build_time - single.build_time

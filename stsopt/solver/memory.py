@@ -1,0 +1,195 @@
+"""The solution memory: solved (values, x, multipliers) per NLP structure, to warm-start the next solve.
+
+A "memory of motion" (Lembono et al. warm-started Crocoddyl on Talos from one): every IPOPT solve of
+`stsopt.solve` (`solver.memory = true`, the default, and no `x0` or `warm_start` given) starts from
+the stored solution of the same NLP structure whose values are nearest, and a successful solve is
+stored. A warm solve that fails is solved again cold (`stsopt.solver.solve`).
+
+**Keys.** A store per NLP structure: `ManifoldNLP.function_digest` (the serialized (x, p) -> (f, g),
+user terms included). An entry's *values* are the NLP's parameter vector and bounds
+(`value_vector`); the nearest entry minimises the relative distance `distance`.
+
+**Where.** `<cache>/memory/<structure>/<values hash>.npz` (the compile cache folder,
+`stsopt.solver.compiled.cache_dir`), and read-only the store shipped with stsopt for the bundled
+problems (`stsopt/solver/stored_solutions/`, made by `python -m stsopt.solver.ship_memory`; its entries
+match only where CasADi serializes the NLP to the same bytes, i.e. the same CasADi version).
+
+**Concurrency.** Entries are written whole (a held staging file, then one rename, as
+`stsopt.files.write_atomic` does, without its fsync), so a reader lists and loads complete files only; a writer holds the store's lock file
+(`flock`, released when the process dies) while it adds an entry and prunes the oldest beyond
+`MAX_ENTRIES`. A damaged or foreign entry is skipped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import io
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from stsopt.files import output_mode
+from stsopt.staging import hold, remove_stale
+from stsopt.nlp.builder import ManifoldNLP
+
+#: Entries kept per NLP structure in the user's store (oldest removed first).
+MAX_ENTRIES = 200
+#: The store shipped for the bundled problems (read-only).
+SHIPPED = Path(__file__).with_name("stored_solutions")
+#: Added to |value| in `distance`, so zero values compare on an absolute scale.
+VALUE_FLOOR = 1e-3
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A stored solution.
+
+    Attributes:
+        values: the NLP's parameter values and bounds it solves (`value_vector`).
+        x: the decision vector.
+        lam_x: bound multipliers; lam_g: constraint multipliers.
+        objective: the NLP objective at x.
+        source: the file it was read from.
+    """
+
+    values: np.ndarray
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    objective: float
+    source: Path
+
+
+def value_vector(nlp: ManifoldNLP) -> np.ndarray:
+    """The values that tell two NLPs of one structure apart: parameters and bounds (inf as 0)."""
+    parts = [nlp.p_value, nlp.lbx, nlp.ubx, nlp.lbg, nlp.ubg]
+    values = np.concatenate([np.ravel(np.asarray(v, dtype=float)) for v in parts])
+    return np.where(np.isfinite(values), values, 0.0)
+
+
+def distance(query: np.ndarray, values: np.ndarray) -> float:
+    """Relative distance of stored `values` from `query`: || (values - query) / (|query| + VALUE_FLOOR) ||."""
+    return float(np.linalg.norm((values - query) / (np.abs(query) + VALUE_FLOOR)))
+
+
+def store_dir(nlp: ManifoldNLP, root: Path | None = None) -> Path:
+    """The user's store of `nlp`'s structure (under the compile cache folder unless `root` is given)."""
+    if root is None:
+        from stsopt.solver.compiled import cache_dir
+
+        root = cache_dir() / "memory"
+    return Path(root) / nlp.function_digest()[:24]
+
+
+_LOADED: dict[tuple[str, int, int], Entry | None] = {}
+
+
+def _load(path: Path) -> Entry | None:
+    """An entry file (remembered by name, size and mtime); None when it is damaged."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    key = (str(path), st.st_size, st.st_mtime_ns)
+    if key not in _LOADED:
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                entry = Entry(values=data["values"], x=data["x"], lam_x=data["lam_x"], lam_g=data["lam_g"],
+                              objective=float(data["objective"]), source=path)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            entry = None
+        _LOADED[key] = entry
+    return _LOADED[key]
+
+
+def entries(nlp: ManifoldNLP, root: Path | None = None, shipped: Path | None = SHIPPED) -> list[Entry]:
+    """The stored solutions of `nlp`'s structure that fit its sizes (user store, then shipped)."""
+    folders = [store_dir(nlp, root)] + ([Path(shipped) / nlp.function_digest()[:24]] if shipped else [])
+    n_x, n_g, n_v = nlp.x.numel(), nlp.g.numel(), len(value_vector(nlp))
+    found = []
+    for folder in folders:
+        try:
+            names = sorted(os.listdir(folder))
+        except OSError:
+            continue
+        for name in names:
+            if not name.endswith(".npz") or name.startswith("."):
+                continue
+            entry = _load(folder / name)
+            if (entry is not None and entry.x.shape == (n_x,) and entry.lam_x.shape == (n_x,)
+                    and entry.lam_g.shape == (n_g,) and entry.values.shape == (n_v,)
+                    and np.all(np.isfinite(entry.x))):
+                found.append(entry)
+    return found
+
+
+def nearest(nlp: ManifoldNLP, root: Path | None = None, shipped: Path | None = SHIPPED) -> tuple[Entry, float] | None:
+    """The stored solution nearest to `nlp`'s values and its `distance`; None when there is none."""
+    query = value_vector(nlp)
+    best = None
+    for entry in entries(nlp, root, shipped):
+        d = distance(query, entry.values)
+        if best is None or d < best[1]:
+            best = (entry, d)
+    return best
+
+
+@contextlib.contextmanager
+def _locked(folder: Path):
+    """Hold the store's lock file (blocking `flock`; the kernel releases it when the process dies)."""
+    fd = os.open(folder / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _write_whole(path: Path, data: bytes) -> None:
+    """Write `path` whole: a held staging file in the same folder, then one rename.
+
+    Not fsynced (unlike `stsopt.files.write_atomic`): an entry is a start point, and one torn by a
+    power loss fails to load and is skipped; a solve does not wait for the disk (9 ms measured).
+    """
+    fd, tmp = tempfile.mkstemp(prefix=".entry-", suffix=".tmp", dir=path.parent)
+    hold(fd)
+    os.fchmod(fd, output_mode())  # mkstemp creates 0600
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def remember(nlp: ManifoldNLP, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray, objective: float,
+             root: Path | None = None) -> Path | None:
+    """Store a solution of `nlp` (replacing one for the same values); None when the store is not writable.
+
+    The entry is written whole under the store's lock, and the oldest entries beyond `MAX_ENTRIES`
+    (and staging files of killed writers) are removed.
+    """
+    folder = store_dir(nlp, root)
+    values = value_vector(nlp)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, values=values, x=np.asarray(x, dtype=float), lam_x=np.asarray(lam_x, dtype=float),
+             lam_g=np.asarray(lam_g, dtype=float), objective=np.float64(objective))
+    path = folder / f"{hashlib.sha256(values.tobytes()).hexdigest()[:24]}.npz"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with _locked(folder):
+            remove_stale(folder, ".entry-*.tmp")
+            _write_whole(path, buf.getvalue())
+            stored = sorted((p for p in folder.glob("*.npz")), key=lambda p: p.stat().st_mtime_ns)
+            for old in stored[:-MAX_ENTRIES]:
+                old.unlink(missing_ok=True)
+    except OSError:
+        return None  # a store that cannot be written is a slower next solve, not an error
+    return path

@@ -1,0 +1,161 @@
+"""The solution memory: warm starts from the nearest stored solution reach the cold optimum; the store
+is safe under concurrent writers, skips damaged entries, and ships for the bundled problems."""
+
+from __future__ import annotations
+
+import multiprocessing
+
+import numpy as np
+import pytest
+
+import stsopt
+from stsopt.solver import memory
+from stsopt.solver import solve as solve_module
+from stsopt.solver.solve import solve
+
+#: A small robust problem (the bench's talos_robust_tiny): each solve takes a few iterations of 10 ms.
+TINY = {"variant": "robust", "basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
+        "sampling.force_samples": 5, "solver.compile": False}
+
+
+@pytest.fixture(scope="module")
+def tiny(problem):
+    return stsopt.build(problem.with_overrides(TINY))
+
+
+def _without_memory(nlp):
+    """The same NLP with `solver.memory = false`."""
+    import dataclasses
+
+    settings = dataclasses.replace(nlp.problem.solver, memory=False)
+    return dataclasses.replace(nlp, problem=dataclasses.replace(nlp.problem, solver=settings))
+
+
+def test_warm_starts_from_memory_reach_the_cold_optimum_on_a_grid(problem):
+    """The paper's robust problem on a 3 x 2 grid of (zmp.delta, force.f_max) values none of which is
+    stored: each solve starts from the stored solution nearest to it (the shipped one, then the grid's
+    own) and ends at the optimum a cold solve of the same values finds.
+
+    (On `TINY`, a coarse 4-control-point problem, warm and cold solves of some values end in different
+    local optima, 1e-4 to 5e-4 apart relatively: docs/bench.md.)"""
+    base = stsopt.build(problem.with_overrides({"solver.compile": False}))
+    grid = [(d, f) for d in (0.046, 0.05, 0.054) for f in (190.0, 215.0)]
+    starts = []
+    for delta, f_max in grid:
+        nlp = base.with_values({"zmp.delta": delta, "force.f_max": f_max})
+        warm = solve(nlp)
+        cold = solve(_without_memory(nlp))
+        assert warm.success and cold.success, (delta, f_max, warm.status, cold.status)
+        assert "memory_start" not in cold.stats
+        assert warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-6), (delta, f_max)
+        assert warm.objective == pytest.approx(cold.objective, rel=1e-6), (delta, f_max)
+        assert np.max(np.abs(warm.weights - cold.weights)) < 1e-4, (delta, f_max)
+        assert warm.stats["memory_distance"] > 0.0
+        starts.append(warm.stats["memory_start"])
+    assert all(s.startswith(("stored solution ", "shipped solution ")) for s in starts), starts
+    assert len(memory.entries(base, shipped=None)) == len(grid)  # every solve was stored
+
+
+def test_the_nearest_entry_is_the_closest_in_values(tiny):
+    for delta in (0.04, 0.06):
+        nlp = tiny.with_values({"zmp.delta": delta})
+        sol = solve(_without_memory(nlp))
+        memory.remember(nlp, sol.x, sol.multipliers["lam_x"], sol.multipliers["lam_g"], sol.nlp_objective)
+    entry, dist = memory.nearest(tiny.with_values({"zmp.delta": 0.045}), shipped=None)
+    assert np.allclose(entry.values, memory.value_vector(tiny.with_values({"zmp.delta": 0.04})))
+    query = memory.value_vector(tiny.with_values({"zmp.delta": 0.045}))
+    assert dist == pytest.approx(memory.distance(query, entry.values)) and dist > 0.0
+    assert dist < memory.distance(query, memory.value_vector(tiny.with_values({"zmp.delta": 0.06})))
+    _, dist = memory.nearest(tiny.with_values({"zmp.delta": 0.06}), shipped=None)
+    assert dist == 0.0
+
+
+def test_a_failed_warm_solve_is_solved_again_cold_and_the_better_kept(tiny, monkeypatch):
+    """A warm solve that fails (here: one iteration allowed) falls back to a cold solve, which is kept;
+    the stats say so."""
+    first = solve(tiny.with_values({"zmp.delta": 0.04}))
+    assert first.success
+    original = solve_module._solve_nlpsol
+
+    def one_warm_iteration(nlp, x0, options, progress, start):
+        if start is not None:
+            options = {**(options or {}), "ipopt.max_iter": 1}
+        return original(nlp, x0, options, progress, start)
+
+    monkeypatch.setattr(solve_module, "_solve_nlpsol", one_warm_iteration)
+    nlp = tiny.with_values({"zmp.delta": 0.06})
+    sol = solve(nlp)
+    cold = original(nlp, None, None, None, None)
+    assert sol.success and sol.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-9)
+    assert "the warm solve failed (Maximum_Iterations_Exceeded); kept the cold solve" in sol.stats["memory_start"]
+
+
+def test_memory_off_and_given_starts_leave_the_store_alone(tiny):
+    solve(_without_memory(tiny))
+    solve(tiny, x0=tiny.x0)
+    assert memory.entries(tiny, shipped=None) == []
+    assert "memory_start" not in solve(tiny, x0=tiny.x0).stats
+
+
+def test_damaged_and_foreign_entries_are_skipped(tiny):
+    sol = solve(tiny)
+    folder = memory.store_dir(tiny)
+    (good,) = folder.glob("*.npz")
+    (folder / "truncated.npz").write_bytes(good.read_bytes()[:100])
+    (folder / "garbage.npz").write_bytes(b"not a zip file")
+    other = stsopt.build(tiny.problem.with_overrides({"basis.n": 5}))
+    memory.remember(other, other.x0, np.zeros(other.x.numel()), np.zeros(other.g.numel()), 0.0,
+                    root=folder.parent)
+    (foreign,) = memory.store_dir(other).glob("*.npz")
+    (folder / "foreign.npz").write_bytes(foreign.read_bytes())  # another structure's sizes
+    found = memory.entries(tiny, shipped=None)
+    assert [e.source for e in found] == [good]
+    again = solve(tiny)
+    assert again.success and again.stats["memory_start"].startswith(f"stored solution {good.name}")
+    assert again.nlp_objective == pytest.approx(sol.nlp_objective, rel=1e-6)
+
+
+def _writer(nlp, root, seed: int, count: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        delta = float(rng.uniform(0.03, 0.07))
+        other = nlp.with_values({"zmp.delta": delta})
+        x = np.full(nlp.x.numel(), delta)
+        memory.remember(other, x, np.zeros(nlp.x.numel()), np.zeros(nlp.g.numel()), delta, root=root)
+
+
+def test_concurrent_writers_leave_only_whole_entries(tiny, tmp_path, monkeypatch):
+    """Four processes add 30 entries each to one store capped at 50: every entry left loads whole, is
+    consistent (x = its zmp.delta), the cap holds and no staging file is left."""
+    monkeypatch.setattr(memory, "MAX_ENTRIES", 50)
+    ctx = multiprocessing.get_context("fork")
+    workers = [ctx.Process(target=_writer, args=(tiny, tmp_path, seed, 30)) for seed in range(4)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(timeout=120)
+        assert w.exitcode == 0
+    folder = memory.store_dir(tiny, tmp_path)
+    files = sorted(folder.glob("*.npz"))
+    assert 0 < len(files) <= 50
+    assert not list(folder.glob(".entry-*"))
+    found = memory.entries(tiny, root=tmp_path, shipped=None)
+    assert len(found) == len(files)
+    for entry in found:
+        assert np.all(entry.x == entry.objective)  # x and objective written together
+
+
+def test_the_shipped_store_starts_the_bundled_problems():
+    """The bundled robust problem at its own values starts from the shipped solution (distance 0) and
+    ends at a cold solve's optimum, with at most a few iterations."""
+    nlp = stsopt.build(stsopt.load_problem("talos_sts").with_overrides({"variant": "robust",
+                                                                         "solver.compile": False}))
+    shipped = [e for e in memory.entries(nlp) if memory.SHIPPED in e.source.parents]
+    if not shipped:
+        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
+    warm = solve(nlp)
+    cold = solve(_without_memory(nlp))
+    assert warm.stats["memory_start"].startswith("shipped solution ") and warm.stats["memory_distance"] == 0.0
+    assert warm.success and warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-6)
+    assert shipped[0].objective == pytest.approx(cold.nlp_objective, rel=1e-6)
+    assert warm.iterations < cold.iterations
