@@ -192,7 +192,7 @@ def test_explicit_options_override_quick(planned, tmp_path):
 def test_without_quick_everything_runs(planned, tmp_path):
     assert main(["bench", "--out", str(tmp_path)]) == 0
     assert planned == {"problems": bench.DEFAULT_PROBLEMS, "solvers": list(SOLVERS),
-                       "settings": list(SETTINGS), "repeats": 1, "time_limit": 120.0}
+                       "settings": ["default"], "repeats": 1, "time_limit": 20.0}
 
 
 def test_list_shows_the_quick_set(capsys):

@@ -10,14 +10,14 @@
 from stsopt.bench.aggregate import (
     SHIFT, check_run, finalize, performance_profile, shifted_geometric_mean, summarize,
 )
-from stsopt.bench.problems import DEFAULT_PROBLEMS, NEIGHBOURS, PROBLEMS, QUICK
+from stsopt.bench.problems import DEFAULT_PROBLEMS, FULL, NEIGHBOURS, PROBLEMS, QUICK
 from stsopt.bench.report import performance_profiles, write_report
 from stsopt.bench.run import (
     COLUMNS, COMPILE_TIME, PROBLEM_BUILD, RUN_OVERHEAD, TYPICAL_SOLVE, BenchContext, evaluate,
     expected_seconds, format_duration, list_text, plan_line, read_rows, run_bench, run_one, select, write_rows,
 )
 
-__all__ = ["BenchContext", "COLUMNS", "COMPILE_TIME", "DEFAULT_PROBLEMS", "NEIGHBOURS", "PROBLEMS", "PROBLEM_BUILD",
+__all__ = ["BenchContext", "COLUMNS", "COMPILE_TIME", "DEFAULT_PROBLEMS", "FULL", "NEIGHBOURS", "PROBLEMS", "PROBLEM_BUILD",
            "QUICK", "RUN_OVERHEAD", "SHIFT", "TYPICAL_SOLVE", "check_run", "evaluate",
            "expected_seconds", "finalize", "format_duration", "list_text", "performance_profile",
            "performance_profiles", "plan_line", "read_rows", "run_bench", "run_one", "select",

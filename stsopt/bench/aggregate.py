@@ -16,6 +16,8 @@ import numpy as np
 from stsopt.solver.adapters import BASELINE, SETTINGS
 
 SHIFT = 10.0  # [s], shifted geometric mean
+#: The solver other solvers' times are also given relative to (stsopt's fastest default set-up).
+REFERENCE = "ipopt_compiled"
 
 
 def shifted_geometric_mean(times, shift: float = SHIFT) -> float:
@@ -107,7 +109,8 @@ def flag(v) -> bool:
 
 
 def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
-    """Per solver: success rate, shifted geometric mean (normalised), median, p90, ratio to the baseline.
+    """Per solver: success rate, shifted geometric mean (normalised), median, p90, ratios to the baseline
+    (`vs_baseline`: how many times faster) and to `REFERENCE` (`vs_reference`: time / its time).
 
     Args:
         rows: finalized runs.
@@ -147,6 +150,7 @@ def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
     if applicable:
         best = min(t["sgm"] for t in applicable)
         base = next((t for t in applicable if t["solver"] == BASELINE), None)
+        reference = next((t for t in applicable if t["solver"] == REFERENCE), None)
         for t in applicable:
             t["sgm_norm"] = t["sgm"] / best if best > 0 else math.nan
             if base is not None:
@@ -155,4 +159,8 @@ def summarize(rows: list[dict], settings: str, time_limit: float) -> list[dict]:
                 pairs = [(b, m) for b, m in zip(base["raw"], t["times"]) if math.isfinite(b) and math.isfinite(m)]
                 t["vs_baseline"] = float(np.median([b / m for b, m in pairs])) if pairs else math.nan
                 t["baseline_failed"] = not any(math.isfinite(b) for b in base["times"])
+            if reference is not None:
+                # the solver's successful time over ipopt_compiled's, per problem both solved; median
+                pairs = [(m, r) for m, r in zip(t["times"], reference["times"]) if math.isfinite(m) and math.isfinite(r)]
+                t["vs_reference"] = float(np.median([m / r for m, r in pairs])) if pairs else math.nan
     return table

@@ -30,3 +30,9 @@ NEIGHBOURS = {"talos_robust": "talos_functional", "talos_functional": "talos_rob
 QUICK: dict = {"problems": ["talos_robust", "talos_functional"],
                "solvers": ["ipopt", "ipopt_compiled", "slsqp_exact", "slsqp_fd"],
                "settings": ["default"], "repeats": 2, "time_limit": 4.0}
+
+#: `stsopt bench` without `--quick`: every default problem and solver at the `default` accuracy setting,
+#: 20 s per solve, which finishes in about 20 minutes on a 2-core machine (docs/bench.md); all three
+#: settings (`--settings low default high`) take about 50 minutes at that limit.
+FULL: dict = {"problems": DEFAULT_PROBLEMS, "solvers": None, "settings": ["default"], "repeats": 1,
+              "time_limit": 20.0}

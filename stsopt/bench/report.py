@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stsopt.bench.aggregate import SHIFT, num, performance_profile, summarize
+from stsopt.bench.aggregate import REFERENCE, SHIFT, num, performance_profile, summarize
 from stsopt.files import save_figure, write_atomic
 from stsopt.solver.adapters import BASELINE, SETTINGS, SOLVERS
 from stsopt.version import __version__
@@ -95,18 +95,20 @@ def write_report(out: Path, rows: list[dict], time_limit: float) -> Path:
              "time of a fresh solver (cold), median over repeats of successful runs. Shifted geometric mean "
              f"with shift {SHIFT:g} s, failures charged the time limit, normalised so the best solver is 1.0. "
              f"`vs {BASELINE}`: median over problems of ({BASELINE}'s solve time, successful or not, / the "
-             f"solver's successful solve time).", ""]
+             f"solver's successful solve time). `/ {REFERENCE}`: median over problems of (the solver's "
+             f"successful solve time / {REFERENCE}'s), below 1 is faster.", ""]
     for st in settings_list:
         table = summarize(rows, st, time_limit)
         tol = SETTINGS[st]
         lines += [f"## Settings `{st}` (tol {tol['tol']:g}, violation {tol['violation']:g}, "
                   f"objective within {tol['objective_rel']:g} relative or {tol['objective_abs']:g} m^2)", "",
-                  "| solver | success | status agrees | shifted GM (norm.) | median [s] | p90 [s] | vs " + BASELINE + " |",
-                  "|---|---|---|---|---|---|---|"]
+                  "| solver | success | status agrees | shifted GM (norm.) | median [s] | p90 [s] | vs " + BASELINE +
+                  " | / " + REFERENCE + " |",
+                  "|---|---|---|---|---|---|---|---|"]
         for t in sorted([t for t in table if t["applicable"]], key=lambda t: t["sgm_norm"]):
             lines.append(f"| {t['solver']} | {t['success_rate']:.0%} | {t['status_agreement']:.0%} | "
                          f"{t['sgm_norm']:.2f} | {t['median']:.3f} | {t['p90']:.3f} | "
-                         f"{_ratio(t.get('vs_baseline'))} |")
+                         f"{_ratio(t.get('vs_baseline'))} | {_fmt(t.get('vs_reference'), 2)} |")
         if any(t.get("baseline_failed") for t in table if t["applicable"]):
             lines += ["", f"{BASELINE} did not succeed on these problems: the ratios use its time to failure "
                       "(iteration or time limit), a lower bound on what success would cost."]

@@ -39,6 +39,7 @@ TYPICAL_SOLVE: dict[str, tuple[float, float]] = {
     "ipopt": (0.43, 0.53),
     "ipopt_lbfgs": (10.2, 4.5),
     "ipopt_compiled": (0.09, 0.23),  # plus COMPILE_TIME once per problem
+    "ipopt_compiled_memory": (0.05, 0.23),  # plus 4 cold solves to fill its store (2026-12-17, not the same run)
     "sqpmethod_qrqp": (104.0, 125.0),
     "sqpmethod_qpoases": (21.6, 11.0),
     "sqpmethod_osqp": (0.96, 0.60),
@@ -143,15 +144,18 @@ def run_one(ctx: BenchContext, problem: str, solver_name: str, settings: str, re
     nlp = ctx.nlp(problem, solver.lifted)
     fresh: dict = {k: v for k, v in ctx.reuse.items() if k[0] == "scipy-fns"}  # a fresh solver, cached derivatives
     announce = on_solve or (lambda phase, so_far: None)
-    announce("cold", row)
     try:
+        t0 = time.perf_counter()
+        solver.prepare(nlp, settings, ctx.time_limit, fresh)  # construction and compilation: not timed
+        prepared = time.perf_counter() - t0
+        announce("cold", row)
         cold = solver.solve(nlp, settings, None, ctx.time_limit, fresh)
     except Exception as exc:  # noqa: BLE001 - a solver crash is a result to report
         return {**row, "status": "error", "solver_success": False, "reason": f"{type(exc).__name__}: {exc}"[:300]}
     ctx.reuse.update({k: v for k, v in fresh.items() if k[0] == "scipy-fns"})
     objective, violation = evaluate(ctx, problem, cold.weights)
     row.update(status=cold.status, solver_success=cold.solver_success, iterations=cold.iterations,
-               build_time=cold.build_time, solve_time=cold.solve_time, function_time=cold.function_time,
+               build_time=prepared + cold.build_time, solve_time=cold.solve_time, function_time=cold.function_time,
                solver_time=max(cold.solve_time - cold.function_time, 0.0), objective=objective,
                violation=violation, reason="")
     start = _neighbour_start(ctx, problem, solver)

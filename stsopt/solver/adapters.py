@@ -9,9 +9,13 @@ control points themselves (the paper's set-up).
 
 from __future__ import annotations
 
+import atexit
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -19,7 +23,8 @@ import numpy as np
 
 from stsopt.nlp.builder import ManifoldNLP
 from stsopt.solver.compiled import check_compiled, make_nlpsol
-from stsopt.solver.solve import DEFAULT_OPTIONS, _iterations, single_thread_solver_blas
+from stsopt.solver import memory
+from stsopt.solver.solve import DEFAULT_OPTIONS, WARM_START_OPTIONS, _iterations, single_thread_solver_blas
 
 #: Named accuracy settings. ``tol``: the solver's optimality tolerance;
 #: ``violation``: largest constraint violation accepted by the success check
@@ -67,38 +72,112 @@ class Solver:
     run: Callable[..., SolverRun]
     lifted: bool = True
     unavailable: str = ""  # non-empty: why the solver does not apply here
+    prepare_run: Callable[..., None] | None = None
 
     def solve(self, nlp: ManifoldNLP, settings: str, x0: np.ndarray | None = None,
               time_limit: float = 120.0, reuse: dict | None = None) -> SolverRun:
         return self.run(nlp, SETTINGS[settings], x0, time_limit, reuse if reuse is not None else {})
 
+    def prepare(self, nlp: ManifoldNLP, settings: str, time_limit: float = 120.0, reuse: dict | None = None) -> None:
+        """What `solve` would set up first (solver construction, compilation), into `reuse`: the bench
+        runs it before a solve's time limit starts (a compile is not a solve)."""
+        if self.prepare_run is not None:
+            self.prepare_run(nlp, SETTINGS[settings], time_limit, reuse if reuse is not None else {})
+
 
 # CasADi plugins ----------------------------------------------------------------
-def _casadi_run(plugin: str, options: Callable[[dict, float], dict], compiled: bool = False):
-    """A CasADi plugin; `compiled`: on the NLP functions compiled once per problem (stsopt.compiled)."""
-    def run(nlp: ManifoldNLP, st: dict, x0, time_limit: float, reuse: dict) -> SolverRun:
-        key = ("casadi", plugin, compiled, id(nlp), st["tol"])
-        t0 = time.perf_counter()
+def _casadi_prepare(plugin: str, options: Callable[[dict, float], dict], compiled: bool = False):
+    """Construct (and, `compiled`, compile) the plugin's solver for an NLP into `reuse`; returns its key."""
+    def prepare(nlp: ManifoldNLP, st: dict, time_limit: float, reuse: dict, extra: dict | None = None):
+        key = ("casadi", plugin, compiled, id(nlp), st["tol"], tuple(sorted((extra or {}).items())))
         single_thread_solver_blas()
         if key not in reuse:
-            solver, _, library = make_nlpsol(nlp, plugin, options(st, time_limit), compiled, name="bench")
+            solver, _, library = make_nlpsol(nlp, plugin, {**options(st, time_limit), **(extra or {})}, compiled,
+                                             name="bench")
             reuse[key] = solver, library
-        solver, library = reuse[key]
+        return key
+
+    return prepare
+
+
+def _casadi_call(nlp: ManifoldNLP, solver, library, build: float, **starts) -> SolverRun:
+    """Call a constructed CasADi solver on `nlp` (from `starts`: x0, lam_x0, lam_g0) and time it."""
+    t1 = time.perf_counter()
+    out = solver(p=nlp.p_value, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg, **starts)
+    wall = time.perf_counter() - t1
+    stats = solver.stats()
+    x = np.array(out["x"]).ravel()
+    if library is not None:
+        check_compiled(nlp, library, x)
+    fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_") and isinstance(v, float))
+    return SolverRun(weights=nlp.weights(x), status=str(stats.get("return_status", stats.get("success"))),
+                     solver_success=bool(stats.get("success", False)), iterations=_iterations(stats),
+                     build_time=build, solve_time=wall, function_time=min(fun, wall), x=x,
+                     extra={"lam_x": np.array(out["lam_x"]).ravel(), "lam_g": np.array(out["lam_g"]).ravel()})
+
+
+def _casadi_run(plugin: str, options: Callable[[dict, float], dict], compiled: bool = False):
+    """A CasADi plugin; `compiled`: on the NLP functions compiled once per problem (stsopt.compiled)."""
+    prepare = _casadi_prepare(plugin, options, compiled)
+
+    def run(nlp: ManifoldNLP, st: dict, x0, time_limit: float, reuse: dict) -> SolverRun:
+        t0 = time.perf_counter()
+        solver, library = reuse[prepare(nlp, st, time_limit, reuse)]
+        return _casadi_call(nlp, solver, library, time.perf_counter() - t0, x0=nlp.x0 if x0 is None else x0)
+
+    return run, prepare
+
+
+#: Values moved to make the neighbours of a problem the memory solver's store holds: (value, factors).
+MEMORY_NEIGHBOURS = (("zmp.delta", (0.9, 1.1)), ("force.f_max", (0.9, 1.1)))
+
+
+def _memory_run(options: Callable[[dict, float], dict]):
+    """IPOPT compiled, started from the nearest solution in a store of the problem's neighbours.
+
+    The store (`stsopt.solver.memory`, in a folder of the bench run) holds cold solutions of the same
+    NLP at the `MEMORY_NEIGHBOURS` values (solved in `prepare`, untimed); the problem's own values are
+    never in it, so every timed solve is of a never-seen value, as in use.
+    """
+    prepare_cold = _casadi_prepare("ipopt", options, compiled=True)
+
+    def prepare(nlp: ManifoldNLP, st: dict, time_limit: float, reuse: dict):
+        key = ("memory", id(nlp), st["tol"])
+        if key not in reuse:
+            if "memory-root" not in reuse:
+                reuse["memory-root"] = tempfile.mkdtemp(prefix="stsopt-bench-memory-")
+                atexit.register(shutil.rmtree, reuse["memory-root"], True)
+            root = Path(reuse["memory-root"])
+            root = root / f"{id(nlp)}-{st['tol']:g}"
+            solver, library = reuse[prepare_cold(nlp, st, time_limit, reuse)]
+            for name, factors in MEMORY_NEIGHBOURS:
+                for factor in factors:
+                    section, field_name = name.split(".")
+                    value = getattr(getattr(nlp.problem, section), field_name)
+                    other = nlp.with_values({name: factor * value})
+                    run = _casadi_call(other, solver, library, 0.0, x0=other.x0)
+                    if run.solver_success:
+                        memory.remember(other, run.x, run.extra["lam_x"], run.extra["lam_g"], 0.0, root=root)
+            reuse[key] = root, prepare_cold(nlp, st, time_limit, reuse, extra=WARM_START_OPTIONS)
+        return reuse[key]
+
+    def run(nlp: ManifoldNLP, st: dict, x0, time_limit: float, reuse: dict) -> SolverRun:
+        t0 = time.perf_counter()
+        root, warm_key = prepare(nlp, st, time_limit, reuse)
+        solver, library = reuse[warm_key]
         build = time.perf_counter() - t0
         t1 = time.perf_counter()
-        out = solver(x0=nlp.x0 if x0 is None else x0, p=nlp.p_value, lbx=nlp.lbx, ubx=nlp.ubx,
-                     lbg=nlp.lbg, ubg=nlp.ubg)
-        wall = time.perf_counter() - t1
-        stats = solver.stats()
-        x = np.array(out["x"]).ravel()
-        if library is not None:
-            check_compiled(nlp, library, x)
-        fun = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_") and isinstance(v, float))
-        return SolverRun(weights=nlp.weights(x), status=str(stats.get("return_status", stats.get("success"))),
-                         solver_success=bool(stats.get("success", False)), iterations=_iterations(stats),
-                         build_time=build, solve_time=wall, function_time=min(fun, wall), x=x)
+        found = memory.nearest(nlp, root=root, shipped=None) if x0 is None else None
+        lookup = time.perf_counter() - t1
+        if found is None:  # a given start (the bench's warm run) or an empty store: like ipopt_compiled
+            cold_solver, _ = reuse[_casadi_prepare("ipopt", options, True)(nlp, st, time_limit, reuse)]
+            return _casadi_call(nlp, cold_solver, library, build, x0=nlp.x0 if x0 is None else x0)
+        entry, _ = found
+        out = _casadi_call(nlp, solver, library, build, x0=entry.x, lam_x0=entry.lam_x, lam_g0=entry.lam_g)
+        out.solve_time += lookup  # the look-up is part of the solve
+        return out
 
-    return run
+    return run, prepare
 
 
 def _ipopt_options(extra: dict) -> Callable[[dict, float], dict]:
@@ -215,20 +294,28 @@ def _unavailable(reason: str):
     return run
 
 
+def _casadi(name: str, description: str, run_and_prepare) -> Solver:
+    run, prepare = run_and_prepare
+    return Solver(name, description, run, prepare_run=prepare)
+
+
 SOLVERS: dict[str, Solver] = {s.name: s for s in [
-    Solver("ipopt", "IPOPT, exact Hessian (stsopt's default options)", _casadi_run("ipopt", _ipopt_options({}))),
-    Solver("ipopt_lbfgs", "IPOPT, limited-memory Hessian",
+    _casadi("ipopt", "IPOPT, exact Hessian (stsopt's default options)", _casadi_run("ipopt", _ipopt_options({}))),
+    _casadi("ipopt_lbfgs", "IPOPT, limited-memory Hessian",
            _casadi_run("ipopt", _ipopt_options({"ipopt.hessian_approximation": "limited-memory"}))),
-    Solver("ipopt_compiled", "IPOPT, exact Hessian, NLP functions compiled with gcc -O1 (cached per NLP structure)",
+    _casadi("ipopt_compiled", "IPOPT, exact Hessian, NLP functions compiled with gcc -O1 (cached per NLP structure)",
            _casadi_run("ipopt", _ipopt_options({}), compiled=True)),
-    Solver("sqpmethod_qrqp", "CasADi sqpmethod with the qrqp QP solver (eigen-clip convexified Hessian)",
+    _casadi("ipopt_compiled_memory", "ipopt_compiled started from the nearest solution in a solution memory of the "
+            "problem's neighbours (zmp.delta and force.f_max -+10 %; stsopt.solver.memory)",
+            _memory_run(_ipopt_options({}))),
+    _casadi("sqpmethod_qrqp", "CasADi sqpmethod with the qrqp QP solver (eigen-clip convexified Hessian)",
            _casadi_run("sqpmethod", _sqp_options("sqpmethod", "qrqp",
                                                   {"print_iter": False, "print_header": False}))),
-    Solver("sqpmethod_qpoases", "CasADi sqpmethod with qpOASES",
+    _casadi("sqpmethod_qpoases", "CasADi sqpmethod with qpOASES",
            _casadi_run("sqpmethod", _sqp_options("sqpmethod", "qpoases", {"printLevel": "none"}))),
-    Solver("sqpmethod_osqp", "CasADi sqpmethod with OSQP",
+    _casadi("sqpmethod_osqp", "CasADi sqpmethod with OSQP",
            _casadi_run("sqpmethod", _sqp_options("sqpmethod", "osqp", {"osqp": {"verbose": False}}))),
-    Solver("feasiblesqpmethod", "CasADi feasiblesqpmethod (qrqp)",
+    _casadi("feasiblesqpmethod", "CasADi feasiblesqpmethod (qrqp)",
            _casadi_run("feasiblesqpmethod", _sqp_options("feasiblesqpmethod", "qrqp",
                                                           {"print_iter": False, "print_header": False}))),
     Solver("blocksqp", "CasADi blocksqp", _unavailable("blocksqp"), unavailable=(
