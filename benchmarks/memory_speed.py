@@ -4,8 +4,8 @@
 
 Builds the problem (compiled: `solver.compile = true`, compiled once before timing), then for
 `--values` values of zmp.delta drawn in [0.045, 0.055] (seeded; none is a stored value) solves each
-twice, interleaved: cold (`solver.memory = false`) and with the default options (the memory on:
-the shipped store, then every earlier value). Each manifold is verified densely (`stsopt.verify`)
+twice, interleaved: cold (`solver.memory = false`, the default) and with `solver.memory = true`
+(the shipped store, then every earlier value). Each manifold is verified densely (`stsopt.verify`)
 and both optima are compared. Prints the medians (wall time of `stsopt.solve`, IPOPT's solve time,
 iterations), their ratio, and the split of the memory solves' time into NLP function evaluations
 and the rest (linear algebra and IPOPT's own work). Times are wall-clock on this machine: compare
@@ -41,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     base = stsopt.load_problem(args.problem).with_overrides({"variant": args.variant, "solver.compile": True})
     t0 = time.perf_counter()
-    memory_nlp = stsopt.build(base)
+    memory_nlp = stsopt.build(base.with_overrides({"solver.memory": True}))
     cold_nlp = stsopt.build(base.with_overrides({"solver.memory": False}))
     stsopt.solve(cold_nlp)  # compiles (once per structure) and warms the caches
     print(f"{args.problem} [{args.variant}]: built and compiled in {time.perf_counter() - t0:.1f} s")

@@ -15,7 +15,7 @@ from stsopt.solver.solve import solve
 
 #: A small robust problem (the bench's talos_robust_tiny): each solve takes a few iterations of 10 ms.
 TINY = {"variant": "robust", "basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
-        "sampling.force_samples": 5, "solver.compile": False}
+        "sampling.force_samples": 5, "solver.compile": False, "solver.memory": True}
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def test_warm_starts_from_memory_reach_the_cold_optimum_on_a_grid(problem):
 
     (On `TINY`, a coarse 4-control-point problem, warm and cold solves of some values end in different
     local optima, 1e-4 to 5e-4 apart relatively: docs/bench.md.)"""
-    base = stsopt.build(problem.with_overrides({"solver.compile": False}))
+    base = stsopt.build(problem.with_overrides({"solver.compile": False, "solver.memory": True}))
     grid = [(d, f) for d in (0.046, 0.05, 0.054) for f in (190.0, 215.0)]
     starts = []
     for delta, f_max in grid:
@@ -90,7 +90,8 @@ def test_a_failed_warm_solve_is_solved_again_cold_and_the_better_kept(tiny, monk
     assert "the warm solve failed (Maximum_Iterations_Exceeded); kept the cold solve" in sol.stats["memory_start"]
 
 
-def test_memory_off_and_given_starts_leave_the_store_alone(tiny):
+def test_memory_off_and_given_starts_leave_the_store_alone(tiny, problem):
+    assert problem.solver.memory is False  # the default: every solve cold
     solve(_without_memory(tiny))
     solve(tiny, x0=tiny.x0)
     assert memory.entries(tiny, shipped=None) == []
@@ -148,8 +149,8 @@ def test_concurrent_writers_leave_only_whole_entries(tiny, tmp_path, monkeypatch
 def test_the_shipped_store_starts_the_bundled_problems():
     """The bundled robust problem at its own values starts from the shipped solution (distance 0) and
     ends at a cold solve's optimum, with at most a few iterations."""
-    nlp = stsopt.build(stsopt.load_problem("talos_sts").with_overrides({"variant": "robust",
-                                                                         "solver.compile": False}))
+    nlp = stsopt.build(stsopt.load_problem("talos_sts").with_overrides({"variant": "robust", "solver.compile": False,
+                                                                         "solver.memory": True}))
     shipped = [e for e in memory.entries(nlp) if memory.SHIPPED in e.source.parents]
     if not shipped:
         pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")

@@ -447,8 +447,9 @@ class SolverSettings:
             paper's lookup table: one NLP per force sample, each started from
             the default posture) or `joint` (one NLP holding all postures).
         memory: start an IPOPT solve from the nearest stored solution of the
-            same NLP structure and store each solved one (`true`, default;
-            `stsopt.solver.memory`), or always start cold (`false`).
+            same NLP structure and store each solved one (`true`;
+            `stsopt.solver.memory`), or always start cold (`false`, default:
+            a result then never depends on what was solved before).
     """
 
     name: str = "ipopt"
@@ -457,7 +458,7 @@ class SolverSettings:
     lifted: bool = True
     compile: Any = "auto"
     pointwise: str = "independent"
-    memory: bool = True
+    memory: bool = False
 
     def validate(self, p: str) -> None:
         if not self.name:

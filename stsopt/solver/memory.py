@@ -1,7 +1,8 @@
 """The solution memory: solved (values, x, multipliers) per NLP structure, to warm-start the next solve.
 
-A "memory of motion" (Lembono et al. warm-started Crocoddyl on Talos from one): every IPOPT solve of
-`stsopt.solve` (`solver.memory = true`, the default, and no `x0` or `warm_start` given) starts from
+A "memory of motion" (Lembono et al. warm-started Crocoddyl on Talos from one): with
+`solver.memory = true` (the default is false), every IPOPT solve of `stsopt.solve` (no `x0` or
+`warm_start` given) starts from
 the stored solution of the same NLP structure whose values are nearest, and a successful solve is
 stored. A warm solve that fails is solved again cold (`stsopt.solver.solve`).
 
@@ -78,13 +79,20 @@ def distance(query: np.ndarray, values: np.ndarray) -> float:
     return float(np.linalg.norm((values - query) / (np.abs(query) + VALUE_FLOOR)))
 
 
-def store_dir(nlp: ManifoldNLP, root: Path | None = None) -> Path:
-    """The user's store of `nlp`'s structure (under the compile cache folder unless `root` is given)."""
-    if root is None:
-        from stsopt.solver.compiled import cache_dir
+def user_root() -> Path | None:
+    """`<cache>/memory` of the compile cache folder; None when that cache is refused (relative, not
+    UTF-8, not writable, a foreign temporary folder: `stsopt.solver.compiled.cache_problem`)."""
+    from stsopt.solver.compiled import cache_dir, cache_problem
 
-        root = cache_dir() / "memory"
-    return Path(root) / nlp.function_digest()[:24]
+    cache = cache_dir()
+    return None if cache_problem(cache) else cache / "memory"
+
+
+def store_dir(nlp: ManifoldNLP, root: Path | None = None) -> Path | None:
+    """The user's store of `nlp`'s structure (under the compile cache folder unless `root` is given);
+    None when there is no usable cache folder."""
+    root = user_root() if root is None else root
+    return None if root is None else Path(root) / nlp.function_digest()[:24]
 
 
 _LOADED: dict[tuple[str, int, int], Entry | None] = {}
@@ -110,7 +118,8 @@ def _load(path: Path) -> Entry | None:
 
 def entries(nlp: ManifoldNLP, root: Path | None = None, shipped: Path | None = SHIPPED) -> list[Entry]:
     """The stored solutions of `nlp`'s structure that fit its sizes (user store, then shipped)."""
-    folders = [store_dir(nlp, root)] + ([Path(shipped) / nlp.function_digest()[:24]] if shipped else [])
+    folders = [f for f in [store_dir(nlp, root)] if f is not None]
+    folders += [Path(shipped) / nlp.function_digest()[:24]] if shipped else []
     n_x, n_g, n_v = nlp.x.numel(), nlp.g.numel(), len(value_vector(nlp))
     found = []
     for folder in folders:
@@ -177,6 +186,8 @@ def remember(nlp: ManifoldNLP, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarr
     (and staging files of killed writers) are removed.
     """
     folder = store_dir(nlp, root)
+    if folder is None:
+        return None
     values = value_vector(nlp)
     buf = io.BytesIO()
     np.savez_compressed(buf, values=values, x=np.asarray(x, dtype=float), lam_x=np.asarray(lam_x, dtype=float),
