@@ -457,6 +457,10 @@ class SolverSettings:
         pointwise: how the pointwise table is solved: `independent` (the
             paper's lookup table: one NLP per force sample, each started from
             the default posture) or `joint` (one NLP holding all postures).
+        memory: start an IPOPT solve from the nearest stored solution of the
+            same NLP structure and store each solved one (`true`;
+            `stsopt.solver.memory`), or always start cold (`false`, default:
+            a result then never depends on what was solved before).
     """
 
     name: str = "ipopt"
@@ -465,6 +469,7 @@ class SolverSettings:
     lifted: bool = True
     compile: Any = "auto"
     pointwise: str = "independent"
+    memory: bool = False
 
     def validate(self, p: str) -> None:
         if not self.name:
@@ -475,6 +480,8 @@ class SolverSettings:
             _fail(f"{p}.compile", self.compile, 'true, false or "auto"')
         if self.pointwise not in ("independent", "joint"):
             _fail(f"{p}.pointwise", self.pointwise, "'independent' or 'joint'")
+        if not isinstance(self.memory, bool):
+            _fail(f"{p}.memory", self.memory, "true or false")
 
 
 #: the joint classes of the simulation's servos (`stsopt.sim.mjcf.joint_classes`)
