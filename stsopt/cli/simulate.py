@@ -529,8 +529,8 @@ def file_label(label: str) -> str:
 def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
     """`--record`, `--video` and `--log mcap|rrd`: DIR/rollout_LABEL.json, .mp4, .mcap and .rrd of each
     (manifold, rollout) of `items`."""
-    from stsopt.sim.engine import engine_model_for
     from stsopt.sim import sim_model_for
+    from stsopt.sim.engine import engine_model_for
     from stsopt.sim.recording import save_recording
 
     files, stems = [], set()
@@ -543,15 +543,17 @@ def _save_rollouts(args, items, out, settings, foot_edges) -> list[str]:
         if args.record:
             files.append(save_recording(out / f"{stem}.json", manifold, result, engine_model_for(manifold, settings),
                                         foot_edges).name)
+        # the logs place hands and soles with MuJoCo's kinematics of the recorded Pinocchio configuration,
+        # whichever engine ran the rollout
+        scene = sim_model_for(manifold, settings) if args.log else None
         if "mcap" in args.log:
             from stsopt.sim.ros_log import save_rollout_log
 
-            files.append(save_rollout_log(out / f"{stem}.mcap", manifold, result, sim_model_for(manifold, settings),
-                                          foot_edges).name)
+            files.append(save_rollout_log(out / f"{stem}.mcap", manifold, result, scene, foot_edges).name)
         if "rrd" in args.log:
             from stsopt.sim.rerun_log import save_rollout_rrd
 
-            files.append(save_rollout_rrd(out / f"{stem}.rrd", manifold, result, sim_model_for(manifold, settings)).name)
+            files.append(save_rollout_rrd(out / f"{stem}.rrd", manifold, result, scene).name)
         if args.video:
             from stsopt.view.video import rollout_video
 
