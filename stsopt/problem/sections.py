@@ -179,7 +179,8 @@ class ZmpSettings:
     Attributes:
         model: `simplified` (paper eq. 2) or `full` (eq. 1, vertical force).
         delta: half-width of the support band [m] (paper: 0.05).
-        center: centre of the band along the sagittal axis [m] (0 = sole midpoint).
+        center: centre of the band along the sagittal axis [m] (0 = the sole frames' midpoint; for feet not
+            centred on their sole frames, the middle of `foot_edges`, as `romeo_sts.toml` does).
         foot_edges: back and front edges of the feet along x in the sole frames [m] (the simulation's
             sole boxes, figures, and `release_margin`); `[]`: from the robot's foot collision geometry
             (`stsopt.model.feet`), filled in when the NLP is built.
