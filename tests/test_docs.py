@@ -18,8 +18,9 @@ def python_blocks(name: str) -> list[str]:
     return re.findall(r"```python\n(.*?)```", text, flags=re.S)
 
 
-def test_scripting_examples_run(capsys):
-    blocks = python_blocks("scripting.md")
+def test_scripting_examples_run(capsys, tmp_path):
+    # the page writes to /tmp/...; each run gets its own folder, so two suites at once do not collide
+    blocks = [code.replace("/tmp/", f"{tmp_path}/") for code in python_blocks("scripting.md")]
     assert len(blocks) >= 3
     cwd = os.getcwd()
     os.chdir(ROOT)
