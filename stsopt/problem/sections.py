@@ -461,6 +461,12 @@ class SolverSettings:
             same NLP structure and store each solved one (`true`;
             `stsopt.solver.memory`), or always start cold (`false`, default:
             a result then never depends on what was solved before).
+        coarse_start: a 2-D solve (no stored solution, `x0` or `warm_start`) first solves the same
+            problem with its constraints only on the cost grid's s_v values, then starts the full
+            solve from that solution (`stsopt.solver.coarse`): `"auto"` (default: for the robust and
+            standard costs, where it is faster; the conditional cost's motion terms make the coarse
+            solve as costly as the full one), `true` or `false`. The result is always the full
+            problem's; docs/bench.md has the times and optima.
     """
 
     name: str = "ipopt"
@@ -470,6 +476,7 @@ class SolverSettings:
     compile: Any = "auto"
     pointwise: str = "independent"
     memory: bool = False
+    coarse_start: Any = "auto"
 
     def validate(self, p: str) -> None:
         if not self.name:
@@ -482,6 +489,9 @@ class SolverSettings:
             _fail(f"{p}.pointwise", self.pointwise, "'independent' or 'joint'")
         if not isinstance(self.memory, bool):
             _fail(f"{p}.memory", self.memory, "true or false")
+        if self.coarse_start not in (True, False, "auto") or isinstance(self.coarse_start, (int, float)) and \
+                not isinstance(self.coarse_start, bool):
+            _fail(f"{p}.coarse_start", self.coarse_start, 'true, false or "auto"')
 
 
 #: the joint classes of the simulation's servos (`stsopt.sim.mjcf.joint_classes`)

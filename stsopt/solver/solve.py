@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from stsopt.nlp.builder import ManifoldNLP, build
-from stsopt.solver import memory
+from stsopt.solver import coarse, memory
 from stsopt.solver.compiled import check_compiled, make_nlpsol
 from stsopt.checks import expect_mapping, expect_type, real_values, shown
 from stsopt.errors import InfeasibleError, InputError, InputTypeError, ProblemError, SolverError, close_matches
@@ -331,6 +331,8 @@ def _solve_once(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress,
     found = memory.nearest(nlp) if use_memory else None
     if found is not None:
         start = (found[0].x, found[0].lam_x, found[0].lam_g)
+    elif start is None and x0 is None and coarse.uses_coarse_start(nlp):
+        return _solve_from_coarse(nlp, options, progress, use_memory)
     solution = _solve_nlpsol(nlp, x0, options, progress, start)
     if found is not None:
         entry, dist = found
@@ -351,6 +353,43 @@ def _solve_once(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress,
             solution = kept
     elif use_memory:
         solution.stats["memory_start"] = "cold: no stored solution of this structure"
+    if use_memory and solution.success:
+        memory.remember(nlp, solution.x, solution.multipliers["lam_x"], solution.multipliers["lam_g"],
+                        solution.nlp_objective)
+    return solution
+
+
+def _solve_from_coarse(nlp: ManifoldNLP, options: dict[str, Any] | None, progress, use_memory: bool) -> Solution:
+    """`nlp` (2-D) started from the solution of its coarse NLP (`stsopt.solver.coarse`); solved cold
+    instead when the coarse solve fails, and again cold (keeping the better) when the started one fails.
+
+    `solve_time` and `iterations` include the coarse solve; `stats["coarse_start"]` says how it went.
+    """
+    problem = coarse.coarse_problem(nlp.problem)
+    small = _derived_nlp(nlp, "coarse_start", problem, lambda: build(problem))
+    first = _solve_once(small, None, options, progress, None, from_memory=use_memory)
+    if not first.success:
+        solution = _solve_nlpsol(nlp, None, options, progress, None)
+        solution.stats["coarse_start"] = f"cold: the coarse solve failed ({first.status})"
+    else:
+        solution = _solve_nlpsol(nlp, None, options, progress, coarse.start_from(small, first, nlp))
+        columns = problem.sampling.vertical_constraint_samples
+        solution.stats["coarse_start"] = (f"from the coarse NLP ({columns} s_v constraint columns): "
+                                          f"{first.iterations} iterations, {first.solve_time:.3g} s")
+        if not solution.success:
+            cold = _solve_nlpsol(nlp, None, options, progress, None)
+            better = cold.success or (not solution.feasible and cold.max_violation < solution.max_violation)
+            kept = cold if better else solution
+            kept.stats["coarse_start"] = (f"{solution.stats['coarse_start']}; the started solve failed "
+                                          f"({solution.status}): kept the {'cold' if better else 'started'} solve")
+            kept.solve_time, kept.iterations = solution.solve_time + cold.solve_time, solution.iterations + cold.iterations
+            solution = kept
+    if use_memory:
+        solution.stats["memory_start"] = "cold: no stored solution of this structure (coarse start)"
+    solution.stats["coarse_iterations"] = max(first.iterations, 0)
+    solution.stats["coarse_solve_time"] = first.solve_time
+    solution.solve_time += first.solve_time
+    solution.iterations = max(solution.iterations, 0) + max(first.iterations, 0)
     if use_memory and solution.success:
         memory.remember(nlp, solution.x, solution.multipliers["lam_x"], solution.multipliers["lam_g"],
                         solution.nlp_objective)
