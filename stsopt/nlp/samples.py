@@ -135,34 +135,40 @@ def lift_direct(w: ca.MX, phi: np.ndarray, points, coordinates: list[str], lifte
     return Lift(v_sym, v, block, phi)
 
 
-def lift_tensor(w: ca.MX, basis, points: np.ndarray, coordinates: list[str], lifted: bool) -> Lift:
+def lift_tensor(w: ca.MX, basis, points: np.ndarray, coordinates: list[str], lifted: bool, along: int = 1) -> Lift:
     """Coordinates at the (s_h, s_v) samples of a tensor-product basis.
 
     Lifted in two stages along the tensor structure: u_j = W (I kron psi(s_v,j)), the horizontal
     control points at each distinct s_v, then v_p = u_j(p) phi(s_h,p). Each row then couples a few
     variables (n_v + 1 or n_h + 1) instead of all n_h n_v, which keeps the factorization of IPOPT's
-    linear system small.
+    linear system small. `along = 0` stages along s_h instead (t_i = W (phi(s_h,i) kron I), the vertical
+    control points at each distinct s_h, then v_p = t_i(p) psi(s_v,p)): about 3x slower per IPOPT
+    iteration on `talos_sts_2d` (benchmarks/solve_2d.py), kept to measure it.
     """
     phi = basis(points)
     if not lifted:
         return Lift(None, ca.mtimes(w, ca.DM(phi.T)), None, None)
     r, n_s = w.shape[0], len(points)
-    sv_values = np.unique(points[:, 1])
-    n_h = basis.horizontal.n
-    psi = basis.vertical(sv_values)  # (n_vs, n_v)
-    k_mat = np.hstack([np.kron(np.eye(n_h), psi[j][:, None]) for j in range(len(sv_values))])
-    m_mat = np.zeros((n_h * len(sv_values), n_s))
-    phi_h = basis.horizontal(points[:, 0])
-    for p_idx, sv in enumerate(points[:, 1]):
-        j = int(np.searchsorted(sv_values, sv))
-        m_mat[j * n_h:(j + 1) * n_h, p_idx] = phi_h[p_idx]
+    stage_values = np.unique(points[:, along])
+    stage_basis, point_basis = (basis.vertical, basis.horizontal) if along == 1 else (basis.horizontal, basis.vertical)
+    at_stage, at_point, n_free = stage_basis(stage_values), point_basis(points[:, 1 - along]), point_basis.n
+
+    def stage_matrix(row):  # W's columns are k n_v + l (the vertical index fastest)
+        return np.kron(np.eye(n_free), row[:, None]) if along == 1 else np.kron(row[:, None], np.eye(n_free))
+
+    k_mat = np.hstack([stage_matrix(at_stage[j]) for j in range(len(stage_values))])
+    m_mat = np.zeros((n_free * len(stage_values), n_s))
+    for p_idx, value in enumerate(points[:, along]):
+        j = int(np.searchsorted(stage_values, value))
+        m_mat[j * n_free:(j + 1) * n_free, p_idx] = at_point[p_idx]
     n_u = k_mat.shape[1]
     z_sym = ca.MX.sym("v", r * (n_u + n_s))
     z = ca.reshape(z_sym, r, n_u + n_s)
     u, v = z[:, :n_u], z[:, n_u:]
     expr = ca.vertcat(ca.vec(u - ca.mtimes(w, ca.sparsify(ca.DM(k_mat)))),
                       ca.vec(v - ca.mtimes(u, ca.sparsify(ca.DM(m_mat)))))
-    labels = ([f"lift[{name}, control point {k} at s_v={sv:.4f}]" for sv in sv_values for k in range(n_h)
+    stage = ("control point {k} at s_v={value:.4f}" if along == 1 else "vertical control point {k} at s_h={value:.4f}")
+    labels = ([f"lift[{name}, {stage.format(k=k, value=value)}]" for value in stage_values for k in range(n_free)
                for name in coordinates]
               + [f"lift[{name}, {where(p)}]" for p in points for name in coordinates])
     block = ConstraintBlock(expr, np.zeros(expr.numel()), np.zeros(expr.numel()), labels)
