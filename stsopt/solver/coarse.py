@@ -5,14 +5,14 @@ column of samples couples to the 77 horizontal control points of that column, an
 to all control points (`stsopt.nlp.samples.lift_tensor`). The coarse NLP is the same problem
 with `sampling.vertical_constraint_samples = sampling.vertical_samples`: its constraint grid
 only has the cost grid's s_v values (3 instead of 9 columns in `talos_sts_2d`), and an IPOPT
-iteration costs about a quarter. Its solution satisfies the full problem's constraints except
+iteration costs about a sixth (about 24 iterations, 0.5 s on the robust problem). Its solution satisfies the full problem's constraints except
 between those columns (the hands bulge out of their ball there by about 2 mm), so it is a
 good start: the full solve then starts from its control points and from its multipliers, row by
 row (matched by label; the rows the coarse NLP does not have start at 0).
 
 The result is always the full NLP's own solve (the coarse solution is only its start); measured
-in docs/bench.md ("The 2-D solve"): for the robust cost it took about 0.6 of the time of a cold
-solve and found an optimum as good or better in every case measured.
+in docs/bench.md ("The 2-D solve"): for the robust cost it took 0.60-0.74 of the time of a cold
+solve (the functional one 0.52-0.73) and found an optimum as good or better in every case measured.
 """
 
 from __future__ import annotations
