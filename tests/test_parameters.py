@@ -102,6 +102,7 @@ REGISTRY_CASES = {
     "solver.options": ({}, {"ipopt.max_iter": 77}),
     "solver.tolerance": ({}, 1e-5),
     "solver.compile": ({}, True),
+    "solver.coarse_start": ({}, False),
 }
 
 

@@ -389,6 +389,7 @@ def _solve_from_coarse(nlp: ManifoldNLP, options: dict[str, Any] | None, progres
     solution.stats["coarse_iterations"] = max(first.iterations, 0)
     solution.stats["coarse_solve_time"] = first.solve_time
     solution.solve_time += first.solve_time
+    solution.build_time += first.build_time
     solution.iterations = max(solution.iterations, 0) + max(first.iterations, 0)
     if use_memory and solution.success:
         memory.remember(nlp, solution.x, solution.multipliers["lam_x"], solution.multipliers["lam_g"],
