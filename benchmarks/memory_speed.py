@@ -1,35 +1,83 @@
-"""Never-seen values through the public API: cold solves against solves from the solution memory.
+"""Never-seen values through the public API: solves from the solution memory (the default) against cold ones.
 
     .venv/bin/python benchmarks/memory_speed.py [--problem talos_sts] [--variant robust] [--values 12]
+        [--cache DIR] [--timing]
 
-Builds the problem (compiled: `solver.compile = true`, compiled once before timing), then for
-`--values` values of zmp.delta drawn in [0.045, 0.055] (seeded; none is a stored value) solves each
-twice, interleaved: cold (`solver.memory = false`, the default) and with `solver.memory = true`
-(the shipped store, then every earlier value). Each manifold is verified densely (`stsopt.verify`)
-and both optima are compared. Prints the medians (wall time of `stsopt.solve`, IPOPT's solve time,
-iterations), their ratio, and the split of the memory solves' time into NLP function evaluations
-and the rest (linear algebra and IPOPT's own work). Times are wall-clock on this machine: compare
-ratios within one run.
+The issue-24 goal measurement: the problem (default: the bundled Talos problem, robust variant, as
+the bench's `talos_robust`) is built once and its NLP functions compiled once (into `--cache`, default
+a new temporary folder, so the solution memory starts with the shipped store only). Then, for
+`--values` values of zmp.delta drawn in [0.045, 0.055] (seeded; none is a stored value), each value
+is solved with `stsopt.solve(nlp.with_values(...))` and default options (memory on, compiled library
+used as `solver.compile = "auto"` finds it), and, interleaved, cold (`solver.memory = false`).
+Each memory manifold is verified densely (`stsopt.verify`, not counted in the solve time) and both
+optima are compared.
+
+Prints the medians (wall time of `with_values` + `stsopt.solve`, IPOPT's own wall time,
+iterations), their ratio, and the split of the memory solves' wall time: NLP function evaluations
+(IPOPT's timers), the rest of IPOPT (linear algebra and IPOPT's own work) and what stsopt adds
+around it (memory look-up and store, the compiled-library check, assessing the solution, the rest).
+`--timing` solves the memory runs with `ipopt.print_timing_statistics = yes` (the only option not
+left at its default) and adds the median of IPOPT's linear-algebra timer. Times are wall-clock on this machine: compare ratios within one run.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
+import os
+import re
 import statistics
+import tempfile
 import time
 
 import numpy as np
 
-import stsopt
-
 #: IPOPT's function-evaluation timers in `Solution.stats`.
 FUNCTION_TIMERS = ("t_wall_nlp_f", "t_wall_nlp_g", "t_wall_nlp_grad_f", "t_wall_nlp_jac_g", "t_wall_nlp_hess_l")
+#: stsopt's steps around IPOPT, timed by wrapping them: (module attribute path, label).
+STEPS = (("stsopt.solver.solve.memory.nearest", "memory look-up"),
+         ("stsopt.solver.solve.memory.remember", "memory store"),
+         ("stsopt.solver.solve.check_compiled", "compiled check"),
+         ("stsopt.nlp.builder.ManifoldNLP.assess", "assess solution"),
+         ("stsopt.solver.solve.make_nlpsol", "solver look-up"))
 
 
-def _timed_solve(nlp):
-    t0 = time.perf_counter()
-    sol = stsopt.solve(nlp)
-    return sol, time.perf_counter() - t0
+def _wrap_steps(clock: dict) -> None:
+    """Time each of `STEPS` into `clock[label]` (summed until reset)."""
+    import importlib
+
+    for path, label in STEPS:
+        owner_path, name = path.rsplit(".", 1)
+        try:
+            owner = importlib.import_module(owner_path)
+        except ModuleNotFoundError:
+            module_path, cls = owner_path.rsplit(".", 1)
+            owner = getattr(importlib.import_module(module_path), cls)
+        original = getattr(owner, name)
+
+        def timed(*args, _original=original, _label=label, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return _original(*args, **kwargs)
+            finally:
+                clock[_label] = clock.get(_label, 0.0) + time.perf_counter() - t0
+
+        setattr(owner, name, timed)
+
+
+def _solve(nlp, timing: bool):
+    """`stsopt.solve(nlp)`; with `timing`, IPOPT's timing statistics on and its `PDSystemSolverTotal`
+    (the linear algebra) [s] read from them, else NaN."""
+    import stsopt
+
+    if not timing:
+        return stsopt.solve(nlp), float("nan")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        solution = stsopt.solve(nlp, options={"ipopt.print_timing_statistics": "yes"})
+    found = re.search(r"PDSystemSolverTotal\.*:\s*([0-9.]+)", buf.getvalue())
+    return solution, float(found.group(1)) if found else float("nan")
 
 
 def main() -> None:
@@ -38,40 +86,66 @@ def main() -> None:
     parser.add_argument("--variant", default="robust")
     parser.add_argument("--values", type=int, default=12)
     parser.add_argument("--seed", type=int, default=24)
+    parser.add_argument("--cache", default="", help="compile cache and memory folder (default: a new temporary one)")
+    parser.add_argument("--timing", action="store_true", help="also IPOPT's linear-algebra timer (one more solve)")
     args = parser.parse_args()
-    base = stsopt.load_problem(args.problem).with_overrides({"variant": args.variant, "solver.compile": True})
+    os.environ["STSOPT_CACHE"] = args.cache or tempfile.mkdtemp(prefix="stsopt-memory-speed-")
+    import stsopt
+
+    base = stsopt.load_problem(args.problem).with_overrides({"variant": args.variant})
     t0 = time.perf_counter()
-    memory_nlp = stsopt.build(base.with_overrides({"solver.memory": True}))
+    nlp = stsopt.build(base)
     cold_nlp = stsopt.build(base.with_overrides({"solver.memory": False}))
-    stsopt.solve(cold_nlp)  # compiles (once per structure) and warms the caches
-    print(f"{args.problem} [{args.variant}]: built and compiled in {time.perf_counter() - t0:.1f} s")
+    stsopt.solve(stsopt.build(base.with_overrides({"solver.compile": True, "solver.memory": False})))  # one compile
+    print(f"{args.problem} [{args.variant}]: built and compiled in {time.perf_counter() - t0:.1f} s "
+          f"(cache {os.environ['STSOPT_CACHE']})")
+    clock: dict = {}
+    _wrap_steps(clock)
     rows = []
     for delta in np.random.default_rng(args.seed).uniform(0.045, 0.055, args.values):
         values = {"zmp.delta": float(delta)}
-        cold, cold_wall = _timed_solve(cold_nlp.with_values(values))
-        nlp = memory_nlp.with_values(values)
-        warm, warm_wall = _timed_solve(nlp)
-        verified = stsopt.verify(stsopt.Manifold.from_solution(nlp, warm))
+        t1 = time.perf_counter()
+        cold = stsopt.solve(cold_nlp.with_values(values))
+        cold_wall = time.perf_counter() - t1
+        clock.clear()
+        t1 = time.perf_counter()
+        moved = nlp.with_values(values)
+        warm, linear = _solve(moved, args.timing)
+        warm_wall = time.perf_counter() - t1
+        steps = dict(clock)
+        t1 = time.perf_counter()
+        verified = stsopt.verify(stsopt.Manifold.from_solution(moved, warm))
+        verify_time = time.perf_counter() - t1
+        ipopt = warm.stats.get("t_wall_total", warm.solve_time)
         functions = sum(warm.stats.get(k, 0.0) for k in FUNCTION_TIMERS)
-        rows.append((delta, cold_wall, cold.solve_time, cold.iterations, warm_wall, warm.solve_time, warm.iterations,
-                     functions, warm.nlp_objective / cold.nlp_objective - 1.0, cold.success and warm.success,
-                     verified.passed, warm.stats.get("memory_start", "")))
-        print(f"zmp.delta {delta:.5f}: cold {cold_wall * 1e3:7.1f} ms ({cold.iterations} it), memory "
-              f"{warm_wall * 1e3:7.1f} ms ({warm.iterations} it; {warm.stats.get('memory_start', '')[:60]}), "
-              f"objective rel. diff {rows[-1][8]:+.1e}, verified {verified.passed}", flush=True)
-    col = list(zip(*rows))
-    med = statistics.median
-    print(f"\nmedian over {len(rows)} values (machine load: {open('/proc/loadavg').read().split()[0]}):")
-    print(f"  cold:   stsopt.solve {med(col[1]) * 1e3:7.1f} ms, IPOPT {med(col[2]) * 1e3:7.1f} ms, "
-          f"{med(col[3]):.0f} iterations")
-    print(f"  memory: stsopt.solve {med(col[4]) * 1e3:7.1f} ms, IPOPT {med(col[5]) * 1e3:7.1f} ms, "
-          f"{med(col[6]):.0f} iterations")
-    print(f"  ratio memory / cold: stsopt.solve {med(col[4]) / med(col[1]):.2f}, IPOPT {med(col[5]) / med(col[2]):.2f}")
-    print(f"  memory solves' split (median): functions {med(col[7]) * 1e3:.1f} ms, linear algebra and IPOPT "
-          f"{(med(col[5]) - med(col[7])) * 1e3:.1f} ms, stsopt around IPOPT (checks, store) "
-          f"{(med(col[4]) - med(col[5])) * 1e3:.1f} ms")
-    print(f"  largest |objective difference| memory vs cold: {max(abs(v) for v in col[8]):.1e} (relative); "
-          f"all succeeded: {all(col[9])}; all verified: {all(col[10])}")
+        rows.append({"delta": delta, "cold_wall": cold_wall, "cold_ipopt": cold.stats.get("t_wall_total", cold.solve_time),
+                     "cold_it": cold.iterations, "wall": warm_wall, "ipopt": ipopt, "it": warm.iterations,
+                     "functions": functions, "hessian": warm.stats.get("t_wall_nlp_hess_l", 0.0), "linear": linear,
+                     "rel": warm.nlp_objective / cold.nlp_objective - 1.0, "dw": float(np.abs(warm.weights - cold.weights).max()),
+                     "ok": cold.success and warm.success, "verified": verified.passed, "verify": verify_time,
+                     "distance": warm.stats.get("memory_distance", float("nan")), **steps})
+        print(f"zmp.delta {delta:.5f}: cold {cold_wall * 1e3:6.1f} ms ({cold.iterations} it), memory "
+              f"{warm_wall * 1e3:6.1f} ms ({warm.iterations} it, from distance {rows[-1]['distance']:.3g}), "
+              f"objective rel. diff {rows[-1]['rel']:+.1e}, max |dW| {rows[-1]['dw']:.1e} rad, "
+              f"verified {verified.passed} ({verify_time * 1e3:.0f} ms)", flush=True)
+    med = {k: statistics.median(r.get(k, 0.0) for r in rows) for k in rows[0] if k not in ("ok", "verified")}
+    for _, label in STEPS:
+        med[label] = statistics.median(r.get(label, 0.0) for r in rows)
+    ms = {k: v * 1e3 for k, v in med.items()}
+    print(f"\nmedian over {len(rows)} values (load average {open('/proc/loadavg').read().split()[0]}):")
+    print(f"  cold:   with_values + stsopt.solve {ms['cold_wall']:6.1f} ms, IPOPT {ms['cold_ipopt']:6.1f} ms, "
+          f"{med['cold_it']:.0f} iterations")
+    print(f"  memory: with_values + stsopt.solve {ms['wall']:6.1f} ms, IPOPT {ms['ipopt']:6.1f} ms, "
+          f"{med['it']:.1f} iterations, nearest entry at distance {med['distance']:.3g}")
+    print(f"  ratio memory / cold: wall {med['wall'] / med['cold_wall']:.2f}, IPOPT {med['ipopt'] / med['cold_ipopt']:.2f}")
+    la = f", of which linear algebra (PDSystemSolverTotal) {ms['linear']:.1f} ms" if args.timing else ""
+    print(f"  memory solves' split (medians): NLP functions {ms['functions']:.1f} ms (Lagrangian Hessian "
+          f"{ms['hessian']:.1f} ms), rest of IPOPT {ms['ipopt'] - ms['functions']:.1f} ms{la}; stsopt around "
+          f"IPOPT {ms['wall'] - ms['ipopt']:.1f} ms: " + ", ".join(f"{label} {ms[label]:.2f}" for _, label in STEPS)
+          + f"; dense verification (not in the solve) {ms['verify']:.0f} ms")
+    print(f"  largest |objective difference| memory vs cold: {max(abs(r['rel']) for r in rows):.1e} (relative); "
+          f"largest |dW| {max(r['dw'] for r in rows):.1e} rad; all succeeded: {all(r['ok'] for r in rows)}; "
+          f"all verified: {all(r['verified'] for r in rows)}")
 
 
 if __name__ == "__main__":

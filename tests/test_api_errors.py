@@ -176,7 +176,10 @@ def test_verify_accepts_the_path_of_an_artifact(ctx, tmp_path):
 
 def test_solve_accepts_x0_as_a_list(ctx):
     solution = stsopt.solve(ctx.nlp, x0=list(ctx.nlp.x0))
-    assert solution.success and solution.objective == pytest.approx(ctx.solution.objective, rel=1e-6, abs=1e-12)
+    # the same start as an array: the same solve (ctx.solution may have started from the solution memory)
+    as_array = stsopt.solve(ctx.nlp, x0=np.asarray(ctx.nlp.x0))
+    assert solution.success and solution.objective == pytest.approx(as_array.objective, rel=1e-12, abs=1e-15)
+    np.testing.assert_array_equal(solution.x, as_array.x)
 
 
 @pytest.mark.parametrize("option,value,message", [

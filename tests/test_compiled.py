@@ -22,8 +22,11 @@ from stsopt.solver import compiled
 from stsopt.solver.compiled import CompiledMismatchError
 
 #: a small robust problem (compiles in a few seconds)
+#: Cold solves (`solver.memory = false`): these tests compare compiled with uncompiled solves of one NLP
+#: to 1e-6 rad, a check of the compiled functions; with the memory the second solve would start from the
+#: first's stored optimum and end elsewhere on this degenerate optimum (up to 2.5e-5 rad, measured).
 SMALL = {"variant": "robust", "basis.n": 4, "sampling.manifold_samples": 6, "sampling.constraint_samples": 11,
-         "sampling.force_samples": 5}
+         "sampling.force_samples": 5, "solver.memory": False}
 
 
 def _libraries(cache: Path) -> set[Path]:

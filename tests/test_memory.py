@@ -47,7 +47,9 @@ def test_warm_starts_from_memory_reach_the_cold_optimum_on_a_grid(problem):
         cold = solve(_without_memory(nlp))
         assert warm.success and cold.success, (delta, f_max, warm.status, cold.status)
         assert "memory_start" not in cold.stats
-        assert warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-6), (delta, f_max)
+        # the optimum is degenerate (many postures reach nearly the same cost): the objectives agree to
+        # IPOPT's tolerance (1e-8), the control points only to what that leaves (measured: <= 1e-5 rad)
+        assert warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-8), (delta, f_max)
         assert warm.objective == pytest.approx(cold.objective, rel=1e-6), (delta, f_max)
         assert np.max(np.abs(warm.weights - cold.weights)) < 1e-4, (delta, f_max)
         assert warm.stats["memory_distance"] > 0.0
@@ -90,8 +92,32 @@ def test_a_failed_warm_solve_is_solved_again_cold_and_the_better_kept(tiny, monk
     assert "the warm solve failed (Maximum_Iterations_Exceeded); kept the cold solve" in sol.stats["memory_start"]
 
 
+def test_a_re_solve_returns_the_stored_optimum(tiny):
+    """The same values again (distance 0): IPOPT accepts the stored point at once (`RESOLVE_OPTIONS`),
+    so solving an NLP twice gives the same manifold."""
+    first = solve(tiny)
+    again = solve(tiny)
+    assert again.stats["memory_start"].startswith("stored solution ") and again.stats["memory_distance"] == 0.0
+    assert again.success and again.iterations <= 1
+    np.testing.assert_allclose(again.weights, first.weights, atol=1e-8)
+    assert again.nlp_objective == pytest.approx(first.nlp_objective, rel=1e-10)
+
+
+def test_a_stored_solution_is_replaced_only_by_a_better_one(tiny):
+    sol = solve(_without_memory(tiny))
+    lam_x, lam_g = sol.multipliers["lam_x"], sol.multipliers["lam_g"]
+    path = memory.remember(tiny, sol.x, lam_x, lam_g, sol.nlp_objective)
+    worse = tiny.x0
+    assert memory.remember(tiny, worse, lam_x, lam_g, sol.nlp_objective + 1e-3) == path
+    (entry,) = memory.entries(tiny, shipped=None)
+    np.testing.assert_array_equal(entry.x, sol.x)  # the better one stayed
+    assert memory.remember(tiny, worse, lam_x, lam_g, sol.nlp_objective - 1e-3) == path
+    (entry,) = memory.entries(tiny, shipped=None)
+    np.testing.assert_array_equal(entry.x, worse)
+
+
 def test_memory_off_and_given_starts_leave_the_store_alone(tiny, problem):
-    assert problem.solver.memory is False  # the default: every solve cold
+    assert problem.solver.memory is True  # the default
     solve(_without_memory(tiny))
     solve(tiny, x0=tiny.x0)
     assert memory.entries(tiny, shipped=None) == []

@@ -102,6 +102,7 @@ REGISTRY_CASES = {
     "solver.options": ({}, {"ipopt.max_iter": 77}),
     "solver.tolerance": ({}, 1e-5),
     "solver.compile": ({}, True),
+    "solver.memory": ({}, False),
 }
 
 
@@ -173,6 +174,9 @@ def test_dense_casadi_evaluation_matches_numeric_pinocchio(robust_solved, rng):
 
 
 def test_sweep_grid_matches_independent_solves(small, tmp_path):
+    # cold solves only: this compares one NLP moved by with_values with fresh builds to 1e-9, which the
+    # solution memory would blur (each solve would start from whatever the earlier ones stored)
+    small = small.with_overrides({"solver.memory": False})
     grid = {"zmp.delta": np.array([0.04, 0.05]), "force.f_max": [160.0, 200.0, 240.0]}
     lines = []
     cold = sweep(small, grid, verify_samples=201, progress=lines.append, warm_start=False)

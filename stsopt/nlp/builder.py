@@ -211,22 +211,36 @@ class ManifoldNLP:
             store["cost"] = ca.Function("cost_eval", [self.x, self.p], [base + self._user_terms])
         return float(store["cost"](np.asarray(x, dtype=float), self.p_value))
 
-    def violations(self, x) -> np.ndarray:
-        """Per-row violation of the constraints at `x` (0 when satisfied)."""
-        _, g = self.evaluate(x)
+    def violations(self, x, g=None) -> np.ndarray:
+        """Per-row violation of the constraints at `x` (0 when satisfied); `g`: their values at `x`
+        when already evaluated."""
+        g = self.evaluate(x)[1] if g is None else g
         return np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
 
-    def max_violation(self, x) -> float:
+    def max_violation(self, x, g=None) -> float:
         """Largest violation of g and of the variable bounds at `x`."""
         x = np.asarray(x, dtype=float)
-        v = self.violations(x)
+        v = self.violations(x, g)
         vx = np.maximum(np.maximum(self.lbx - x, x - self.ubx), 0.0)
         return float(max(v.max(initial=0.0), vx.max(initial=0.0)))
 
-    def worst_constraints(self, x, count: int = 5) -> list[tuple[str, float]]:
-        v = self.violations(x)
+    def worst_constraints(self, x, count: int = 5, g=None) -> list[tuple[str, float]]:
+        v = self.violations(x, g)
         order = np.argsort(-v)[:count]
         return [(self.labels[i], float(v[i])) for i in order if v[i] > 0]
+
+    def assess(self, x) -> tuple[float, float, float, list[tuple[str, float]]]:
+        """(NLP objective, the problem's cost [m^2], largest violation, worst constraints) at `x`, from
+        one evaluation of the NLP's current expressions (what `evaluate`, `cost`, `max_violation` and
+        `worst_constraints` give one by one)."""
+        store = self.derived()
+        if "assess" not in store:
+            base = self.f_base if self.f_base is not None else self.f
+            store["assess"] = ca.Function("assess", [self.x, self.p], [self.f, base + self._user_terms, self.g])
+        x = np.asarray(x, dtype=float)
+        f, cost, g = store["assess"](x, self.p_value)
+        g = np.array(g).ravel()
+        return float(f), float(cost), self.max_violation(x, g), self.worst_constraints(x, g=g)
 
     def add_cost(self, term: ca.MX, name: str = "user_cost") -> None:
         """Add a user cost term (an MX expression of `self.x` and `self.p`)."""

@@ -458,9 +458,11 @@ class SolverSettings:
             paper's lookup table: one NLP per force sample, each started from
             the default posture) or `joint` (one NLP holding all postures).
         memory: start an IPOPT solve from the nearest stored solution of the
-            same NLP structure and store each solved one (`true`;
-            `stsopt.solver.memory`), or always start cold (`false`, default:
-            a result then never depends on what was solved before).
+            same NLP structure and store each solved one (`true`, default;
+            `stsopt.solver.memory`), or always start cold (`false`: a result
+            then never depends on what was solved before; on a degenerate
+            optimum a warm solve may end up to ~1e-5 rad from a cold one, with
+            the same objective to ~1e-8).
     """
 
     name: str = "ipopt"
@@ -469,7 +471,7 @@ class SolverSettings:
     lifted: bool = True
     compile: Any = "auto"
     pointwise: str = "independent"
-    memory: bool = False
+    memory: bool = True
 
     def validate(self, p: str) -> None:
         if not self.name:

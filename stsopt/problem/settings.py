@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 import typing
 from dataclasses import dataclass, field
@@ -271,6 +272,13 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
     return value
 
 
+@functools.lru_cache(maxsize=None)
+def _type_hints(cls: type) -> dict[str, Any]:
+    """`typing.get_type_hints` of a settings section, evaluated once per class (it was 40 % of
+    `ManifoldNLP.with_values`)."""
+    return typing.get_type_hints(cls)
+
+
 def problem_from_dict(data: dict[str, Any], source: str = "<dict>") -> Problem:
     """Validate a nested dict (as parsed from TOML) into a `Problem`."""
     if not isinstance(data, dict):
@@ -285,7 +293,7 @@ def problem_from_dict(data: dict[str, Any], source: str = "<dict>") -> Problem:
         cls = SECTIONS[key]
         if not isinstance(value, dict):
             _fail(key, value, "a table")
-        hints = typing.get_type_hints(cls)
+        hints = _type_hints(cls)
         fields = {}
         for sub, v in value.items():
             if sub not in hints:

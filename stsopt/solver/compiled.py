@@ -259,21 +259,27 @@ def _load_or_discard(library: Path) -> tuple["CompiledNLP | None", str]:
     # checked once per process while the file stays the same (inode, size, mtime): a solve in a sweep
     # does not read and hash the whole library again (4.6 ms of a ~60 ms solve, 1.1 MB)
     same = (str(library), st.st_ino, st.st_size, st.st_mtime_ns)
+    if same in _LOADED_LIBRARIES:  # loaded before from this very file (loading its 6 functions: 0.5 ms)
+        return _LOADED_LIBRARIES[same], ""
     damage = "" if same in _VERIFIED else library_damage(library)
     if not damage:
         try:
             loaded = CompiledNLP.load(library)
             _VERIFIED.add(same)
+            _LOADED_LIBRARIES[same] = loaded
             return loaded, ""
         except StsoptError as exc:
             damage = str(exc).split("(", 1)[-1].rstrip(")")
     _VERIFIED.discard(same)
+    _LOADED_LIBRARIES.pop(same, None)
     library.unlink(missing_ok=True)  # stsopt's own cache entry, unusable: build it again
     return None, damage
 
 
 #: libraries whose seal this process checked: (path, inode, size, mtime [ns])
 _VERIFIED: set[tuple] = set()
+#: the loaded functions of those libraries, by the same key
+_LOADED_LIBRARIES: dict[tuple, "CompiledNLP"] = {}
 
 
 def _damaged_line(library: Path, damage: str, then: str) -> str:
@@ -441,11 +447,17 @@ def check_compiled(nlp: ManifoldNLP, compiled: CompiledNLP, x: np.ndarray, rtol:
     those of a function built here from the NLP's current fields (to `rtol`, relative to the
     values' scale).
 
-    The reference is made from `nlp.x`, `nlp.p`, `nlp.f` and `nlp.g` now, not taken from any
-    cache, so a library (or a cached solver) of older expressions cannot pass.
+    The reference is made from `nlp.x`, `nlp.p`, `nlp.f` and `nlp.g`, kept in `nlp.derived()`:
+    that store is keyed by those symbol objects themselves, so after any edit of the NLP the
+    reference is made again from the current expressions, and a library (or a cached solver) of
+    older expressions cannot pass. (Made anew on every solve it cost 4-5 ms of a 30 ms solve.)
     """
     x = np.asarray(x, dtype=float)
-    reference = ca.Function("nlp_check", [nlp.x, nlp.p], [nlp.f, nlp.g, ca.gradient(nlp.f, nlp.x)])
+    store = nlp.derived()
+    if "check_reference" not in store:
+        store["check_reference"] = ca.Function("nlp_check", [nlp.x, nlp.p],
+                                               [nlp.f, nlp.g, ca.gradient(nlp.f, nlp.x)])
+    reference = store["check_reference"]
     f_s, g_s, grad_s = (np.array(v, dtype=float).ravel() for v in reference(x, nlp.p_value))
     f_s = float(f_s[0])
     f_c = float(compiled.functions["nlp_f"](x, nlp.p_value))

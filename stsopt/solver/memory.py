@@ -1,10 +1,13 @@
 """The solution memory: solved (values, x, multipliers) per NLP structure, to warm-start the next solve.
 
 A "memory of motion" (Lembono et al. warm-started Crocoddyl on Talos from one): with
-`solver.memory = true` (the default is false), every IPOPT solve of `stsopt.solve` (no `x0` or
+`solver.memory = true` (the default), every IPOPT solve of `stsopt.solve` (no `x0` or
 `warm_start` given) starts from
 the stored solution of the same NLP structure whose values are nearest, and a successful solve is
-stored. A warm solve that fails is solved again cold (`stsopt.solver.solve`).
+stored. A warm solve that fails is solved again cold and the better of the two is kept; a stored
+solution is only replaced by a better one of the same values; a solution of the very same values
+(distance 0) is re-used with `RESOLVE_OPTIONS`, so re-solving an NLP returns the stored optimum
+(`stsopt.solver.solve`).
 
 **Keys.** A store per NLP structure: `ManifoldNLP.function_digest` (the serialized (x, p) -> (f, g),
 user terms included). An entry's *values* are the NLP's parameter vector and bounds
@@ -123,19 +126,40 @@ def entries(nlp: ManifoldNLP, root: Path | None = None, shipped: Path | None = S
     n_x, n_g, n_v = nlp.x.numel(), nlp.g.numel(), len(value_vector(nlp))
     found = []
     for folder in folders:
-        try:
-            names = sorted(os.listdir(folder))
-        except OSError:
-            continue
-        for name in names:
-            if not name.endswith(".npz") or name.startswith("."):
-                continue
-            entry = _load(folder / name)
-            if (entry is not None and entry.x.shape == (n_x,) and entry.lam_x.shape == (n_x,)
-                    and entry.lam_g.shape == (n_g,) and entry.values.shape == (n_v,)
-                    and np.all(np.isfinite(entry.x))):
+        for entry in _folder_entries(folder):
+            if (entry.x.shape == (n_x,) and entry.lam_x.shape == (n_x,) and entry.lam_g.shape == (n_g,)
+                    and entry.values.shape == (n_v,) and np.all(np.isfinite(entry.x))):
                 found.append(entry)
     return found
+
+
+#: the loadable entries of each store folder, by the folder's (inode, mtime [ns]) when listed
+_LISTED: dict[str, tuple[tuple[int, int], list[Entry]]] = {}
+
+
+def _folder_entries(folder: Path) -> list[Entry]:
+    """The loadable entries of one store folder, in name order.
+
+    Listed again only when the folder changed: every entry is added, replaced or removed by a rename
+    or an unlink in the folder, which sets its mtime. (Listing and checking 200 files on every solve
+    cost milliseconds.)
+    """
+    try:
+        st = os.stat(folder)
+    except OSError:
+        return []
+    key = str(folder)
+    stamp = (st.st_ino, st.st_mtime_ns)
+    known = _LISTED.get(key)
+    if known is not None and known[0] == stamp:
+        return known[1]
+    try:
+        names = sorted(os.listdir(folder))
+    except OSError:
+        return []
+    loaded = [_load(folder / n) for n in names if n.endswith(".npz") and not n.startswith(".")]
+    _LISTED[key] = (stamp, [e for e in loaded if e is not None])
+    return _LISTED[key][1]
 
 
 def nearest(nlp: ManifoldNLP, root: Path | None = None, shipped: Path | None = SHIPPED) -> tuple[Entry, float] | None:
@@ -180,8 +204,10 @@ def _write_whole(path: Path, data: bytes) -> None:
 
 def remember(nlp: ManifoldNLP, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray, objective: float,
              root: Path | None = None) -> Path | None:
-    """Store a solution of `nlp` (replacing one for the same values); None when the store is not writable.
+    """Store a solution of `nlp`; None when the store is not writable.
 
+    A stored solution of the same values is replaced only by one with a lower NLP objective
+    (`objective`), so a warm solve that ends in a worse local optimum never displaces a better one.
     The entry is written whole under the store's lock, and the oldest entries beyond `MAX_ENTRIES`
     (and staging files of killed writers) are removed.
     """
@@ -190,17 +216,22 @@ def remember(nlp: ManifoldNLP, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarr
         return None
     values = value_vector(nlp)
     buf = io.BytesIO()
-    np.savez_compressed(buf, values=values, x=np.asarray(x, dtype=float), lam_x=np.asarray(lam_x, dtype=float),
+    np.savez(buf, values=values, x=np.asarray(x, dtype=float), lam_x=np.asarray(lam_x, dtype=float),
              lam_g=np.asarray(lam_g, dtype=float), objective=np.float64(objective))
     path = folder / f"{hashlib.sha256(values.tobytes()).hexdigest()[:24]}.npz"
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with _locked(folder):
+            known = _load(path) if path.exists() else None
+            if known is not None and np.array_equal(known.values, values) and known.objective <= objective:
+                return path  # as good or better already
             remove_stale(folder, ".entry-*.tmp")
             _write_whole(path, buf.getvalue())
-            stored = sorted((p for p in folder.glob("*.npz")), key=lambda p: p.stat().st_mtime_ns)
-            for old in stored[:-MAX_ENTRIES]:
-                old.unlink(missing_ok=True)
+            names = [e.name for e in os.scandir(folder) if e.name.endswith(".npz") and not e.name.startswith(".")]
+            if len(names) > MAX_ENTRIES:
+                stored = sorted((folder / n for n in names), key=lambda p: p.stat().st_mtime_ns)
+                for old in stored[:-MAX_ENTRIES]:
+                    old.unlink(missing_ok=True)
     except OSError:
         return None  # a store that cannot be written is a slower next solve, not an error
     return path

@@ -49,6 +49,23 @@ WARM_START_OPTIONS: dict[str, Any] = {
     "ipopt.warm_start_mult_bound_push": 1e-6,
 }
 
+#: IPOPT options for a start from a stored solution of the very same values (memory distance 0, a
+#: re-solve): the point is already optimal, and IPOPT's default pushes (and `WARM_START_OPTIONS`'
+#: 1e-6) move it off the bounds and off complementarity, so it took 6 iterations to come back (to
+#: a point up to 1e-5 rad away on the degenerate robust optimum). With every push and fraction at
+#: 1e-9 IPOPT accepts the stored point at iteration 0 (measured on the robust Talos problem: 0
+#: iterations, 1 ms). Farther starts keep `WARM_START_OPTIONS`: the same small pushes took 15-53
+#: iterations from 2-10 % away against 10-16 (docs/bench.md).
+RESOLVE_OPTIONS: dict[str, Any] = {
+    **WARM_START_OPTIONS,
+    "ipopt.mu_init": 1e-9,
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_bound_frac": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_frac": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+}
+
 
 def single_thread_solver_blas() -> None:
     """One thread for the OpenBLAS that CasADi's IPOPT/MUMPS use, unless the user chose.
@@ -330,7 +347,8 @@ def _solve_once(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress,
                   and warm_start is None)
     found = memory.nearest(nlp) if use_memory else None
     if found is not None:
-        start = (found[0].x, found[0].lam_x, found[0].lam_g)
+        start = (found[0].x, found[0].lam_x, found[0].lam_g,
+                 RESOLVE_OPTIONS if found[1] == 0.0 else WARM_START_OPTIONS)
     solution = _solve_nlpsol(nlp, x0, options, progress, start)
     if found is not None:
         entry, dist = found
@@ -361,14 +379,15 @@ def _solve_nlpsol(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress
     """One `nlpsol` solve of `nlp` (the primitive under `solve`).
 
     Args:
-        start: None, or (x, lam_x, lam_g) to start from (IPOPT gets `WARM_START_OPTIONS`).
+        start: None, or (x, lam_x, lam_g) to start from, optionally with the IPOPT options of that
+            start as a fourth element (default `WARM_START_OPTIONS`; under the user's options).
     """
     settings = nlp.problem.solver
     user = dict(settings.options)
     user.update(options or {})
     warm = start is not None
     if warm and settings.name == "ipopt":
-        user = {**WARM_START_OPTIONS, **user}
+        user = {**(start[3] if len(start) > 3 else WARM_START_OPTIONS), **user}
     opts = solver_options(settings.name, user)
     check_solver_name(settings.name)
     single_thread_solver_blas()
@@ -386,7 +405,7 @@ def _solve_nlpsol(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress
     args = {"x0": nlp.x0 if x0 is None else x0, "p": nlp.p_value,
             "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
     if warm:
-        args["x0"], args["lam_x0"], args["lam_g0"] = start
+        args["x0"], args["lam_x0"], args["lam_g0"] = start[:3]
     t1 = time.perf_counter()
     with casadi_chatter() as chatter:
         out = solver(**args)
@@ -402,9 +421,7 @@ def _solve_nlpsol(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress
     # hold exactly, and recompute the lifted part from them.
     x = np.clip(x_solver, nlp.lbx, nlp.ubx)
     x = nlp.complete(nlp.weights(x), user=x)
-    nlp_objective, _ = nlp.evaluate(x)
-    objective = nlp.cost(x)
-    violation = nlp.max_violation(x)
+    nlp_objective, objective, violation, worst = nlp.assess(x)
     multipliers = {"lam_x": np.array(out["lam_x"]).ravel(), "lam_g": np.array(out["lam_g"]).ravel()}
     return Solution(nlp_objective=nlp_objective,
         x=x, weights=nlp.weights(x), status=str(stats.get("return_status", "unknown")),
@@ -413,7 +430,7 @@ def _solve_nlpsol(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress
         iterations=_iterations(stats), objective=objective,
         max_violation=violation, build_time=nlp.build_time + setup, solve_time=solve_time,
         solver=settings.name, options={k: v for k, v in opts.items()},
-        stats={**_json_stats(stats), **compile_info}, worst=nlp.worst_constraints(x), multipliers=multipliers)
+        stats={**_json_stats(stats), **compile_info}, worst=worst, multipliers=multipliers)
 
 
 def table_entry(single: ManifoldNLP, s: float) -> ManifoldNLP:
