@@ -23,11 +23,10 @@ left at its default) and adds the median of IPOPT's linear-algebra timer. Times 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import os
 import re
 import statistics
+import sys
 import tempfile
 import time
 
@@ -73,10 +72,17 @@ def _solve(nlp, timing: bool):
 
     if not timing:
         return stsopt.solve(nlp), float("nan")
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        solution = stsopt.solve(nlp, options={"ipopt.print_timing_statistics": "yes"})
-    found = re.search(r"PDSystemSolverTotal\.*:\s*([0-9.]+)", buf.getvalue())
+    with tempfile.TemporaryFile(mode="w+") as out:  # IPOPT prints from C: catch file descriptor 1
+        sys.stdout.flush()
+        saved = os.dup(1)
+        os.dup2(out.fileno(), 1)
+        try:
+            solution = stsopt.solve(nlp, options={"ipopt.print_timing_statistics": "yes"})
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+        out.seek(0)
+        found = re.search(r"PDSystemSolverTotal\.*:\s*([0-9.]+)", out.read())
     return solution, float(found.group(1)) if found else float("nan")
 
 

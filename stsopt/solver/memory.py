@@ -165,12 +165,13 @@ def _folder_entries(folder: Path) -> list[Entry]:
 def nearest(nlp: ManifoldNLP, root: Path | None = None, shipped: Path | None = SHIPPED) -> tuple[Entry, float] | None:
     """The stored solution nearest to `nlp`'s values and its `distance`; None when there is none."""
     query = value_vector(nlp)
-    best = None
-    for entry in entries(nlp, root, shipped):
-        d = distance(query, entry.values)
-        if best is None or d < best[1]:
-            best = (entry, d)
-    return best
+    found = entries(nlp, root, shipped)
+    if not found:
+        return None
+    # `distance` to every entry at once (one loop of `distance` per entry cost 1 ms for 40 entries)
+    d = np.linalg.norm((np.stack([e.values for e in found]) - query) / (np.abs(query) + VALUE_FLOOR), axis=1)
+    i = int(np.argmin(d))  # the first of equally near entries
+    return found[i], float(d[i])
 
 
 @contextlib.contextmanager
