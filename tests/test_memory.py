@@ -186,3 +186,14 @@ def test_the_shipped_store_starts_the_bundled_problems():
     assert warm.success and warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-6)
     assert shipped[0].objective == pytest.approx(cold.nlp_objective, rel=1e-6)
     assert warm.iterations < cold.iterations
+
+
+def test_the_test_suite_has_a_store_of_its_own(tmp_path_factory):
+    """Every test runs with `$STSOPT_CACHE` in pytest's temporary folders (conftest.py), so the solution
+    memory the tests fill is never the user's store (and no test sees another test's solutions)."""
+    import os
+    from pathlib import Path
+
+    root = memory.user_root()
+    assert root == Path(os.environ["STSOPT_CACHE"]) / "memory"
+    assert Path(tmp_path_factory.getbasetemp()) in root.parents
