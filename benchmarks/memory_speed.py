@@ -16,8 +16,9 @@ Prints the medians (wall time of `with_values` + `stsopt.solve`, IPOPT's own wal
 iterations), their ratio, and the split of the memory solves' wall time: NLP function evaluations
 (IPOPT's timers), the rest of IPOPT (linear algebra and IPOPT's own work) and what stsopt adds
 around it (memory look-up and store, the compiled-library check, assessing the solution, the rest).
-`--timing` solves the memory runs with `ipopt.print_timing_statistics = yes` (the only option not
-left at its default) and adds the median of IPOPT's linear-algebra timer. Times are wall-clock on this machine: compare ratios within one run.
+`--timing` solves the memory runs with `ipopt.print_timing_statistics = yes` and `ipopt.print_level
+= 3` (IPOPT prints the statistics only from level 3; the only options not left at their defaults)
+and adds the median of IPOPT's linear-algebra timer (`PDSystemSolverTotal`, wall). Times are wall-clock on this machine: compare ratios within one run.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def _wrap_steps(clock: dict) -> None:
 
 def _solve(nlp, timing: bool):
     """`stsopt.solve(nlp)`; with `timing`, IPOPT's timing statistics on and its `PDSystemSolverTotal`
-    (the linear algebra) [s] read from them, else NaN."""
+    (the linear algebra, wall) [s] read from them, else NaN."""
     import stsopt
 
     if not timing:
@@ -77,12 +78,12 @@ def _solve(nlp, timing: bool):
         saved = os.dup(1)
         os.dup2(out.fileno(), 1)
         try:
-            solution = stsopt.solve(nlp, options={"ipopt.print_timing_statistics": "yes"})
+            solution = stsopt.solve(nlp, options={"ipopt.print_timing_statistics": "yes", "ipopt.print_level": 3})
         finally:
             os.dup2(saved, 1)
             os.close(saved)
         out.seek(0)
-        found = re.search(r"PDSystemSolverTotal\.*:\s*([0-9.]+)", out.read())
+        found = re.search(r"PDSystemSolverTotal\.*:.*?wall:\s*([0-9.]+)", out.read())
     return solution, float(found.group(1)) if found else float("nan")
 
 
