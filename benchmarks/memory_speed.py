@@ -1,7 +1,7 @@
 """Never-seen values through the public API: solves from the solution memory (the default) against cold ones.
 
     .venv/bin/python benchmarks/memory_speed.py [--problem talos_sts] [--variant robust] [--values 12]
-        [--cache DIR] [--timing]
+        [--cache DIR] [--timing] [--passes N]
 
 The issue-24 goal measurement: the problem (default: the bundled Talos problem, robust variant, as
 the bench's `talos_robust`) is built once and its NLP functions compiled once (into `--cache`, default
@@ -93,6 +93,8 @@ def main() -> None:
     parser.add_argument("--variant", default="robust")
     parser.add_argument("--values", type=int, default=12)
     parser.add_argument("--seed", type=int, default=24)
+    parser.add_argument("--passes", type=int, default=1,
+                        help="passes over new values (seed, seed + 1, ...), the store filling up (default 1)")
     parser.add_argument("--cache", default="", help="compile cache and memory folder (default: a new temporary one)")
     parser.add_argument("--timing", action="store_true", help="also IPOPT's linear-algebra timer (one more solve)")
     args = parser.parse_args()
@@ -108,47 +110,58 @@ def main() -> None:
           f"(cache {os.environ['STSOPT_CACHE']})")
     clock: dict = {}
     _wrap_steps(clock)
-    rows = []
-    for delta in np.random.default_rng(args.seed).uniform(0.045, 0.055, args.values):
-        values = {"zmp.delta": float(delta)}
-        t1 = time.perf_counter()
-        cold = stsopt.solve(cold_nlp.with_values(values))
-        cold_wall = time.perf_counter() - t1
-        clock.clear()
-        t1 = time.perf_counter()
-        moved = nlp.with_values(values)
-        warm, linear = _solve(moved, args.timing)
-        warm_wall = time.perf_counter() - t1
-        steps = dict(clock)
-        t1 = time.perf_counter()
-        verified = stsopt.verify(stsopt.Manifold.from_solution(moved, warm))
-        verify_time = time.perf_counter() - t1
-        ipopt = warm.stats.get("t_wall_total", warm.solve_time)
-        functions = sum(warm.stats.get(k, 0.0) for k in FUNCTION_TIMERS)
-        rows.append({"delta": delta, "cold_wall": cold_wall, "cold_ipopt": cold.stats.get("t_wall_total", cold.solve_time),
-                     "cold_it": cold.iterations, "wall": warm_wall, "ipopt": ipopt, "it": warm.iterations,
-                     "functions": functions, "hessian": warm.stats.get("t_wall_nlp_hess_l", 0.0), "linear": linear,
-                     "rel": warm.nlp_objective / cold.nlp_objective - 1.0, "dw": float(np.abs(warm.weights - cold.weights).max()),
-                     "ok": cold.success and warm.success, "verified": verified.passed, "verify": verify_time,
-                     "distance": warm.stats.get("memory_distance", float("nan")), **steps})
-        print(f"zmp.delta {delta:.5f}: cold {cold_wall * 1e3:6.1f} ms ({cold.iterations} it), memory "
-              f"{warm_wall * 1e3:6.1f} ms ({warm.iterations} it, from distance {rows[-1]['distance']:.3g}), "
-              f"objective rel. diff {rows[-1]['rel']:+.1e}, max |dW| {rows[-1]['dw']:.1e} rad, "
-              f"verified {verified.passed} ({verify_time * 1e3:.0f} ms)", flush=True)
+    for n_pass in range(args.passes):
+        deltas = np.random.default_rng(args.seed + n_pass).uniform(0.045, 0.055, args.values)
+        rows = [_measure(nlp, cold_nlp, float(delta), clock, args.timing) for delta in deltas]
+        _summary(rows, args.timing, f"pass {n_pass + 1} of {args.passes}, " if args.passes > 1 else "")
+
+
+def _measure(nlp, cold_nlp, delta: float, clock: dict, timing: bool) -> dict:
+    """Solve zmp.delta = `delta` cold and from the memory, verify the latter; one printed line, one row."""
+    import stsopt
+
+    values = {"zmp.delta": delta}
+    t1 = time.perf_counter()
+    cold = stsopt.solve(cold_nlp.with_values(values))
+    cold_wall = time.perf_counter() - t1
+    clock.clear()
+    t1 = time.perf_counter()
+    moved = nlp.with_values(values)
+    warm, linear = _solve(moved, timing)
+    warm_wall = time.perf_counter() - t1
+    steps = dict(clock)
+    t1 = time.perf_counter()
+    verified = stsopt.verify(stsopt.Manifold.from_solution(moved, warm))
+    verify_time = time.perf_counter() - t1
+    row = {"delta": delta, "cold_wall": cold_wall, "cold_ipopt": cold.solve_time, "cold_it": cold.iterations,
+           "wall": warm_wall, "ipopt": warm.solve_time, "it": warm.iterations,
+           "functions": sum(warm.stats.get(k, 0.0) for k in FUNCTION_TIMERS),
+           "hessian": warm.stats.get("t_wall_nlp_hess_l", 0.0), "linear": linear,
+           "rel": warm.nlp_objective / cold.nlp_objective - 1.0, "dw": float(np.abs(warm.weights - cold.weights).max()),
+           "ok": cold.success and warm.success, "verified": verified.passed, "verify": verify_time,
+           "distance": warm.stats.get("memory_distance", float("nan")), **steps}
+    print(f"zmp.delta {delta:.5f}: cold {cold_wall * 1e3:6.1f} ms ({cold.iterations} it), memory "
+          f"{warm_wall * 1e3:6.1f} ms ({warm.iterations} it, from distance {row['distance']:.3g}), "
+          f"objective rel. diff {row['rel']:+.1e}, max |dW| {row['dw']:.1e} rad, "
+          f"verified {verified.passed} ({verify_time * 1e3:.0f} ms)", flush=True)
+    return row
+
+def _summary(rows: list[dict], timing: bool, label: str) -> None:
+    """Print the medians of one pass over the values."""
     med = {k: statistics.median(r.get(k, 0.0) for r in rows) for k in rows[0] if k not in ("ok", "verified")}
-    for _, label in STEPS:
-        med[label] = statistics.median(r.get(label, 0.0) for r in rows)
+    for _, step in STEPS:
+        med[step] = statistics.median(r.get(step, 0.0) for r in rows)
     ms = {k: v * 1e3 for k, v in med.items()}
-    print(f"\nmedian over {len(rows)} values (load average {open('/proc/loadavg').read().split()[0]}):")
+    print(f"\n{label}median over {len(rows)} values (load average {open('/proc/loadavg').read().split()[0]}):")
     print(f"  cold:   with_values + stsopt.solve {ms['cold_wall']:6.1f} ms, IPOPT {ms['cold_ipopt']:6.1f} ms, "
           f"{med['cold_it']:.0f} iterations")
     print(f"  memory: with_values + stsopt.solve {ms['wall']:6.1f} ms, IPOPT {ms['ipopt']:6.1f} ms, "
           f"{med['it']:.1f} iterations, nearest entry at distance {med['distance']:.3g}")
     print(f"  ratio memory / cold: wall {med['wall'] / med['cold_wall']:.2f}, IPOPT {med['ipopt'] / med['cold_ipopt']:.2f}")
-    la = f", of which linear algebra (PDSystemSolverTotal) {ms['linear']:.1f} ms" if args.timing else ""
+    la = f", of which linear algebra (PDSystemSolverTotal) {ms['linear']:.1f} ms" if timing else ""
     print(f"  memory solves' split (medians): NLP functions {ms['functions']:.1f} ms (Lagrangian Hessian "
           f"{ms['hessian']:.1f} ms), rest of IPOPT {ms['ipopt'] - ms['functions']:.1f} ms{la}; stsopt around "
-          f"IPOPT {ms['wall'] - ms['ipopt']:.1f} ms: " + ", ".join(f"{label} {ms[label]:.2f}" for _, label in STEPS)
+          f"IPOPT {ms['wall'] - ms['ipopt']:.1f} ms: " + ", ".join(f"{step} {ms[step]:.2f}" for _, step in STEPS)
           + f"; dense verification (not in the solve) {ms['verify']:.0f} ms")
     print(f"  largest |objective difference| memory vs cold: {max(abs(r['rel']) for r in rows):.1e} (relative); "
           f"largest |dW| {max(r['dw'] for r in rows):.1e} rad; all succeeded: {all(r['ok'] for r in rows)}; "

@@ -461,8 +461,8 @@ class SolverSettings:
             same NLP structure and store each solved one (`true`, default;
             `stsopt.solver.memory`), or always start cold (`false`: a result
             then never depends on what was solved before; on a degenerate
-            optimum a warm solve may end up to ~1e-5 rad from a cold one, with
-            the same objective to ~1e-8).
+            optimum a warm solve may end up to ~4e-5 rad from a cold one, with
+            the same objective to ~2e-8).
     """
 
     name: str = "ipopt"
