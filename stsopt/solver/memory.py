@@ -204,8 +204,11 @@ def _write_whole(path: Path, data: bytes) -> None:
 
 
 def remember(nlp: ManifoldNLP, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray, objective: float,
-             root: Path | None = None) -> Path | None:
+             root: Path | None = None, compress: bool = False) -> Path | None:
     """Store a solution of `nlp`; None when the store is not writable.
+
+    `compress`: a zip-compressed entry (a third of the size, for the shipped store); a solve's own
+    store writes it plain (faster).
 
     A stored solution of the same values is replaced only by one with a lower NLP objective
     (`objective`), so a warm solve that ends in a worse local optimum never displaces a better one.
@@ -217,7 +220,7 @@ def remember(nlp: ManifoldNLP, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarr
         return None
     values = value_vector(nlp)
     buf = io.BytesIO()
-    np.savez(buf, values=values, x=np.asarray(x, dtype=float), lam_x=np.asarray(lam_x, dtype=float),
+    (np.savez_compressed if compress else np.savez)(buf, values=values, x=np.asarray(x, dtype=float), lam_x=np.asarray(lam_x, dtype=float),
              lam_g=np.asarray(lam_g, dtype=float), objective=np.float64(objective))
     path = folder / f"{hashlib.sha256(values.tobytes()).hexdigest()[:24]}.npz"
     try:

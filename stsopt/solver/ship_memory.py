@@ -21,8 +21,17 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("--out", default=str(memory.SHIPPED), help="store folder (default: the shipped store)")
+    parser.add_argument("--problems", nargs="+", default=None, metavar="NAME",
+                        help="bundled problems to solve (default: all); their structures' old entries are removed")
     args = parser.parse_args(argv)
-    for name in bundled_problems():
+    names = bundled_problems() if args.problems is None else args.problems
+    for name in names:
+        if args.problems is not None:  # a changed problem: its old values' entries would stay next to the new
+            for variant in ("robust", "functional", "conditional"):
+                old = memory.store_dir(build(load_problem(name).with_overrides({"variant": variant})), Path(args.out))
+                for entry in old.glob("*.npz") if old is not None else []:
+                    entry.unlink()
+    for name in names:
         base = load_problem(name)
         for variant in ("robust", "functional", "conditional"):
             nlp = build(base.with_overrides({"variant": variant, "solver.memory": False}))
@@ -31,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name} [{variant}]: not stored ({sol.status})")
                 continue
             path = memory.remember(nlp, sol.x, sol.multipliers["lam_x"], sol.multipliers["lam_g"],
-                                   sol.nlp_objective, root=Path(args.out))
+                                   sol.nlp_objective, root=Path(args.out), compress=True)
             print(f"{name} [{variant}]: {path}")
     return 0
 
