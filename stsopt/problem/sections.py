@@ -459,9 +459,11 @@ class SolverSettings:
             paper's lookup table: one NLP per force sample, each started from
             the default posture) or `joint` (one NLP holding all postures).
         memory: start an IPOPT solve from the nearest stored solution of the
-            same NLP structure and store each solved one (`true`;
-            `stsopt.solver.memory`), or always start cold (`false`, default:
-            a result then never depends on what was solved before).
+            same NLP structure and store each solved one (`true`, default;
+            `stsopt.solver.memory`), or always start cold (`false`: a result
+            then never depends on what was solved before; on a degenerate
+            optimum a warm solve may end up to ~4e-5 rad from a cold one, with
+            the same objective to ~2e-8).
         coarse_start: a 2-D solve (no stored solution, `x0` or `warm_start`) first solves the same
             problem with its constraints only on the cost grid's s_v values, then starts the full
             solve from that solution (`stsopt.solver.coarse`): `"auto"` (default: for the robust and
@@ -476,7 +478,7 @@ class SolverSettings:
     lifted: bool = True
     compile: Any = "auto"
     pointwise: str = "independent"
-    memory: bool = False
+    memory: bool = True
     coarse_start: Any = "auto"
 
     def validate(self, p: str) -> None:
