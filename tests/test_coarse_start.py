@@ -20,7 +20,8 @@ SURFACE = "talos_sts_2d"
 
 @pytest.fixture(scope="module")
 def robust_2d():
-    problem = stsopt.load_problem(SURFACE).with_overrides({"variant": "robust"})
+    # memory off: a stored solution (the default's memory start) takes precedence over the coarse start
+    problem = stsopt.load_problem(SURFACE).with_overrides({"variant": "robust", "solver.memory": False})
     return stsopt.build(problem), stsopt.build(coarse.coarse_problem(problem))
 
 
