@@ -20,7 +20,10 @@ TINY = "talos_robust_tiny"
 
 @pytest.fixture(scope="module")
 def tiny_rows():
-    ctx = bench.BenchContext(base=stsopt.load_problem(DEFAULT_PROBLEM), time_limit=10.0, nlps={}, reuse={},
+    # the limit only guards against a hang (speed is measured by the bench, never asserted here): on the
+    # tiny problem sqpmethod_qrqp takes 5.1 s and SLSQP 0.8 s on a quiet machine, but SLSQP was seen at
+    # 9 s under a load of 6 and 10 s made the test fail there
+    ctx = bench.BenchContext(base=stsopt.load_problem(DEFAULT_PROBLEM), time_limit=30.0, nlps={}, reuse={},
                              warm_x={})
     rows = [bench.run_one(ctx, TINY, name, "default", 0) for name in SOLVERS]
     return ctx, bench.finalize(rows)
