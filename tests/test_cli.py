@@ -36,6 +36,15 @@ def test_solve_then_verify(tmp_path, capsys):
     assert code == 0 and "ok  ZMP band excess" in out and out.strip().endswith("verified")
 
 
+def test_solve_says_where_it_started_and_no_memory_starts_cold(capsys):
+    argv = ["solve", "--variant", "functional", *SMALL, "--set", "zmp.delta=0.0437"]
+    assert run(argv, capsys)[0] == 0  # stores its solution (the memory is on by default)
+    code, _, err = run(argv, capsys)
+    assert code == 0 and re.search(r"; start: stored solution \S+ at distance 0\n", err), err
+    code, _, err = run([*argv, "--no-memory"], capsys)
+    assert code == 0 and "start:" not in err and "Solve_Succeeded" in err, err
+
+
 def test_verify_fails_with_exit_1_beyond_tolerance(tmp_path, capsys):
     path = tmp_path / "m.json"
     # a robust manifold constrained at 3 values of s only (0, 0.5, 1): between them the hands

@@ -40,6 +40,11 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                         "and compile in the background for the next solve")
     p.add_argument("--no-compile", dest="compile", action="store_false",
                    help="evaluate the NLP functions in CasADi's virtual machine (no compiler needed)")
+    p.add_argument("--no-memory", dest="memory", action="store_false", default=None,
+                   help="start cold: neither start from the solution memory nor store into it (the problem's "
+                        "solver.memory, on by default, starts every solve from the nearest stored solution of "
+                        "the same NLP structure; docs/scripting.md); a result then never depends on what was "
+                        "solved before")
     p.add_argument("--save-infeasible", action="store_true",
                    help="write the artifact even when the problem is infeasible, the solver did not converge or "
                         "the manifold fails verification (without it, --out is written only for a verified "
@@ -80,8 +85,10 @@ def _solve_variant(problem, out: Path | None, save_infeasible: bool, options: di
 
     log(f"[{problem.variant}] building and solving {problem.name} with {problem.solver.name} ...")
     nlp, solution = solve_problem(problem, options=options, progress=log)
+    start = solution.stats.get("memory_start")
     log(f"[{problem.variant}] {solution.status}: {solution.iterations} iterations, "
-        f"solve {solution.solve_time:.2f} s, objective {solution.objective:.6g}")
+        f"solve {solution.solve_time:.2f} s, objective {solution.objective:.6g}"
+        + (f"; start: {start}" if start else ""))
     return manifold_or_error(problem, nlp, solution, out, save_infeasible)
 
 
@@ -106,6 +113,8 @@ def cmd_solve(args) -> int:
     problem = load(args.problem, args.set, args.variant)
     if args.compile is not None:  # default: the problem's solver.compile ("auto")
         problem = problem.with_overrides({"solver.compile": args.compile})
+    if args.memory is False:  # default: the problem's solver.memory (true)
+        problem = problem.with_overrides({"solver.memory": False})
     options = dict(parse_override(o) for o in args.option)
     out = Path(args.out) if args.out else None
     if out is not None:
