@@ -197,3 +197,21 @@ def test_the_test_suite_has_a_store_of_its_own(tmp_path_factory):
     root = memory.user_root()
     assert root == Path(os.environ["STSOPT_CACHE"]) / "memory"
     assert Path(tmp_path_factory.getbasetemp()) in root.parents
+
+
+def test_memory_check_keeps_the_better_of_the_warm_and_a_cold_solve(problem):
+    """`solver.memory_check`: near zmp.delta = 0.04 the robust problem has several local optima and either
+    start may land in the worse one (docs/bench.md); with the check the result is never worse than a
+    cold solve, and the stats say which was kept."""
+    base = stsopt.build(problem.with_overrides({"variant": "robust", "solver.compile": False,
+                                                "solver.memory": True, "solver.memory_check": True}))
+    assert solve(base).success  # stored (and checked against a cold solve of its own values)
+    nlp = base.with_values({"zmp.delta": 0.040})
+    checked = solve(nlp)
+    cold = solve(_without_memory(nlp))
+    assert checked.success and cold.success
+    assert "checked against a cold solve" in checked.stats["memory_start"], checked.stats
+    assert checked.stats["memory_check"] in ("warm", "cold")
+    assert checked.nlp_objective <= cold.nlp_objective * (1 + 1e-9)
+    unchecked = solve(nlp.with_values({"solver.memory_check": False}))
+    assert "checked" not in unchecked.stats["memory_start"]

@@ -104,6 +104,7 @@ REGISTRY_CASES = {
     "solver.compile": ({}, True),
     "solver.coarse_start": ({}, False),
     "solver.memory": ({}, False),
+    "solver.memory_check": ({}, True),
 }
 
 

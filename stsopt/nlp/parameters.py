@@ -155,7 +155,7 @@ VALUE_SETTINGS: dict[str, tuple[str, ...]] = {
     "hands.radius": ("bound",), "limits.margin": ("bound",),
     "joints.synergy_seed": ("start",), "joints.synergy_starts": ("start",),
     "solver.name": ("solve",), "solver.options": ("solve",), "solver.tolerance": ("solve",),
-    "solver.compile": ("solve",), "solver.coarse_start": ("solve",), "solver.memory": ("solve",),
+    "solver.compile": ("solve",), "solver.coarse_start": ("solve",), "solver.memory": ("solve",), "solver.memory_check": ("solve",),
     "zmp.foot_edges": ("figure", "bound", "simulation"), "zmp.release_margin": ("bound",),
     "zmp.foot_width": ("simulation",), "sim.gains": ("simulation",), "joints.highlight": ("figure",),
     "name": ("label",),

@@ -464,6 +464,11 @@ class SolverSettings:
             then never depends on what was solved before; on a degenerate
             optimum a warm solve may end up to ~4e-5 rad from a cold one, with
             the same objective to ~2e-8).
+        memory_check: with the memory, also solve cold when the warm solve succeeded and keep the
+            one with the lower NLP objective (`stats["memory_start"]` says which, and by how much):
+            near some values the robust problem has several local optima, and either start may land
+            in the worse one (docs/bench.md, "Far starts and local optima"). Doubles the solve time;
+            default `false`.
         coarse_start: a 2-D solve (no stored solution, `x0` or `warm_start`) first solves the same
             problem with its constraints only on the cost grid's s_v values, then starts the full
             solve from that solution (`stsopt.solver.coarse`): `"auto"` (default: for the robust and
@@ -479,6 +484,7 @@ class SolverSettings:
     compile: Any = "auto"
     pointwise: str = "independent"
     memory: bool = True
+    memory_check: bool = False
     coarse_start: Any = "auto"
 
     def validate(self, p: str) -> None:
@@ -492,6 +498,8 @@ class SolverSettings:
             _fail(f"{p}.pointwise", self.pointwise, "'independent' or 'joint'")
         if not isinstance(self.memory, bool):
             _fail(f"{p}.memory", self.memory, "true or false")
+        if not isinstance(self.memory_check, bool):
+            _fail(f"{p}.memory_check", self.memory_check, "true or false")
         if self.coarse_start not in (True, False, "auto") or isinstance(self.coarse_start, (int, float)) and \
                 not isinstance(self.coarse_start, bool):
             _fail(f"{p}.coarse_start", self.coarse_start, 'true, false or "auto"')

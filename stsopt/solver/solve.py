@@ -369,12 +369,30 @@ def _solve_once(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress,
             kept.solve_time = solution.solve_time + cold.solve_time
             kept.iterations = max(solution.iterations, 0) + max(cold.iterations, 0)
             solution = kept
+        elif settings.memory_check:
+            solution = _keep_the_better(solution, _solve_nlpsol(nlp, x0, options, progress, None), dist)
     elif use_memory:
         solution.stats["memory_start"] = "cold: no stored solution of this structure"
     if use_memory and solution.success:
         memory.remember(nlp, solution.x, solution.multipliers["lam_x"], solution.multipliers["lam_g"],
                         solution.nlp_objective)
     return solution
+
+
+def _keep_the_better(warm: Solution, cold: Solution, dist: float) -> Solution:
+    """`solver.memory_check`: of a successful warm solve and a cold one, the one with the lower NLP objective
+    (the warm one on a tie or when the cold one failed), with both recorded in `stats["memory_start"]`."""
+    better = cold.success and cold.nlp_objective < warm.nlp_objective
+    kept = cold if better else warm
+    gap = (warm.nlp_objective - cold.nlp_objective) / max(abs(cold.nlp_objective), 1e-300)
+    kept.stats["memory_start"] = (f"{warm.stats['memory_start']}; checked against a cold solve ({cold.status}, "
+                                  f"NLP objective {cold.nlp_objective:.9g} against the warm {warm.nlp_objective:.9g}, "
+                                  f"warm - cold = {gap:+.1e} relative): kept the {'cold' if better else 'warm'} solve")
+    kept.stats["memory_distance"] = dist
+    kept.stats["memory_check"] = "cold" if better else "warm"
+    kept.solve_time = warm.solve_time + cold.solve_time
+    kept.iterations = max(warm.iterations, 0) + max(cold.iterations, 0)
+    return kept
 
 
 def _solve_from_coarse(nlp: ManifoldNLP, options: dict[str, Any] | None, progress, use_memory: bool) -> Solution:
