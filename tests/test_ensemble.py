@@ -179,8 +179,21 @@ def test_cop_feedback_moves_s_against_the_cop_error(functional):
 # --- ensemble --------------------------------------------------------------
 def test_named_ensembles():
     assert len(ENSEMBLES["standard"]) >= 14 and all(n in MEMBERS for v in ENSEMBLES.values() for n in v)
+    from stsopt.sim.adapt import servo_gains
+
+    # stiff and damped scale the robot's own gains: on Talos's (an artifact without a sim table) they are
+    # the 20000/400 and 5000/400 that the members set before
     stiff = load_ensemble("stiff")[0].settings(SimSettings())
-    assert {c: (kp, kv) for c, kp, kv in stiff.gains}["leg"] == (20000.0, 400.0)
+    assert {c: (kp, kv) for c, kp, kv in stiff.gain_scale} == {"leg": (4.0, 4.0), "torso": (4.0, 4.0)}
+    fitted = {c: (kp, kv) for c, kp, kv in servo_gains({}, None, stiff)}
+    assert fitted == {"leg": (20000.0, 400.0), "torso": (20000.0, 400.0), "arm": (500.0, 10.0), "other": (100.0, 2.0)}
+    damped = load_ensemble("damped")[0].settings(SimSettings())
+    assert {c: (kp, kv) for c, kp, kv in servo_gains({}, None, damped)}["torso"] == (5000.0, 400.0)
+    # the scale applies to the base's gains too (--gains leg=1000/10 --ensemble stiff), and once only
+    both = replace(stiff, gains=(("leg", 1000.0, 10.0),))
+    once = servo_gains({}, None, both)
+    assert {c: (kp, kv) for c, kp, kv in once}["leg"] == (4000.0, 40.0)
+    assert servo_gains({}, None, replace(both, gains=once, gain_scale=())) == once
     assert load_ensemble("latency100")[0].settings(SimSettings()).latency == 0.1
     assert [m.name for m in load_ensemble("quick")] == ENSEMBLES["quick"]
 
@@ -190,6 +203,7 @@ def test_named_ensembles():
     ('[[member]]\nname = "a"\nfricton = 0.5\n', "member 'a': unknown field 'fricton'"),
     ('[[member]]\nname = "a"\nmass_scale = -1.0\n', "member 'a'.*mass_scale"),
     ('[[member]]\nname = "a"\ngains = "leg=1"\n', "member 'a': gains 'leg=1'"),
+    ('[[member]]\nname = "a"\ngain_scale = "knee=2/2"\n', "member 'a': gain_scale 'knee=2/2'"),
     ('[[member]]\nname = "a"\n[[member]]\nname = "a"\n', "given twice"),
     ('[[member]]\ndescription = "no name"\n', "member name None"),
     ('title = "x"\n', "unknown key"),

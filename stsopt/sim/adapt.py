@@ -108,13 +108,16 @@ def scaled_gains(mass: float, height: float) -> tuple:
 def servo_gains(problem: dict, robot: Robot, settings: SimSettings) -> tuple:
     """Gains (class, kp, kv) of every joint class: `settings.gains`, else the problem's `sim.gains`,
     else scaled (`scaled_gains`); an artifact without a `sim` table: `DEFAULT_GAINS` (see the module
-    docstring)."""
+    docstring); then `settings.gain_scale` multiplies those of its classes. Settings with the result as
+    `gains` keep `gain_scale = ()` (`fitted`), so that fitting twice changes nothing."""
     if "sim" not in problem:
         base = {c: (kp, kv) for c, kp, kv in DEFAULT_GAINS}
     else:
         base = {c: (kp, kv) for c, kp, kv in scaled_gains(robot.mass, com_height(robot))}
         base.update({c: (float(v[0]), float(v[1])) for c, v in (problem["sim"].get("gains") or {}).items()})
     base.update({c: (kp, kv) for c, kp, kv in settings.gains})
+    for c, kp_factor, kv_factor in settings.gain_scale:  # then scaled (ensemble members: stiff, damped)
+        base[c] = (_significant(base[c][0] * kp_factor), _significant(base[c][1] * kv_factor))
     return tuple((c, *base[c]) for c in SERVO_CLASSES)
 
 
@@ -122,7 +125,7 @@ def fitted(manifold: Manifold, settings: SimSettings) -> tuple[SimSettings, Sole
     """`settings` with every class's gains filled in for the manifold's robot, and its sole box."""
     problem = manifold.payload.get("problem", {})
     gains = servo_gains(problem, manifold.load_robot(), settings)
-    return replace(settings, gains=gains), sole_box(problem, settings)
+    return replace(settings, gains=gains, gain_scale=()), sole_box(problem, settings)
 
 
 def fit_text(manifold: Manifold, settings: SimSettings) -> str:

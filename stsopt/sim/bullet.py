@@ -482,7 +482,7 @@ def build_bullet_model(robot: Robot, hands: Sequence[str], settings: SimSettings
     import pinocchio as pin
 
     settings = settings or SimSettings()
-    settings = replace(settings, gains=servo_gains({"sim": {}}, robot, settings))
+    settings = replace(settings, gains=servo_gains({"sim": {}}, robot, settings), gain_scale=())
     if sole is None:
         sole = (sole_box({}, settings) if settings.sole_size is not None else
                 SoleBox(*robot_feet(robot), SOLE_THICKNESS, "the robot's foot collision geometry"))

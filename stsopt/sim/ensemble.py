@@ -20,7 +20,8 @@ noise and latency, human profile). `ENSEMBLES` names the shipped lists;
     fall_ratio = 0.5
 
 Fields (`MEMBER_FIELDS`): the `SimSettings` ones listed there; `gains`
-takes the `--gains` text. A wrong field name, a value of the wrong type or
+takes the `--gains` text; `gain_scale` the same text with factors of the robot's own kp/kv
+(`stiff`: `legs=4/4`). A wrong field name, a value of the wrong type or
 out of range is refused with the member and the field named.
 
 `run_ensemble` runs every member x manifold x cell in one process pool (the
@@ -48,6 +49,7 @@ from stsopt.sim.settings import SimSettings, parse_gains
 #: member field -> (type, what it is); all are `SimSettings` fields
 MEMBER_FIELDS = {
     "gains": (str, "servo gains CLASS=KP/KV,... (leg, torso, arm, other; legs = leg and torso)"),
+    "gain_scale": (str, "the robot's servo gains times CLASS=KP_FACTOR/KV_FACTOR,... (e.g. legs=4/4)"),
     "effort_limits": (bool, "clamp servo torques to the URDF effort limits"),
     "mass_scale": (float, "every body's mass and inertia times this"),
     "com_shift": (float, "whole-body CoM moved forward by this [m]"),
@@ -80,6 +82,9 @@ class Member:
         values = dict(self.overrides)
         if "gains" in values:
             values["gains"] = parse_gains(values["gains"], base.gains, what=f"member {self.name!r}: gains")
+        if "gain_scale" in values:
+            values["gain_scale"] = parse_gains(values["gain_scale"], base.gain_scale,
+                                               what=f"member {self.name!r}: gain_scale")
         try:
             return replace(base, **values)
         except SimulationError as exc:
@@ -122,17 +127,20 @@ def member_from_dict(entry: dict, where: str = "ensemble") -> Member:
     return result
 
 
-_LEGS_DAMPED = "leg=5000/400,torso=5000/400"
-_LEGS_STIFF = "leg=20000/400,torso=20000/400"
+#: relative to the robot's own gains, so that another robot's ensemble is as much stiffer or better
+#: damped as Talos's (Talos: 5000/100 -> 5000/400 and 20000/400)
+_LEGS_DAMPED = "legs=1/4"
+_LEGS_STIFF = "legs=4/4"
 
 #: every named member (the issue's list)
 MEMBERS = {m.name: m for m in [
-    member("default", "documented model: legs and torso 5000/100, arms 500/10"),
+    member("default", "the robot's servo gains (Talos: legs and torso 5000/100, arms 500/10)"),
     # members whose verdicts at 2 ms depend on the step run at the one benchmarks/timestep_convergence.py
     # picks (>= 75 of 77 cells as at 0.5 ms; docs/simulation.md): damped 7 / 76 / 77 successes at
     # 2 / 1 / 0.5 ms, noise5N 53 / 58 / 62
-    member("damped", "legs and torso kv 400 (5000/400), 1 ms steps", gains=_LEGS_DAMPED, timestep=0.001),
-    member("stiff", "legs and torso 20000/400, 1 ms steps", gains=_LEGS_STIFF, timestep=0.001),
+    member("damped", "legs and torso kv x4 (Talos 5000/400), 1 ms steps", gain_scale=_LEGS_DAMPED, timestep=0.001),
+    member("stiff", "legs and torso kp and kv x4 (Talos 20000/400), 1 ms steps", gain_scale=_LEGS_STIFF,
+           timestep=0.001),
     member("effort", "servo torques clamped to the URDF effort limits", effort_limits=True),
     member("mass+10", "every mass and inertia +10 %", mass_scale=1.1),
     member("mass-10", "every mass and inertia -10 %", mass_scale=0.9),

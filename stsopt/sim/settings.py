@@ -221,6 +221,9 @@ class SimSettings:
         impratio: MuJoCo frictional-to-normal impedance ratio.
         gains: (class, kp, kv) of joint classes `leg`, `torso`, `arm`, `other` that replace the robot's
             (the problem's `sim.gains`, else scaled from the robot's mass: `stsopt.sim.adapt`); `()`: the robot's.
+        gain_scale: (class, kp factor, kv factor) that multiply the gains of those classes, the robot's or
+            `gains` (an ensemble member stiffer or better damped than whatever robot and base it runs on,
+            e.g. `stiff`: legs x4 / x4).
         gain_overrides: (joint name, kp, kv) for single joints.
         effort_limits: clamp servo torques to the URDF effort limits.
         cutoff: controller low-pass cut-off [Hz] (None: off).
@@ -258,6 +261,7 @@ class SimSettings:
     friction: float = 1.0
     impratio: float = 100.0
     gains: tuple = ()
+    gain_scale: tuple = ()
     gain_overrides: tuple = ()
     effort_limits: bool = False
     cutoff: float | None = None
@@ -309,9 +313,11 @@ class SimSettings:
             raise SimulationError(f"integrator = {self.integrator!r}: expected one of {', '.join(INTEGRATORS)}")
         if self.setpoint not in ("interpolate", "hold"):
             raise SimulationError(f"setpoint = {self.setpoint!r}: expected 'interpolate' or 'hold'")
-        classes = [g[0] for g in self.gains]
-        if len(set(classes)) != len(classes) or not set(classes) <= set(SERVO_CLASSES):
-            raise SimulationError(f"gains: classes {classes}; expected each of {', '.join(SERVO_CLASSES)} at most once")
+        for key in ("gains", "gain_scale"):
+            classes = [g[0] for g in getattr(self, key)]
+            if len(set(classes)) != len(classes) or not set(classes) <= set(SERVO_CLASSES):
+                raise SimulationError(f"{key}: classes {classes}; expected each of {', '.join(SERVO_CLASSES)} "
+                                      f"at most once")
 
     def human(self, peak: float, rise_time: float, n_hands: int = 2) -> HumanForce:
         """The human force of the grid cell (M = `peak` [N], h = `rise_time` [s]) with these settings' options.
@@ -327,5 +333,5 @@ class SimSettings:
 
     def model_key(self) -> tuple:
         """The settings the compiled model depends on (for caching)."""
-        return (self.engine, self.timestep, self.integrator, self.sole_size, self.friction, self.impratio, self.gains, self.gain_overrides,
+        return (self.engine, self.timestep, self.integrator, self.sole_size, self.friction, self.impratio, self.gains, self.gain_scale, self.gain_overrides,
                 self.effort_limits, self.mass_scale, self.com_shift)
