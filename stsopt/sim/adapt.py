@@ -108,8 +108,8 @@ def scaled_gains(mass: float, height: float) -> tuple:
 def servo_gains(problem: dict, robot: Robot, settings: SimSettings) -> tuple:
     """Gains (class, kp, kv) of every joint class: `settings.gains`, else the problem's `sim.gains`,
     else scaled (`scaled_gains`); an artifact without a `sim` table: `DEFAULT_GAINS` (see the module
-    docstring); then `settings.gain_scale` multiplies those of its classes. Settings with the result as
-    `gains` keep `gain_scale = ()` (`fitted`), so that fitting twice changes nothing."""
+    docstring); then `settings.gain_scale` multiplies those of its classes (`with_servo_gains` keeps
+    the result with the scale cleared)."""
     if "sim" not in problem:
         base = {c: (kp, kv) for c, kp, kv in DEFAULT_GAINS}
     else:
@@ -121,11 +121,16 @@ def servo_gains(problem: dict, robot: Robot, settings: SimSettings) -> tuple:
     return tuple((c, *base[c]) for c in SERVO_CLASSES)
 
 
+def with_servo_gains(problem: dict, robot: Robot, settings: SimSettings) -> SimSettings:
+    """`settings` with `gains` set for every class (`servo_gains`) and `gain_scale` cleared, since the
+    result already carries it: filling in twice changes nothing."""
+    return replace(settings, gains=servo_gains(problem, robot, settings), gain_scale=())
+
+
 def fitted(manifold: Manifold, settings: SimSettings) -> tuple[SimSettings, SoleBox]:
     """`settings` with every class's gains filled in for the manifold's robot, and its sole box."""
     problem = manifold.payload.get("problem", {})
-    gains = servo_gains(problem, manifold.load_robot(), settings)
-    return replace(settings, gains=gains, gain_scale=()), sole_box(problem, settings)
+    return with_servo_gains(problem, manifold.load_robot(), settings), sole_box(problem, settings)
 
 
 def fit_text(manifold: Manifold, settings: SimSettings) -> str:

@@ -41,7 +41,7 @@ import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +50,7 @@ from stsopt.manifold.manifold import Manifold
 from stsopt.model.mujoco import MASSLESS_INERTIA, MASSLESS_MASS, root_link_name, urdf_text
 from stsopt.model.feet import robot_feet
 from stsopt.model.robot import Robot
-from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, servo_gains, sole_box
+from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, sole_box, with_servo_gains
 from stsopt.sim.human import SimulationError
 from stsopt.sim.measure import Measurement, convex_hull, pitch_of, polygon_margin
 from stsopt.sim.mjcf import joint_classes
@@ -482,7 +482,7 @@ def build_bullet_model(robot: Robot, hands: Sequence[str], settings: SimSettings
     import pinocchio as pin
 
     settings = settings or SimSettings()
-    settings = replace(settings, gains=servo_gains({"sim": {}}, robot, settings), gain_scale=())
+    settings = with_servo_gains({"sim": {}}, robot, settings)
     if sole is None:
         sole = (sole_box({}, settings) if settings.sole_size is not None else
                 SoleBox(*robot_feet(robot), SOLE_THICKNESS, "the robot's foot collision geometry"))

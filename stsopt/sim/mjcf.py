@@ -31,7 +31,7 @@ docs/simulation.md):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -49,7 +49,7 @@ from stsopt.model.mujoco import (
 )
 from stsopt.model.robot import Robot
 from stsopt.model.feet import robot_feet
-from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, servo_gains, sole_box
+from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, sole_box, with_servo_gains
 from stsopt.sim.human import SimulationError
 from stsopt.sim.settings import INTEGRATORS, SimSettings
 
@@ -223,7 +223,7 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
         sole: the sole box (default: `settings.sole_size`, else the robot's foot collision geometry).
     """
     settings = settings or SimSettings()
-    settings = replace(settings, gains=servo_gains({"sim": {}}, robot, settings), gain_scale=())
+    settings = with_servo_gains({"sim": {}}, robot, settings)
     if sole is None:
         sole = (sole_box({}, settings) if settings.sole_size is not None else
                 SoleBox(*robot_feet(robot), SOLE_THICKNESS, "the robot's foot collision geometry"))
