@@ -359,16 +359,14 @@ def _solve_once(nlp: ManifoldNLP, x0, options: dict[str, Any] | None, progress,
         solution.stats["memory_distance"] = dist
         if not solution.success:
             cold = _solve_nlpsol(nlp, x0, options, progress, None)
-            better = cold.success or (not solution.feasible and cold.max_violation < solution.max_violation)
+            better = _cold_is_better(solution, cold)
             kept, other = (cold, solution) if better else (solution, cold)
             kept.stats["memory_start"] = (f"{solution.stats['memory_start']}: the warm solve failed "
                                           f"({solution.status}); kept the {'cold' if better else 'warm'} solve "
                                           f"({kept.status}, NLP objective {kept.nlp_objective:.6g} against "
                                           f"{other.nlp_objective:.6g})")
             kept.stats["memory_distance"] = dist
-            kept.solve_time = solution.solve_time + cold.solve_time
-            kept.iterations = max(solution.iterations, 0) + max(cold.iterations, 0)
-            solution = kept
+            solution = _charged(kept, solution, cold)
         elif settings.memory_check:
             solution = _keep_the_better(solution, _solve_nlpsol(nlp, x0, options, progress, None), dist)
     elif use_memory:
@@ -390,8 +388,19 @@ def _keep_the_better(warm: Solution, cold: Solution, dist: float) -> Solution:
                                   f"warm - cold = {gap:+.1e} relative): kept the {'cold' if better else 'warm'} solve")
     kept.stats["memory_distance"] = dist
     kept.stats["memory_check"] = "cold" if better else "warm"
-    kept.solve_time = warm.solve_time + cold.solve_time
-    kept.iterations = max(warm.iterations, 0) + max(cold.iterations, 0)
+    return _charged(kept, warm, cold)
+
+
+def _cold_is_better(started: Solution, cold: Solution) -> bool:
+    """After a started (warm or coarse-started) solve failed: whether to keep the cold solve instead
+    (it succeeded, or neither is feasible and it violates the constraints less)."""
+    return cold.success or (not started.feasible and cold.max_violation < started.max_violation)
+
+
+def _charged(kept: Solution, first: Solution, second: Solution) -> Solution:
+    """`kept` (one of two solves of the same NLP) charged both solves' time and iterations."""
+    kept.solve_time = first.solve_time + second.solve_time
+    kept.iterations = max(first.iterations, 0) + max(second.iterations, 0)
     return kept
 
 
@@ -414,12 +423,11 @@ def _solve_from_coarse(nlp: ManifoldNLP, options: dict[str, Any] | None, progres
                                           f"{first.iterations} iterations, {first.solve_time:.3g} s")
         if not solution.success:
             cold = _solve_nlpsol(nlp, None, options, progress, None)
-            better = cold.success or (not solution.feasible and cold.max_violation < solution.max_violation)
+            better = _cold_is_better(solution, cold)
             kept = cold if better else solution
             kept.stats["coarse_start"] = (f"{solution.stats['coarse_start']}; the started solve failed "
                                           f"({solution.status}): kept the {'cold' if better else 'started'} solve")
-            kept.solve_time, kept.iterations = solution.solve_time + cold.solve_time, solution.iterations + cold.iterations
-            solution = kept
+            solution = _charged(kept, solution, cold)
     if use_memory:
         solution.stats["memory_start"] = "cold: no stored solution of this structure (coarse start)"
     solution.stats["coarse_iterations"] = max(first.iterations, 0)
