@@ -32,6 +32,7 @@ ENGINE_TIMESTEPS = {"mujoco": 0.002, "pybullet": 0.0005}
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
                    "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)",
+                   "stabilized": "smoothed, with an ankle stabilizer (100 Hz) on the real CoM and the CoP",
                    "wbc": "a whole-body QP (pink): soles fixed, CoM from the measured force, posture, hands at the grip",
                    "wbc+manifold": "the same QP with q(s) as posture target and the manifold's CoM as CoM target"}
 #: `--log` formats

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -72,6 +72,9 @@ class Observation:
             soles' midpoint [m] (`stsopt.model.zmp.zmp_full`, the optimiser's model).
         force_vertical: measured total vertical hand force [N] (positive up); a 2-D manifold's
             controller reads it (s_v), a 1-D one ignores it.
+        configuration: the robot's Pinocchio configuration from its joint encoders and base state
+            (`World.configuration`), or None (a force-only observation).
+        soles_mid: world (x, y) of the soles' midpoint [m], which `cop` is relative to.
     """
 
     t: float
@@ -83,6 +86,8 @@ class Observation:
     pitch: float
     zmp_reference: float
     force_vertical: float = 0.0
+    configuration: np.ndarray | None = None
+    soles_mid: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     @classmethod
     def of_force(cls, force: float, t: float = 0.0, vertical: float = 0.0) -> Observation:

@@ -4,7 +4,7 @@
 -> Controller` and a line of description; `make_controller` turns a name, a
 factory or a `Controller` instance into the controller of one rollout. The
 controllers themselves: `stsopt.sim.control` (the paper's, filtered, CoP
-feedback), `stsopt.sim.governor` (`smoothed`) and `stsopt.sim.wbc` (the
+feedback), `stsopt.sim.governor` (`smoothed`), `stsopt.sim.stabilizer` (`stabilized`) and `stsopt.sim.wbc` (the
 whole-body QP `wbc` and its hybrid with the manifold, `wbc+manifold`; they need
 the optional `wbc` extra).
 """
@@ -16,6 +16,7 @@ from collections.abc import Callable
 from stsopt.sim.control import Controller, CopFeedbackController, ManifoldController
 from stsopt.sim.governor import smoothed
 from stsopt.sim.human import SimulationError
+from stsopt.sim.stabilizer import stabilized
 from stsopt.sim.wbc import wbc, wbc_manifold
 
 
@@ -42,6 +43,9 @@ CONTROLLERS: dict[str, tuple[Callable, str]] = {
     "smoothed": (smoothed, "s tracks the force filtered 1 Hz on the rise, 2 Hz on the fall, as a critically damped "
                            "second-order system (12 rad/s) with an inverted-pendulum CoP bound on its acceleration; "
                            "a falling target followed at once"),
+    "stabilized": (stabilized, "`smoothed` with an ankle stabilizer at 100 Hz: the real CoM's DCM driven onto the "
+                               "manifold's CoM, the desired CoP limited to the sole less 2 cm, the ankle pitch "
+                               "targets integrating the CoP error, the hand force's moment fed forward"),
     "wbc": (wbc, "a whole-body QP (pink, 100 Hz): soles fixed, the CoM where the static ZMP of the measured force "
                  "stays at the support centre, the default posture, the hands at the grip (SimSettings.wbc)"),
     "wbc+manifold": (wbc_manifold, "the same QP with the manifold as reference: q(s) as the posture target and "

@@ -197,7 +197,8 @@ class Setpoints:
         position, quaternion, velocity = world.base_state()
         return Observation(t=t, force=f, cop=m.cop - m.mid, base_position=position,
                            base_quaternion=quaternion, base_velocity=velocity,
-                           pitch=m.pitch, zmp_reference=zmp, force_vertical=f_v)
+                           pitch=m.pitch, zmp_reference=zmp, force_vertical=f_v,
+                           configuration=world.configuration(), soles_mid=np.asarray(m.mid, dtype=float)[:2])
 
     def step(self, t: float, world: World, m: Measurement) -> None:
         """Run the controller if its period has come, and set the servo targets of this physics step.
@@ -283,7 +284,7 @@ class Recorder:
 
 def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSettings | None = None,
             posture: Callable | None = None, record: bool = True, label: str | None = None,
-            sim: SimModel | None = None, human: HumanForce | None = None, controller="paper",
+            sim: EngineModel | None = None, human: HumanForce | None = None, controller="paper",
             hook: Callable | None = None) -> RolloutResult:
     """Simulate the manifold controller under the human force of one (M, h) cell.
 

@@ -1,0 +1,128 @@
+"""The `stabilized` controller (`stsopt.sim.stabilizer`): its ankle joints and their sign against numeric
+Pinocchio, its premise (an ankle offset moves the CoP) against MuJoCo's contact forces, its sag correction
+in a rollout against `pin.centerOfMass` of the simulated robot, its ramp of the base's commands, and bad
+settings."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from stsopt.sim.control import Command, Observation
+from stsopt.sim.controllers import CONTROLLERS, make_controller
+from stsopt.sim.governor import smoothed
+from stsopt.sim.human import SimulationError
+from stsopt.sim.reference import PostureReference
+from stsopt.sim.rollout import rollout
+from stsopt.sim.settings import SimSettings
+from stsopt.sim.stabilizer import AnkleStabilizer, ankle_pitch_joints
+
+
+def test_the_ankle_pitch_joints_and_their_sign_against_numeric_pinocchio(functional):
+    ankles = ankle_pitch_joints(functional)
+    assert sorted(name for _, name, _ in ankles) == ["leg_left_5_joint", "leg_right_5_joint"]
+    ref = PostureReference(functional)
+    model, data = ref.robot.model, ref.robot.model.createData()
+    q0 = ref.placed(functional.active(0.0))
+    for (index, name, sign), sole in zip(ankles, ref.robot.sole_frames):
+        assert functional.joint_names[index] == name
+
+        def com_over_sole(q):  # the CoM in the sole's frame: what a fixed foot sees
+            com = pin.centerOfMass(model, data, q)
+            pin.updateFramePlacements(model, data)
+            return data.oMf[sole].actInv(com)
+
+        q1 = q0.copy()
+        q1[model.joints[model.getJointId(name)].idx_q] += 1e-4
+        dx = (com_over_sole(q1)[0] - com_over_sole(q0)[0]) / 1e-4
+        assert np.sign(dx) == sign
+        assert 0.5 < abs(dx) < 1.2  # about the CoM's height above the ankle [m / rad]
+
+
+class _Offset(AnkleStabilizer):
+    """The stabilizer's ankle offset held at `value` from t = 0.3 s, without feedback."""
+
+    value = 0.002
+
+    def step(self, obs):
+        command = super().step(obs)
+        q = command.q.copy()
+        if obs.t >= 0.3:
+            for i, sign in zip(self.index, self.sign):
+                q[i] += sign * self.value
+        self.last = Command(force=command.force, s=command.s, q=q)
+        return self.last
+
+
+def test_an_ankle_offset_moves_the_cop_back_as_much_as_the_model_says(functional):
+    """The premise of the ankle law against MuJoCo's contact forces: + sign d moves the CoP back by about
+    d / per_metre before the body has moved."""
+    made = {}
+
+    def factory(manifold, posture, settings):
+        made["c"] = _Offset.from_manifold(manifold, smoothed(manifold, posture, settings), settings, gain=1e-9,
+                                          feedforward=0.0, bias_cutoff=None)
+        return made["c"]
+
+    result = rollout(functional, 1.0, 2.0, SimSettings(settle=0.0), controller=factory)
+    t, cop = result.series["t"], result.series["cop"][:, 0]
+    before = cop[np.searchsorted(t, 0.29)]
+    after = cop[(t > 0.3) & (t < 0.36)].min()
+    expected = _Offset.value / made["c"].per_metre
+    assert 0.5 * expected < before - after < 2.0 * expected  # measured 3.0 cm for 2.3 cm modelled
+
+
+def test_it_removes_the_servos_sag_at_rest(functional):
+    """The real CoM (`pin.centerOfMass` of the simulated robot) at rest: at the force onset (the servos
+    alone, since the pre-roll runs no controller) it sags more than 5 mm behind the commanded CoM; after a
+    pull and 2 s at rest under the stabilizer it is on it."""
+    ref = PostureReference(functional)
+    result = rollout(functional, 100.0, 1.0, SimSettings(settle=2.0), controller="stabilized")
+    series = result.series
+
+    def gap(k):
+        real = pin.centerOfMass(ref.robot.model, ref.data, series["q"][k])[0] - series["mid_x"][k]
+        return real - ref.posture(functional.active(series["s"][k])).com_x  # q(s), without the ankle offset
+
+    assert result.success
+    assert gap(0) < -0.005
+    assert abs(gap(-1)) < 0.004
+    assert math.isfinite(result.control_ms_median)
+
+
+def test_it_ramps_the_base_commands_and_holds_still_without_encoders(functional):
+    settings = SimSettings()
+    stabilizer = make_controller("stabilized", functional, None, settings)
+    base = smoothed(functional, None, settings)
+    assert stabilizer.tick_rate == 100.0 and stabilizer.every == 5
+    previous = base.last.q
+    for k in range(40):  # force-only observations: no configuration, no CoP, so no feedback
+        obs = Observation.of_force(0.0 if k < 10 else 80.0, t=k / 100.0)
+        command = stabilizer.step(obs)
+        if k % 5 == 0:
+            previous, target = base.last.q, base.step(obs).q
+        w = (k % 5 + 1) / 5
+        expected = previous + w * (target - previous)
+        moment = stabilizer.per_metre * 0.0  # no configuration: no hand height, no feedforward
+        np.testing.assert_allclose(command.q, np.clip(expected, base.lower, base.upper), atol=1e-12)
+        assert stabilizer.offset == 0.0 and moment == 0.0
+    assert command.s == base.last.s > 0
+
+
+@pytest.mark.parametrize("options, message", [({"gain": 1.0}, "gain = 1.0"), ({"k": -1.0}, "k = -1.0"),
+                                              ({"margin": math.nan}, "margin = nan"), ({"margin": 0.15}, "feet"),
+                                              ({"bias_cutoff": 0.0}, "bias_cutoff = 0.0"),
+                                              ({"feedforward": 2.0}, "feedforward = 2.0")])
+def test_bad_settings_are_refused(functional, options, message):
+    settings = SimSettings()
+    with pytest.raises(SimulationError, match=message):
+        AnkleStabilizer.from_manifold(functional, smoothed(functional, None, settings), settings, **options)
+
+
+def test_it_is_registered():
+    from stsopt.cli.simulate import CONTROLLER_HELP
+
+    assert "stabilized" in CONTROLLERS and "stabilized" in CONTROLLER_HELP
