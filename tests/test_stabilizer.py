@@ -113,7 +113,8 @@ def test_it_ramps_the_base_commands_and_holds_still_without_encoders(functional)
 
 
 @pytest.mark.parametrize("options, message", [({"gain": 1.0}, "gain = 1.0"), ({"k": -1.0}, "k = -1.0"),
-                                              ({"margin": math.nan}, "margin = nan"), ({"margin": 0.15}, "feet"),
+                                              ({"heel_margin": math.nan}, "heel_margin = nan"),
+                                              ({"toe_margin": 0.15, "heel_margin": 0.1}, "feet"),
                                               ({"bias_cutoff": 0.0}, "bias_cutoff = 0.0"),
                                               ({"feedforward": 2.0}, "feedforward = 2.0")])
 def test_bad_settings_are_refused(functional, options, message):

@@ -44,7 +44,7 @@ CONTROLLERS: dict[str, tuple[Callable, str]] = {
                            "second-order system (12 rad/s) with an inverted-pendulum CoP bound on its acceleration; "
                            "a falling target followed at once"),
     "stabilized": (stabilized, "`smoothed` with an ankle stabilizer at 100 Hz: the real CoM's DCM driven onto the "
-                               "manifold's CoM, the desired CoP limited to the sole less 2 cm, the ankle pitch "
+                               "manifold's CoM, the desired CoP limited to the sole less 2 cm at the heel, 0.5 cm at the toe, the ankle pitch "
                                "targets integrating the CoP error, the hand force's moment fed forward"),
     "wbc": (wbc, "a whole-body QP (pink, 100 Hz): soles fixed, the CoM where the static ZMP of the measured force "
                  "stays at the support centre, the default posture, the hands at the grip (SimSettings.wbc)"),

@@ -12,7 +12,13 @@ hand force.
   is p_des = xi + k (xi - x_ref) + f z_hand / (m g) + b, where x_ref is the CoM
   of the commanded posture q(s): the body is driven onto the manifold's CoM
   (the servos alone leave it 1-2 cm behind: they sag under gravity).
-- **CoP limit.** p_des is clamped to the sole less `margin` [m].
+- **CoP limit.** p_des is clamped to the sole less `heel_margin` at the back
+  and `toe_margin` at the front [m]. The heel sees transients (a person who
+  lets go: the CoP overshoots towards the heel while the body comes forward),
+  which the limit cuts; the toes see sustained loads (the hand force shifts
+  the static ZMP forward for the whole pull), where a wide limit shrinks the
+  CoPs the DCM can use and lets it diverge (measured: a 2 cm toe margin fell
+  in 12 of 77 cells of com+2cm and 14 of mass-10, 0.5 cm in 0 and 3).
 - **Bias.** b low-passes (`bias_cutoff` Hz) the measured CoP minus the static
   ZMP of the model, p - (x + f z_hand / (m g)): a robot heavier or lighter, or
   with its CoM elsewhere, than its model.
@@ -95,7 +101,8 @@ class AnkleStabilizer(Controller):
         rate: the stabilizer's rate [Hz].
         k: DCM gain (p_des = xi + k (xi - x_ref) + ...) [-] (>= 0).
         gain: fraction of the CoP error corrected per tick, in (0, 1) (above about 0.7 it oscillates).
-        margin: CoP limit inside the sole [m] (>= 0).
+        heel_margin: CoP limit inside the back edge [m] (>= 0).
+        toe_margin: CoP limit inside the front edge [m] (>= 0).
         feedforward: fraction of the hand force's moment fed forward to the ankles, in [0, 1].
         bias_cutoff: cut-off of the CoP bias estimate [Hz] (> 0), or None (no bias).
         velocity_cutoff: cut-off of the CoM velocity's difference filter [Hz] (> 0).
@@ -103,19 +110,22 @@ class AnkleStabilizer(Controller):
     """
 
     def __init__(self, base: ManifoldController, reference, ankles, ankle_kp, feet, rate: float = 100.0,
-                 k: float = 1.0, gain: float = 0.5, margin: float = 0.02, feedforward: float = 1.0,
+                 k: float = 1.0, gain: float = 0.5, heel_margin: float = 0.02, toe_margin: float = 0.005,
+                 feedforward: float = 1.0,
                  bias_cutoff: float | None = 0.3, velocity_cutoff: float = 20.0, max_offset: float = 0.05):
         checks = (("rate", rate, rate > 0), ("k", k, k >= 0), ("gain", gain, 0 < gain < 1),
-                  ("margin", margin, margin >= 0), ("feedforward", feedforward, 0 <= feedforward <= 1),
+                  ("heel_margin", heel_margin, heel_margin >= 0), ("toe_margin", toe_margin, toe_margin >= 0),
+                  ("feedforward", feedforward, 0 <= feedforward <= 1),
                   ("velocity_cutoff", velocity_cutoff, velocity_cutoff > 0), ("max_offset", max_offset, max_offset > 0),
                   ("bias_cutoff", bias_cutoff, bias_cutoff is None or bias_cutoff > 0))
         for name, value, ok in checks:
             if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
                 raise SimulationError(f"controller stabilized: {name} = {value!r} is out of range (see "
                                       f"stsopt.sim.stabilizer.AnkleStabilizer)")
-        if not (len(feet) == 2 and feet[0] + margin < feet[1] - margin):
-            raise SimulationError(f"controller stabilized: feet = {tuple(feet)!r} with margin {margin}: expected "
-                                  f"(back, front) with back + margin < front - margin [m]")
+        if not (len(feet) == 2 and feet[0] + heel_margin < feet[1] - toe_margin):
+            raise SimulationError(f"controller stabilized: feet = {tuple(feet)!r} with margins {heel_margin} (heel) "
+                                  f"and {toe_margin} (toe): expected (back, front) with back + heel_margin < "
+                                  f"front - toe_margin [m]")
         kp = np.asarray(ankle_kp, dtype=float)
         if kp.shape != (len(ankles),) or not np.all(kp > 0):
             raise SimulationError(f"controller stabilized: ankle_kp = {ankle_kp!r}: expected one stiffness > 0 "
@@ -128,10 +138,11 @@ class AnkleStabilizer(Controller):
         self.sign = np.array([s for _, _, s in ankles])
         self.weight = robot.mass * GRAVITY
         self.per_metre = self.weight / float(kp.sum())  # ankle angle [rad] per metre of CoP
-        self.low, self.high = feet[0] + margin, feet[1] - margin
+        self.low, self.high = feet[0] + heel_margin, feet[1] - toe_margin
         self.tick_rate = float(rate)
         self.period = 1.0 / self.tick_rate
-        self.k, self.gain, self.feedforward, self.max_offset = float(k), float(gain), float(feedforward), float(max_offset)
+        self.k, self.gain = float(k), float(gain)
+        self.feedforward, self.max_offset = float(feedforward), float(max_offset)
         self.bias_cutoff = bias_cutoff
         self._a_bias = 1.0 - math.exp(-2.0 * math.pi * bias_cutoff * self.period) if bias_cutoff else 0.0
         self._a_velocity = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff * self.period)
