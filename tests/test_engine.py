@@ -103,7 +103,8 @@ def test_frozen_posture_at_rest_agrees_in_both_engines(pybullet, frozen):
     """Issue 22, must show 1: the frozen default posture at rest for 5 s: CoP within 2 mm, no drift."""
     cop = {}
     for engine, dt in (("mujoco", 0.002), ("pybullet", 0.0005)):
-        r = rollout(frozen, 0.0, 2.5, SimSettings(engine=engine, timestep=dt, settle=0.0), record=True)
+        r = rollout(frozen, 0.0, 2.5, SimSettings(engine=engine, timestep=dt, settle=0.0), record=True,
+                    controller="paper")  # the servos alone
         assert r.success and not r.unstable, (engine, r.failure_reason)
         S = r.series
         keep = S["t"] >= 0.0

@@ -113,7 +113,7 @@ def test_paper_controller_protocol_equals_update(functional):
 
 
 def test_controllers_are_named_and_unknown_names_refused(functional):
-    assert set(CONTROLLERS) == {"paper", "filtered", "cop", "smoothed", "wbc", "wbc+manifold"}
+    assert set(CONTROLLERS) == {"paper", "filtered", "cop", "smoothed", "stabilized", "wbc", "wbc+manifold"}
     with pytest.raises(SimulationError, match="controller 'mpc'"):
         rollout(functional, 100.0, 0.4, SHORT, controller="mpc", record=False)
     with pytest.raises(SimulationError, match="controller 'mpc'"):

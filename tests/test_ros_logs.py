@@ -67,8 +67,9 @@ def q_from_messages(model, joint_state, tf) -> np.ndarray:
 @pytest.fixture(scope="module")
 def simulated(small_artifact, tmp_path_factory):
     out = tmp_path_factory.mktemp("ros") / "sim"
+    # the paper's controller: its command is q(s), which the test checks the log against
     assert run_simulate_cli(["simulate", str(small_artifact), *SIM_ARGS, "--record", "--log", "mcap",
-                             "--out", str(out)]) == 0
+                             "--controller", "paper", "--out", str(out)]) == 0
     return out
 
 

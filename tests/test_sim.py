@@ -176,7 +176,8 @@ def test_criterion_checks_in_order():
 @pytest.mark.parametrize("which", ["frozen", "robust", "functional"])
 def test_zero_force_stands(which, request, sim):
     manifold = request.getfixturevalue(which)
-    result = rollout(manifold, 0.0, 1.0, replace(SHORT, settle=2.0), sim=sim)
+    # the servos alone (the paper's controller): the stabilized default moves the CoM off the servos' sag
+    result = rollout(manifold, 0.0, 1.0, replace(SHORT, settle=2.0), sim=sim, controller="paper")
     assert result.success and not result.fell, result.failure_reason
     assert result.worst_cop_margin > 0.02  # the robust s = 0 posture stands near -delta by design
     lo, hi = result.cop_range
@@ -239,16 +240,18 @@ def test_quasistatic_cop_matches_static_zmp(robust_slow_ramp, robust, sim):
 
 
 # --- the grid --------------------------------------------------------------
-def test_grid_is_deterministic_and_independent_of_jobs(functional, frozen):
+@pytest.mark.parametrize("controller", ["paper", "stabilized"])
+def test_grid_is_deterministic_and_independent_of_jobs(functional, frozen, controller):
     settings = replace(SHORT, settle=0.3)
     args = ([functional, frozen], [100.0, 200.0], [0.4])
-    one = run_grid(*args, settings=settings, jobs=1, progress=False)
-    again = run_grid(*args, settings=settings, jobs=1, progress=False)
-    two = run_grid(*args, settings=settings, jobs=2, progress=False)
+    one = run_grid(*args, settings=settings, jobs=1, progress=False, controller=controller)
+    again = run_grid(*args, settings=settings, jobs=1, progress=False, controller=controller)
+    two = run_grid(*args, settings=settings, jobs=2, progress=False, controller=controller)
     text = [without_timing(results_csv(g, {}, {})) for g in (one, again, two)]
     assert text[0] == text[1] == text[2]
     assert len(text[0].splitlines()) == 1 + 4
-    assert one.counts()["frozen"] == 0  # a 100 N step-like pull in 0.4 s tips the frozen robot
+    if controller == "paper":
+        assert one.counts()["frozen"] == 0  # a 100 N step-like pull in 0.4 s tips the frozen robot
 
 
 # --- CLI -------------------------------------------------------------------

@@ -123,7 +123,9 @@ def test_bad_settings_are_refused(functional, options, message):
         AnkleStabilizer.from_manifold(functional, smoothed(functional, None, settings), settings, **options)
 
 
-def test_it_is_registered():
-    from stsopt.cli.simulate import CONTROLLER_HELP
+def test_it_is_registered_and_the_default():
+    from stsopt.cli import simulate
+    from stsopt.sim import controllers
 
-    assert "stabilized" in CONTROLLERS and "stabilized" in CONTROLLER_HELP
+    assert "stabilized" in CONTROLLERS and "stabilized" in simulate.CONTROLLER_HELP
+    assert simulate.DEFAULT_CONTROLLER == controllers.DEFAULT_CONTROLLER == "stabilized"

@@ -220,7 +220,7 @@ def test_a_3x3_grid_runs_for_both_new_controllers(tmp_path, functional, capsys):
     (["--controller", "wbc+manifold", "--wbc", "stiffness=3"], "--wbc 'stiffness=3': expected KEY=VALUE"),
     (["--controller", "wbc", "--wbc", "hand_cost=abc"], "hand_cost must be a number"),
     (["--controller", "wbc", "--wbc", "solver=nosuchqp"], "solver = 'nosuchqp': expected one of the installed"),
-    (["--wbc", "rate=200"], "expected --controller wbc or wbc+manifold (not paper)"),
+    (["--wbc", "rate=200"], "expected --controller wbc or wbc+manifold (not stabilized)"),
 ])
 def test_bad_controller_settings_get_one_line_and_exit_2(tmp_path, small_artifact, argv, message, capsys):
     from stsopt.cli import main

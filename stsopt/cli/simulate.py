@@ -29,10 +29,12 @@ INTEGRATOR_NAMES = ("implicitfast", "implicit", "euler", "rk4")
 ENGINE_HELP = {"mujoco": "MuJoCo, 2 ms steps (default)",
                "pybullet": "PyBullet with explicit PD servos, 0.5 ms steps (pip install 'stsopt[pybullet]')"}
 ENGINE_TIMESTEPS = {"mujoco": 0.002, "pybullet": 0.0005}
+#: the default --controller (equal to stsopt.sim.controllers.DEFAULT_CONTROLLER; a test checks)
+DEFAULT_CONTROLLER = "stabilized"
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
                    "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)",
-                   "stabilized": "smoothed, with an ankle stabilizer (100 Hz) on the real CoM and the CoP",
+                   "stabilized": "(the default) smoothed, with an ankle stabilizer (100 Hz) on the real CoM and the CoP",
                    "wbc": "a whole-body QP (pink): soles fixed, CoM from the measured force, posture, hands at the grip",
                    "wbc+manifold": "the same QP with q(s) as posture target and the manifold's CoM as CoM target"}
 #: `--log` formats
@@ -260,7 +262,7 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
                        f"{k} {v:g}" for k, v in ENGINE_TIMESTEPS.items()) + ")")
     p.add_argument("--integrator", default="implicitfast", choices=list(INTEGRATOR_NAMES),
                    help="MuJoCo integrator (default implicitfast)")
-    p.add_argument("--controller", default="paper", choices=list(CONTROLLER_HELP), metavar="NAME",
+    p.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=list(CONTROLLER_HELP), metavar="NAME",
                    help="online controller: " + "; ".join(f"{k}: {v}" for k, v in CONTROLLER_HELP.items())
                         + " (default paper)")
     p.add_argument("--wbc", action="append", default=[], metavar="KEY=VALUE,...",
@@ -495,7 +497,7 @@ def check_stands_at_rest(manifold, settings) -> None:
     from stsopt.sim import frozen_default, rollout
 
     rest = rollout(frozen_default(manifold), 0.0, 0.5 * REST_CHECK, replace(settings, settle=0.0), record=False,
-                   label="rest")
+                   label="rest", controller="paper")  # the servos alone
     if not rest.fell or rest.unstable:  # a CoP touching an edge is not a fall (Romeo's default posture does);
         return                          # numerically unstable settings get their own line after the grid
     from stsopt.sim.adapt import fit_text

@@ -35,15 +35,19 @@ def _cop(manifold, posture, settings) -> CopFeedbackController:
                                                cutoff=settings.cutoff, max_rate=settings.max_rate)
 
 
+#: the controller of `stsopt simulate`, `rollout`, `run_grid` and `run_ensemble` unless told otherwise
+#: (docs/simulation.md, "An ankle stabilizer": the most successes and upright rollouts over the ensemble)
+DEFAULT_CONTROLLER = "stabilized"
+
 #: name -> (factory(manifold, posture, settings) -> Controller, one-line description)
 CONTROLLERS: dict[str, tuple[Callable, str]] = {
-    "paper": (_paper, "the paper's s = f / f_max (SimSettings.cutoff / max_rate apply if set)"),
+    "paper": (_paper, "the paper's s = f / f_max, nothing else (SimSettings.cutoff / max_rate apply if set)"),
     "filtered": (_filtered, "s = f / f_max through a first-order low-pass (1 Hz unless SimSettings.cutoff)"),
     "cop": (_cop, "s = f / f_max - 1 /m x low-pass 2 Hz (CoP x - predicted static ZMP), clipped to [0, 1]"),
     "smoothed": (smoothed, "s tracks the force filtered 1 Hz on the rise, 2 Hz on the fall, as a critically damped "
                            "second-order system (12 rad/s) with an inverted-pendulum CoP bound on its acceleration; "
                            "a falling target followed at once"),
-    "stabilized": (stabilized, "`smoothed` with an ankle stabilizer at 100 Hz: the real CoM's DCM driven onto the "
+    "stabilized": (stabilized, "(the default) `smoothed` with an ankle stabilizer at 100 Hz: the real CoM's DCM driven onto the "
                                "manifold's CoM, the desired CoP limited to the sole less 2 cm at the heel, 0.5 cm at the toe, the ankle pitch "
                                "targets integrating the CoP error, the hand force's moment fed forward"),
     "wbc": (wbc, "a whole-body QP (pink, 100 Hz): soles fixed, the CoM where the static ZMP of the measured force "

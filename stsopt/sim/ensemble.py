@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
-from stsopt.sim.controllers import controller_factory
+from stsopt.sim.controllers import DEFAULT_CONTROLLER, controller_factory
 from stsopt.sim.grid import GridResult, references_of, run_tasks
 from stsopt.sim.human import SimulationError
 from stsopt.sim.settings import SimSettings, parse_gains
@@ -231,7 +231,7 @@ class EnsembleResult:
 def run_ensemble(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: Sequence[float],
                  members: Sequence[Member], settings: SimSettings | None = None, jobs: int = 1,
                  labels: Sequence[str] | None = None, progress: bool = True, stream=None,
-                 exports: Sequence[str | None] | None = None, controller="paper", hook=None,
+                 exports: Sequence[str | None] | None = None, controller=DEFAULT_CONTROLLER, hook=None,
                  scheduler=None) -> EnsembleResult:
     """Every member x manifold x (M, h) cell, in one pool of `jobs` processes (arguments as `run_grid`)."""
     base = settings or SimSettings()

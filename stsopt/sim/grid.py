@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
-from stsopt.sim.controllers import controller_factory
+from stsopt.sim.controllers import DEFAULT_CONTROLLER, controller_factory
 from stsopt.sim.human import SimulationError
 from stsopt.sim.reference import exported_posture, kind_of, reference_of
 from stsopt.sim.rollout import RolloutResult, rollout
@@ -67,7 +67,7 @@ _WORKER: dict = {}
 
 
 def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: SimSettings | list[SimSettings],
-                 controller="paper", hook=None) -> None:
+                 controller=DEFAULT_CONTROLLER, hook=None) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     refs = []
     for label, kind, payload, export in references:
@@ -134,7 +134,7 @@ class _Progress:
 def run_grid(manifolds: Sequence[Manifold], peaks: Sequence[float], rise_times: Sequence[float],
              settings: SimSettings | None = None, jobs: int = 1, labels: Sequence[str] | None = None,
              progress: bool = True, stream=None, exports: Sequence[str | None] | None = None,
-             controller="paper", hook=None, scheduler=None) -> GridResult:
+             controller=DEFAULT_CONTROLLER, hook=None, scheduler=None) -> GridResult:
     """Run every (M, h) cell for every manifold, over `jobs` processes.
 
     Results do not depend on `jobs` (every rollout starts from a fresh state).
@@ -230,7 +230,7 @@ def _run_dask(order: list[tuple], init: tuple, scheduler, out: list, bar) -> Non
 
 
 def run_tasks(tasks: list[tuple], references: list, settings: SimSettings | list[SimSettings], jobs: int,
-              controller="paper", hook=None, progress: bool = True, stream=None,
+              controller=DEFAULT_CONTROLLER, hook=None, progress: bool = True, stream=None,
               scheduler=None) -> tuple[list[RolloutResult], float]:
     """Run rollout tasks `(index, manifold index, M, h[, settings index])` over `jobs` processes.
 

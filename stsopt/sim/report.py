@@ -330,7 +330,7 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
 
 
 def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[str, str], files: list[str],
-                     command: str = "", controller: str = "paper", robots: dict[str, str] | None = None) -> str:
+                     command: str = "", controller: str = "stabilized", robots: dict[str, str] | None = None) -> str:
     """summary.md: counts per manifold, settings, files, wall time; `robots`: robot name -> its sole boxes
     and servo gains (`stsopt.sim.adapt.fit_text`)."""
     total = len(grid.peaks) * len(grid.rise_times)

@@ -32,7 +32,7 @@ from stsopt.sim.control import (
     Controller,
     Observation,
 )
-from stsopt.sim.controllers import make_controller
+from stsopt.sim.controllers import DEFAULT_CONTROLLER, make_controller
 from stsopt.sim.human import HumanForce
 from stsopt.sim.engine import EngineModel, World, engine_model_for, new_world
 from stsopt.sim.measure import Measurement
@@ -284,7 +284,7 @@ class Recorder:
 
 def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSettings | None = None,
             posture: Callable | None = None, record: bool = True, label: str | None = None,
-            sim: EngineModel | None = None, human: HumanForce | None = None, controller="paper",
+            sim: EngineModel | None = None, human: HumanForce | None = None, controller=DEFAULT_CONTROLLER,
             hook: Callable | None = None) -> RolloutResult:
     """Simulate the manifold controller under the human force of one (M, h) cell.
 
@@ -311,7 +311,7 @@ def rollout(manifold: Manifold, peak: float, rise_time: float, settings: SimSett
         label: name in the result (default: the manifold's variant).
         sim: a prebuilt model of `settings.engine` (default: `engine_model_for(manifold, settings)`).
         human: a custom force model (default: `settings.human(peak, rise_time)`).
-        controller: a name in `stsopt.sim.controllers.CONTROLLERS` (default `"paper"`: s = f / f_max), a
+        controller: a name in `stsopt.sim.controllers.CONTROLLERS` (default `DEFAULT_CONTROLLER`, `"stabilized"`), a
             factory `(manifold, posture, settings) -> Controller`, or a `Controller` (reset first).
         hook: called as `hook(t, sim, data)` at every physics step after the hand forces are set
             and before the step, with `data` the engine's own state (`World.native`; in MuJoCo the
