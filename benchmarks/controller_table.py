@@ -1,6 +1,6 @@
 """The per-member comparison table of controllers from their ensemble results.csv files.
 
-    .venv/bin/python benchmarks/controller_table.py paper=DIR wbc=DIR wbc+manifold=DIR [--goal paper,wbc]
+    .venv/bin/python benchmarks/controller_table.py paper=DIR wbc=DIR wbc+manifold=DIR [--goal paper,wbc] [--figure PNG]
 
 Each DIR (or DIR+DIR+...: their results.csv rows together) is the output of `stsopt simulate ARTIFACT --ensemble NAME --controller C --out DIR` on the same
 manifold, ensemble and grid. Prints one Markdown row per member: per controller success / did not fall,
@@ -8,7 +8,8 @@ the worst CoP margin over the member's cells [mm] (the smallest of the rollouts'
 the CoP reached an edge somewhere) and the largest hand drift from the grip [cm]; then the control step
 time per controller (the median of the rollouts' medians and of their p99 [ms], `control_ms_median`,
 `control_ms_p99`), and with `--goal A,B` whether A succeeds in at least as many cells as B in every
-member and A's median step time over B's.
+member and A's median step time over B's. `--figure PNG` draws successes and upright rollouts per member
+and controller (grouped bars).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", metavar="NAME=DIR")
     parser.add_argument("--goal", default="", metavar="A,B")
+    parser.add_argument("--figure", default="", metavar="PNG")
     args = parser.parse_args()
     runs = dict(item.split("=", 1) for item in args.runs)
     data = {name: read(folder) for name, folder in runs.items()}
@@ -81,10 +83,42 @@ def main() -> None:
         p99 = [float(r["control_ms_p99"]) for r in rows]
         medians[n] = med
         print(f"| {n} | {med:.3f} | {np.median(p99):.3f} | {max(p99):.2f} |")
+    if args.figure:
+        print(f"figure: {figure(data, names, members, Path(args.figure))}")
     if args.goal:
         a, b = args.goal.split(",")
         print(f"\n{a} >= {b} in success in {sum(wins)} of {len(wins)} members; {a}'s median step time is "
               f"{medians[a] / medians[b]:.3f} of {b}'s")
+
+
+def figure(data: dict, names: list[str], members: list[str], path: Path) -> Path:
+    """Grouped bars: per member, each controller's successes (filled) and upright rollouts (outline)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from stsopt.files import save_figure
+
+    fig, ax = plt.subplots(figsize=(12, 4.2))
+    width = 0.8 / len(names)
+    x = np.arange(len(members))
+    for i, n in enumerate(names):
+        s = [summary(data[n][m]) for m in members]
+        colour = f"C{i}"
+        ax.bar(x + i * width, [v["upright"] for v in s], width, fill=False, edgecolor=colour)
+        ax.bar(x + i * width, [v["success"] for v in s], width, color=colour, label=f"{n}: success (bar), upright "
+                                                                                    f"(outline)")
+    cells = summary(data[names[0]][members[0]])["cells"]
+    ax.axhline(0.95 * cells, color="k", lw=0.8, ls="--", label="95 % of the cells")
+    ax.set_xticks(x + 0.4 - width / 2, members, rotation=45, ha="right")
+    ax.set_ylabel(f"rollouts of {cells}")
+    ax.set_ylim(0, cells * 1.05)
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    out = save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return out
 
 
 if __name__ == "__main__":
