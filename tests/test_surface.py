@@ -305,3 +305,23 @@ def test_metrics_of_a_2d_manifold_use_its_slice_at_zero_vertical_force(surface_s
     lo, hi = manifold.band
     assert np.all(e.zmp_own >= lo - 1e-3) and np.all(e.zmp_own <= hi + 1e-3)
     assert manifold_metrics(manifold, e).mean_tolerated_force > 0.0
+
+
+def test_the_default_controller_runs_a_2d_manifold():
+    """`stabilized` over the paper's map on a 2-D manifold (`smoothed` takes 1-D ones only): s_v follows the
+    person's vertical force, and the robot stands a 100 N pull that also pushes down (the conditional
+    surface; the robust one tips at the onset with either controller)."""
+    from dataclasses import replace
+
+    from stsopt.sim import SimSettings, rollout
+    from stsopt.sim.controllers import make_controller
+
+    nlp = stsopt.build(stsopt.load_problem(SURFACE).with_overrides({"variant": "conditional"}))
+    manifold = stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp))
+    controller = make_controller("stabilized", manifold, None, SimSettings())
+    assert controller.base.vertical_range == manifold.vertical_range
+    settings = replace(SimSettings(settle=0.5), vertical_ratio=-0.3)
+    result = rollout(manifold, 100.0, 1.0, settings)
+    s_v = result.series["s_vertical"]
+    assert np.all(np.isfinite(s_v)) and s_v.max() - s_v.min() > 0.05
+    assert result.success, result.failure_reason

@@ -239,7 +239,13 @@ class AnkleStabilizer(Controller):
 
 
 def stabilized(manifold, posture, settings) -> AnkleStabilizer:
-    """The `stabilized` controller of one rollout: `smoothed` under the ankle stabilizer."""
+    """The `stabilized` controller of one rollout: `smoothed` under the ankle stabilizer (on a 2-D manifold,
+    which `smoothed` does not take, the paper's s = f / f_max and s_v from the vertical force)."""
     from stsopt.sim.governor import smoothed
 
-    return AnkleStabilizer.from_manifold(manifold, smoothed(manifold, posture, settings), settings)
+    if manifold.dims == 1:
+        base = smoothed(manifold, posture, settings)
+    else:
+        base = ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
+                                                cutoff=settings.cutoff, max_rate=settings.max_rate)
+    return AnkleStabilizer.from_manifold(manifold, base, settings)
