@@ -1,7 +1,7 @@
 """Time-step convergence of the simulation's verdicts, per ensemble member.
 
     .venv/bin/python benchmarks/timestep_convergence.py ARTIFACT [--members default,damped,stiff]
-        [--steps 0.002,0.001,0.0005] [--grid M=100:200:11,h=1:4:7] [--jobs 2] [--agree 75]
+        [--steps 0.002,0.001,0.0005] [--grid M=100:200:11,h=1:4:7] [--jobs 2] [--agree 75] [--controller paper]
 
 Runs each member on the grid at every physics step (the member's own `timestep` field is replaced),
 prints success / did-not-fall per step, how many cells give the same verdict at every step, and at
@@ -31,6 +31,7 @@ def main() -> None:
     parser.add_argument("--steps", default="0.002,0.001,0.0005", help="physics steps [s], coarsest first")
     parser.add_argument("--grid", default="M=100:200:11,h=1:4:7")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--controller", default="paper", help="a name of stsopt.sim.controllers.CONTROLLERS")
     parser.add_argument("--agree", type=int, default=75, help="cells that must agree with the finest step")
     args = parser.parse_args()
     manifold = load_manifold(args.artifact)
@@ -41,7 +42,8 @@ def main() -> None:
     for step in steps:
         members = [Member(n, MEMBERS[n].description, {**MEMBERS[n].overrides, "timestep": step}) for n in names]
         t0 = time.perf_counter()
-        result = run_ensemble([manifold], grid["M"], grid["h"], members, jobs=args.jobs, progress=False)
+        result = run_ensemble([manifold], grid["M"], grid["h"], members, jobs=args.jobs, progress=False,
+                              controller=args.controller)
         verdicts[step] = {n: [r.success for r in result.grids[n].results[manifold.variant]] for n in names}
         counts = {n: (sum(verdicts[step][n]), sum(not r.fell for r in result.grids[n].results[manifold.variant]))
                   for n in names}
