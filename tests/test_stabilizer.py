@@ -129,3 +129,23 @@ def test_it_is_registered_and_the_default():
 
     assert "stabilized" in CONTROLLERS and "stabilized" in simulate.CONTROLLER_HELP
     assert simulate.DEFAULT_CONTROLLER == controllers.DEFAULT_CONTROLLER == "stabilized"
+
+
+def test_the_weight_is_the_measured_normal_force(functional):
+    """With `measured_weight` the hand force's shift uses the soles' normal force, low-passed (a robot
+    lighter than its model); without a normal force, the model's weight."""
+    settings = SimSettings()
+    ref = PostureReference(functional)
+    q = ref.placed(functional.active(0.0))
+    stabilizer = make_controller("stabilized", functional, None, settings)
+    nominal = stabilizer.weight
+    obs = Observation.of_force(0.0)
+    for k in range(300):  # 3 s at 100 Hz of a robot 10 % lighter
+        obs = Observation(t=k / 100.0, force=0.0, cop=np.zeros(2), base_position=q[:3], base_quaternion=q[3:7],
+                          base_velocity=np.zeros(6), pitch=0.0, zmp_reference=0.0, configuration=q,
+                          normal_force=0.9 * nominal)
+        stabilizer.step(obs)
+    assert stabilizer.weight_measured == pytest.approx(0.9 * nominal, rel=1e-3)
+    stabilizer.reset()
+    stabilizer.step(Observation.of_force(10.0))  # no normal force: nothing measured
+    assert stabilizer.weight_measured is None

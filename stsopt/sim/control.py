@@ -75,6 +75,7 @@ class Observation:
         configuration: the robot's Pinocchio configuration from its joint encoders and base state
             (`World.configuration`), or None (a force-only observation).
         soles_mid: world (x, y) of the soles' midpoint [m], which `cop` is relative to.
+        normal_force: total vertical contact force of the soles [N] (their force sensors), NaN without contact.
     """
 
     t: float
@@ -88,6 +89,7 @@ class Observation:
     force_vertical: float = 0.0
     configuration: np.ndarray | None = None
     soles_mid: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    normal_force: float = math.nan
 
     @classmethod
     def of_force(cls, force: float, t: float = 0.0, vertical: float = 0.0) -> Observation:

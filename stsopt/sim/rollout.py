@@ -198,7 +198,8 @@ class Setpoints:
         return Observation(t=t, force=f, cop=m.cop - m.mid, base_position=position,
                            base_quaternion=quaternion, base_velocity=velocity,
                            pitch=m.pitch, zmp_reference=zmp, force_vertical=f_v,
-                           configuration=world.configuration(), soles_mid=np.asarray(m.mid, dtype=float)[:2])
+                           configuration=world.configuration(), soles_mid=np.asarray(m.mid, dtype=float)[:2],
+                           normal_force=float(m.fz_total))
 
     def step(self, t: float, world: World, m: Measurement) -> None:
         """Run the controller if its period has come, and set the servo targets of this physics step.

@@ -19,6 +19,11 @@ hand force.
   the static ZMP forward for the whole pull), where a wide limit shrinks the
   CoPs the DCM can use and lets it diverge (measured: a 2 cm toe margin fell
   in 12 of 77 cells of com+2cm and 14 of mass-10, 0.5 cm in 0 and 3).
+- **Weight.** m g in the hand force's shift f z_hand / (m g) is the soles'
+  measured normal force (`Observation.normal_force`, their force sensors),
+  low-passed at 0.5 Hz, not the model's: a robot 10 % lighter than its
+  model is shifted 10 % further by the same pull (mass-10 fell in 3 cells at
+  200 N with the model's weight, in none with the measured one).
 - **Bias.** b low-passes (`bias_cutoff` Hz) the measured CoP minus the static
   ZMP of the model, p - (x + f z_hand / (m g)): a robot heavier or lighter, or
   with its CoM elsewhere, than its model.
@@ -107,12 +112,15 @@ class AnkleStabilizer(Controller):
         bias_cutoff: cut-off of the CoP bias estimate [Hz] (> 0), or None (no bias).
         velocity_cutoff: cut-off of the CoM velocity's difference filter [Hz] (> 0).
         max_offset: largest |d| [rad] (> 0).
+        measured_weight: the hand force's shift uses the soles' measured normal force (low-passed 0.5 Hz)
+            instead of the model's weight (observations without it: the model's).
     """
 
     def __init__(self, base: ManifoldController, reference, ankles, ankle_kp, feet, rate: float = 100.0,
                  k: float = 1.0, gain: float = 0.5, heel_margin: float = 0.02, toe_margin: float = 0.005,
                  feedforward: float = 1.0,
-                 bias_cutoff: float | None = 0.3, velocity_cutoff: float = 20.0, max_offset: float = 0.05):
+                 bias_cutoff: float | None = 0.3, velocity_cutoff: float = 20.0, max_offset: float = 0.05,
+                 measured_weight: bool = True):
         checks = (("rate", rate, rate > 0), ("k", k, k >= 0), ("gain", gain, 0 < gain < 1),
                   ("heel_margin", heel_margin, heel_margin >= 0), ("toe_margin", toe_margin, toe_margin >= 0),
                   ("feedforward", feedforward, 0 <= feedforward <= 1),
@@ -144,6 +152,8 @@ class AnkleStabilizer(Controller):
         self.k, self.gain = float(k), float(gain)
         self.feedforward, self.max_offset = float(feedforward), float(max_offset)
         self.bias_cutoff = bias_cutoff
+        self.measured_weight = bool(measured_weight)
+        self._a_weight = 1.0 - math.exp(-2.0 * math.pi * 0.5 * self.period)  # 0.5 Hz: the weight, not its dynamics
         self._a_bias = 1.0 - math.exp(-2.0 * math.pi * bias_cutoff * self.period) if bias_cutoff else 0.0
         self._a_velocity = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff * self.period)
         self.every = max(1, round(self.tick_rate / base.rate))
@@ -184,6 +194,7 @@ class AnkleStabilizer(Controller):
         self.com_previous = None
         self.velocity = 0.0
         self.bias = None
+        self.weight_measured = None
         self.q_from = self.q_to = self.base.last.q.copy()
         self.com_reference = self.reference.posture(self.q_to).com_x
         self.last = self.base.last
@@ -215,7 +226,12 @@ class AnkleStabilizer(Controller):
         moment = 0.0
         if obs.configuration is not None and math.isfinite(cop):
             x, z, hand_z = self._com(obs.configuration, obs.soles_mid)
-            moment = max(force, 0.0) * hand_z / self.weight  # the hand force's shift of the static ZMP [m]
+            normal = float(obs.normal_force)
+            if self.measured_weight and math.isfinite(normal) and normal > 0.5 * self.weight:
+                self.weight_measured = normal if self.weight_measured is None else \
+                    self.weight_measured + self._a_weight * (normal - self.weight_measured)
+            weight = self.weight_measured or self.weight
+            moment = max(force, 0.0) * hand_z / weight  # the hand force's shift of the static ZMP [m]
             if self.com_previous is not None:
                 self.velocity += self._a_velocity * ((x - self.com_previous) / self.period - self.velocity)
             self.com_previous = x
