@@ -34,7 +34,7 @@ DEFAULT_CONTROLLER = "stabilized"
 CONTROLLER_HELP = {"paper": "s = f / f_max", "filtered": "s through a 1 Hz low-pass",
                    "cop": "s = f / f_max - 1/m x (CoP - predicted ZMP)",
                    "smoothed": "s tracks a rise-smoothed force through a second-order filter (a falling force at once)",
-                   "stabilized": "(the default) smoothed, with an ankle stabilizer (100 Hz) on the real CoM and the CoP",
+                   "stabilized": "smoothed, with an ankle stabilizer (100 Hz) on the real CoM and the CoP",
                    "wbc": "a whole-body QP (pink): soles fixed, CoM from the measured force, posture, hands at the grip",
                    "wbc+manifold": "the same QP with q(s) as posture target and the manifold's CoM as CoM target"}
 #: `--log` formats
@@ -264,7 +264,7 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
                    help="MuJoCo integrator (default implicitfast)")
     p.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=list(CONTROLLER_HELP), metavar="NAME",
                    help="online controller: " + "; ".join(f"{k}: {v}" for k, v in CONTROLLER_HELP.items())
-                        + " (default paper)")
+                        + f" (default {DEFAULT_CONTROLLER})")
     p.add_argument("--wbc", action="append", default=[], metavar="KEY=VALUE,...",
                    help="settings of the wbc and wbc+manifold controllers (stsopt.sim.settings.WbcSettings): rate "
                         "[Hz] (default 100), com_cost (10), com_gain (0.02), posture_cost (0.1), posture_gain (0.02), "
