@@ -124,6 +124,11 @@ class Command:
     s_vertical: float = math.nan
 
 
+def low_pass_weight(cutoff: float, period: float) -> float:
+    """Weight a of the first-order low-pass y += a (x - y) with cut-off `cutoff` [Hz] sampled every `period` [s]."""
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff * period)
+
+
 def _as_vector(value) -> np.ndarray:
     """Posture output (NumPy, list, CasADi DM) as a flat float vector."""
     try:
@@ -212,7 +217,7 @@ class ManifoldController(Controller):
         self.cutoff = cutoff
         self.max_rate = max_rate
         self.joint_names = list(joint_names) if joint_names is not None else None
-        self._alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff * self.period) if cutoff else 1.0
+        self._alpha = low_pass_weight(cutoff, self.period) if cutoff else 1.0
         self._fallback = None if fallback is None else np.clip(_as_vector(fallback), self.lower, self.upper)
         self.reset()
 
@@ -367,7 +372,7 @@ class CopFeedbackController(ManifoldController):
         self.gain = float(gain)
         self.error_cutoff = error_cutoff
         super().__init__(*args, **kwargs)
-        self._beta = 1.0 - math.exp(-2.0 * math.pi * error_cutoff * self.period) if error_cutoff else 1.0
+        self._beta = low_pass_weight(error_cutoff, self.period) if error_cutoff else 1.0
 
     def reset(self) -> None:
         self.error = 0.0

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from stsopt.sim.control import Controller, CopFeedbackController, ManifoldController
 from stsopt.sim.governor import smoothed
 from stsopt.sim.human import SimulationError
-from stsopt.sim.stabilizer import stabilized
+from stsopt.sim.stabilizer import AnkleStabilizer
 from stsopt.sim.wbc import wbc, wbc_manifold
 
 
@@ -35,6 +35,12 @@ def _cop(manifold, posture, settings) -> CopFeedbackController:
                                                cutoff=settings.cutoff, max_rate=settings.max_rate)
 
 
+def _stabilized(manifold, posture, settings) -> AnkleStabilizer:
+    """`smoothed` under the ankle stabilizer; on a 2-D manifold, which `smoothed` does not take, `paper`."""
+    base = (smoothed if manifold.dims == 1 else _paper)(manifold, posture, settings)
+    return AnkleStabilizer.from_manifold(manifold, base, settings)
+
+
 #: the controller of `stsopt simulate`, `rollout`, `run_grid` and `run_ensemble` unless told otherwise
 #: (docs/simulation.md, "An ankle stabilizer": the most successes and upright rollouts over the ensemble)
 DEFAULT_CONTROLLER = "stabilized"
@@ -47,9 +53,10 @@ CONTROLLERS: dict[str, tuple[Callable, str]] = {
     "smoothed": (smoothed, "s tracks the force filtered 1 Hz on the rise, 2 Hz on the fall, as a critically damped "
                            "second-order system (12 rad/s) with an inverted-pendulum CoP bound on its acceleration; "
                            "a falling target followed at once"),
-    "stabilized": (stabilized, "(the default) `smoothed` with an ankle stabilizer at 100 Hz: the real CoM's DCM driven onto the "
-                               "manifold's CoM, the desired CoP limited to the sole less 2 cm at the heel, 0.5 cm at the toe, the ankle pitch "
-                               "targets integrating the CoP error, the hand force's moment fed forward"),
+    "stabilized": (_stabilized, "(the default) `smoothed` with an ankle stabilizer at 100 Hz: the real CoM's DCM "
+                                "driven onto the manifold's CoM, the desired CoP limited to the sole less 2 cm at the "
+                                "heel, 0.5 cm at the toe, the ankle pitch targets integrating the CoP error, the hand "
+                                "force's moment fed forward"),
     "wbc": (wbc, "a whole-body QP (pink, 100 Hz): soles fixed, the CoM where the static ZMP of the measured force "
                  "stays at the support centre, the default posture, the hands at the grip (SimSettings.wbc)"),
     "wbc+manifold": (wbc_manifold, "the same QP with the manifold as reference: q(s) as the posture target and "

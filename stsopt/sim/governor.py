@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from stsopt.sim.control import ManifoldController
+from stsopt.sim.control import ManifoldController, low_pass_weight
 from stsopt.sim.human import SimulationError
 
 GRAVITY = 9.81
@@ -106,8 +106,8 @@ class LipmGovernor(ManifoldController):
         self.omega, self.margin, self.direct_down = float(omega), float(margin), bool(direct_down)
         self.up, self.down = float(up), float(down)
         super().__init__(*args, **kwargs)
-        self._a_up = 1.0 - math.exp(-2.0 * math.pi * self.up * self.period)
-        self._a_down = 1.0 - math.exp(-2.0 * math.pi * self.down * self.period)
+        self._a_up = low_pass_weight(self.up, self.period)
+        self._a_down = low_pass_weight(self.down, self.period)
 
     def reset(self) -> None:
         self.f_hat, self.s_dot, self.s_gov = 0.0, 0.0, 0.0

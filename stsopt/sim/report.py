@@ -17,6 +17,7 @@ import numpy as np
 
 from stsopt.files import save_figure, write_atomic
 from stsopt.manifold.manifold import Manifold
+from stsopt.sim.controllers import DEFAULT_CONTROLLER
 from stsopt.sim.grid import GridResult
 from stsopt.sim.rollout import RolloutResult
 from stsopt.sim.settings import SimSettings, gains_text
@@ -330,7 +331,7 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
 
 
 def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[str, str], files: list[str],
-                     command: str = "", controller: str = "stabilized", robots: dict[str, str] | None = None) -> str:
+                     command: str = "", controller: str = DEFAULT_CONTROLLER, robots: dict[str, str] | None = None) -> str:
     """summary.md: counts per manifold, settings, files, wall time; `robots`: robot name -> its sole boxes
     and servo gains (`stsopt.sim.adapt.fit_text`)."""
     total = len(grid.peaks) * len(grid.rise_times)

@@ -47,19 +47,21 @@ import math
 
 import numpy as np
 
-from stsopt.sim.control import Command, Controller, ManifoldController, Observation
+from stsopt.sim.control import Command, Controller, ManifoldController, Observation, low_pass_weight
 from stsopt.sim.human import SimulationError
 
 GRAVITY = 9.81
 
 
-def ankle_pitch_joints(manifold) -> list[tuple[int, str, float]]:
+def ankle_pitch_joints(manifold, reference=None) -> list[tuple[int, str, float]]:
     """(index among the active joints, name, sign) of each sole's ankle pitch joint.
 
     On the chain from each sole frame to the root, the first active joint whose
     motion at the sole (Pinocchio frame Jacobian, world-aligned, at q(0)) is a
     rotation about y. `sign` is +1 when raising the joint moves the CoM forward
     over a fixed sole, -1 when backward.
+
+    `reference`: the manifold's `PostureReference`, if the caller has one (else made here).
 
     Raises:
         SimulationError: a sole has no such joint among the manifold's active joints.
@@ -68,7 +70,7 @@ def ankle_pitch_joints(manifold) -> list[tuple[int, str, float]]:
 
     from stsopt.sim.reference import PostureReference
 
-    ref = PostureReference(manifold)
+    ref = reference or PostureReference(manifold)
     model, data = ref.robot.model, ref.robot.model.createData()
     q = ref.placed(np.asarray(manifold.active(0.0) if manifold.dims == 1 else manifold.active((0.0, 0.0))).ravel())
     pin.computeJointJacobians(model, data, q)
@@ -153,9 +155,9 @@ class AnkleStabilizer(Controller):
         self.feedforward, self.max_offset = float(feedforward), float(max_offset)
         self.bias_cutoff = bias_cutoff
         self.measured_weight = bool(measured_weight)
-        self._a_weight = 1.0 - math.exp(-2.0 * math.pi * 0.5 * self.period)  # 0.5 Hz: the weight, not its dynamics
-        self._a_bias = 1.0 - math.exp(-2.0 * math.pi * bias_cutoff * self.period) if bias_cutoff else 0.0
-        self._a_velocity = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff * self.period)
+        self._a_weight = low_pass_weight(0.5, self.period)  # 0.5 Hz: the weight, not its dynamics
+        self._a_bias = low_pass_weight(bias_cutoff, self.period) if bias_cutoff else 0.0
+        self._a_velocity = low_pass_weight(velocity_cutoff, self.period)
         self.every = max(1, round(self.tick_rate / base.rate))
         self.reset()
 
@@ -169,7 +171,7 @@ class AnkleStabilizer(Controller):
 
         reference = PostureReference(manifold)
         robot = reference.robot
-        ankles = ankle_pitch_joints(manifold)
+        ankles = ankle_pitch_joints(manifold, reference)
         full, sole = fitted(manifold, settings)
         classes = joint_classes(robot, manifold.hand_frames)
         gains = {c: kp for c, kp, _ in full.gains}
@@ -177,10 +179,6 @@ class AnkleStabilizer(Controller):
         gains_of.update({n: kp for n, kp, _ in settings.gain_overrides if n in gains_of})
         return cls(base, reference, ankles, [gains_of[n] for _, n, _ in ankles],
                    (sole.back, sole.front), **options)
-
-    @property
-    def rate(self) -> float:
-        return self.tick_rate
 
     @property
     def flags(self) -> dict[str, int]:
@@ -214,8 +212,7 @@ class AnkleStabilizer(Controller):
         """Run the base at its ticks, ramp its command, and offset the ankles (the `Controller` protocol)."""
         if self.ticks % self.every == 0:
             self.q_from = self.q_to
-            command = self.base.step(obs)
-            self.q_to = command.q
+            self.q_to = self.base.step(obs).q
             self.com_reference = self.reference.posture(self.q_to).com_x
         self.ticks += 1
         command = self.base.last
@@ -253,15 +250,3 @@ class AnkleStabilizer(Controller):
                             clipped=command.clipped, s_vertical=command.s_vertical)
         return self.last
 
-
-def stabilized(manifold, posture, settings) -> AnkleStabilizer:
-    """The `stabilized` controller of one rollout: `smoothed` under the ankle stabilizer (on a 2-D manifold,
-    which `smoothed` does not take, the paper's s = f / f_max and s_v from the vertical force)."""
-    from stsopt.sim.governor import smoothed
-
-    if manifold.dims == 1:
-        base = smoothed(manifold, posture, settings)
-    else:
-        base = ManifoldController.from_manifold(manifold, posture=posture, rate=settings.control_rate,
-                                                cutoff=settings.cutoff, max_rate=settings.max_rate)
-    return AnkleStabilizer.from_manifold(manifold, base, settings)
