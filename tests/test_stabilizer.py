@@ -106,9 +106,9 @@ def test_it_ramps_the_base_commands_and_holds_still_without_encoders(functional)
             previous, target = base.last.q, base.step(obs).q
         w = (k % 5 + 1) / 5
         expected = previous + w * (target - previous)
-        moment = stabilizer.per_metre * 0.0  # no configuration: no hand height, no feedforward
+        # no configuration: no feedback and no feedforward, so the command is the ramp itself
         np.testing.assert_allclose(command.q, np.clip(expected, base.lower, base.upper), atol=1e-12)
-        assert stabilizer.offset == 0.0 and moment == 0.0
+        assert stabilizer.offset == 0.0
     assert command.s == base.last.s > 0
 
 
