@@ -99,6 +99,12 @@ def functional_solved(problem):
 
 
 @pytest.fixture(scope="session")
+def conditional(problem):
+    """The solved conditional manifold of the paper's problem (the default variant)."""
+    return _solve(problem, "conditional")[2]
+
+
+@pytest.fixture(scope="session")
 def robust(robust_solved):
     """The solved robust manifold of the paper's problem."""
     return robust_solved[2]

@@ -33,14 +33,6 @@ def frozen(robust):
     return frozen_default(robust)
 
 
-@pytest.fixture(scope="module")
-def conditional(problem):
-    import stsopt
-
-    nlp = stsopt.build(problem.with_variant("conditional").with_overrides({"solver.compile": False}))
-    return stsopt.Manifold.from_solution(nlp, stsopt.solve(nlp))
-
-
 def test_engine_names_are_checked_and_listed():
     from stsopt.cli.simulate import ENGINE_HELP, ENGINE_TIMESTEPS, add_simulate_parser
 

@@ -72,8 +72,30 @@ def test_it_tracks_a_force_step_without_overshoot_and_follows_a_release_at_once(
     assert after == pytest.approx(gov.f_hat / functional.f_max) and after < 0.5 - 0.05
 
 
+def test_a_falling_target_tracked_at_omega_down(functional, pendulum):
+    """Without `direct_down`, s falls as the critically damped tracker of natural frequency `omega_down`:
+    from 0.5 to 0.25 in about 1.678 / omega_down seconds ((1 + x) e^-x = 1/2), a rise still at `omega`
+    (the 20 Hz semi-implicit Euler steps take 0.55 s at 3 rad/s)."""
+    force = 0.5 * functional.f_max
+
+    def half_times(**options):
+        # no filter lag, and feet so long that the CoP bound never binds: the tracker alone
+        gov = LipmGovernor.from_manifold(functional, rate=20.0, pendulum=pendulum, feet=(-10.0, 10.0), up=1e3,
+                                         down=1e3, **options)
+        rise = [gov.step(Observation.of_force(force, t=k / 20.0)).s for k in range(60)]
+        fall = [gov.step(Observation.of_force(0.0, t=3.0 + k / 20.0)).s for k in range(60)]
+        first = lambda values, ok: next(k + 1 for k, v in enumerate(values) if ok(v)) / 20.0  # noqa: E731
+        return first(rise, lambda v: v >= 0.25), first(fall, lambda v: v <= 0.25)
+
+    rise, fall = half_times(direct_down=False, omega_down=3.0)
+    assert fall == pytest.approx(1.678 / 3.0, rel=0.1)
+    assert rise == pytest.approx(1.678 / 12.0, abs=0.06)  # at 20 Hz: within a tick or so
+    assert half_times(direct_down=False)[1] == pytest.approx(1.678 / 12.0, abs=0.06)  # omega_down = omega
+
+
 @pytest.mark.parametrize("options, message", [({"omega": 0.0}, "omega = 0.0"), ({"margin": -0.01}, "margin = -0.01"),
-                                              ({"up": math.nan}, "up = nan"), ({"margin": 0.2}, "feet")])
+                                              ({"up": math.nan}, "up = nan"), ({"margin": 0.2}, "feet"),
+                                              ({"omega_down": -1.0}, "omega_down = -1.0")])
 def test_bad_settings_are_refused(functional, pendulum, options, message):
     with pytest.raises(SimulationError, match=message):
         _governor(functional, pendulum, **options)

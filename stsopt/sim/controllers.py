@@ -35,9 +35,18 @@ def _cop(manifold, posture, settings) -> CopFeedbackController:
                                                cutoff=settings.cutoff, max_rate=settings.max_rate)
 
 
+#: the `smoothed` base of `stabilized`: a falling target tracked at 3 rad/s, not followed at once (a posture
+#: that springs forward when a person lets go throws the CoP onto the heels; docs/simulation.md)
+STABILIZED_BASE = {"direct_down": False, "omega_down": 3.0}
+
+
 def _stabilized(manifold, posture, settings) -> AnkleStabilizer:
-    """`smoothed` under the ankle stabilizer; on a 2-D manifold, which `smoothed` does not take, `paper`."""
-    base = (smoothed if manifold.dims == 1 else _paper)(manifold, posture, settings)
+    """`smoothed` (`STABILIZED_BASE`) under the ankle stabilizer; on a 2-D manifold, which `smoothed` does not
+    take, `paper`."""
+    if manifold.dims == 1:
+        base = smoothed(manifold, posture, settings, **STABILIZED_BASE)
+    else:
+        base = _paper(manifold, posture, settings)
     return AnkleStabilizer.from_manifold(manifold, base, settings)
 
 
@@ -53,10 +62,11 @@ CONTROLLERS: dict[str, tuple[Callable, str]] = {
     "smoothed": (smoothed, "s tracks the force filtered 1 Hz on the rise, 2 Hz on the fall, as a critically damped "
                            "second-order system (12 rad/s) with an inverted-pendulum CoP bound on its acceleration; "
                            "a falling target followed at once"),
-    "stabilized": (_stabilized, "(the default) `smoothed` with an ankle stabilizer at 100 Hz: the real CoM's DCM "
-                                "driven onto the manifold's CoM, the desired CoP limited to the sole less 2 cm at the "
-                                "heel, 0.5 cm at the toe, the ankle pitch targets integrating the CoP error, the hand "
-                                "force's moment fed forward"),
+    "stabilized": (_stabilized, "(the default) `smoothed`, its posture released at 3 rad/s, with an ankle stabilizer "
+                                "at 100 Hz: the real CoM's DCM driven onto the manifold's CoM, the desired CoP from "
+                                "the force predicted 0.1 s ahead when it rises and 0.3 s when it falls, limited to "
+                                "the sole less 2 cm at the heel, 0.5 cm at the toe, the ankle pitch targets "
+                                "integrating the CoP error, the hand force's moment fed forward"),
     "wbc": (wbc, "a whole-body QP (pink, 100 Hz): soles fixed, the CoM where the static ZMP of the measured force "
                  "stays at the support centre, the default posture, the hands at the grip (SimSettings.wbc)"),
     "wbc+manifold": (wbc_manifold, "the same QP with the manifold as reference: q(s) as the posture target and "

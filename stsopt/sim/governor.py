@@ -89,13 +89,17 @@ class LipmGovernor(ManifoldController):
         up: cut-off of the force filter while the force rises [Hz] (> 0).
         down: cut-off while it falls [Hz] (> 0).
         direct_down: follow a falling target at once.
+        omega_down: natural frequency [rad/s] (> 0) of the tracker while the target falls, or None (`omega`);
+            without `direct_down` only.
         (the rest: `ManifoldController`)
     """
 
     def __init__(self, *args, pendulum: ManifoldPendulum, feet: tuple[float, float], omega: float = 12.0,
-                 margin: float = 0.02, up: float = 1.0, down: float = 2.0, direct_down: bool = True, **kwargs):
+                 margin: float = 0.02, up: float = 1.0, down: float = 2.0, direct_down: bool = True,
+                 omega_down: float | None = None, **kwargs):
+        falling = omega if omega_down is None else omega_down
         for name, value, ok in (("omega", omega, omega > 0), ("margin", margin, margin >= 0),
-                                ("up", up, up > 0), ("down", down, down > 0)):
+                                ("up", up, up > 0), ("down", down, down > 0), ("omega_down", falling, falling > 0)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
                 raise SimulationError(f"controller smoothed: {name} = {value!r}: expected a finite number "
                                       f"{'>= 0' if name == 'margin' else '> 0'}")
@@ -104,6 +108,7 @@ class LipmGovernor(ManifoldController):
                                   f"with back + margin < front - margin [m]")
         self.pendulum, self.feet = pendulum, (float(feet[0]), float(feet[1]))
         self.omega, self.margin, self.direct_down = float(omega), float(margin), bool(direct_down)
+        self.omega_down = float(falling)
         self.up, self.down = float(up), float(down)
         super().__init__(*args, **kwargs)
         self._a_up = low_pass_weight(self.up, self.period)
@@ -131,7 +136,8 @@ class LipmGovernor(ManifoldController):
         if self.direct_down and goal < s:
             self.s_gov, self.s_dot = goal, 0.0
             return goal, force > self.f_max
-        acc = self.omega**2 * (goal - s) - 2.0 * self.omega * s_dot
+        omega = self.omega_down if goal < s else self.omega
+        acc = omega**2 * (goal - s) - 2.0 * omega * s_dot
         lo, hi = self.acceleration_bounds(s, s_dot, self.f_hat)
         acc = min(max(acc, lo), hi)
         s_dot += acc * dt
@@ -158,8 +164,9 @@ def pendulum_of(manifold) -> ManifoldPendulum:
     return _PENDULUMS[key]
 
 
-def smoothed(manifold, posture, settings) -> LipmGovernor:
-    """The `smoothed` controller of one rollout (`stsopt.sim.control.CONTROLLERS`)."""
+def smoothed(manifold, posture, settings, **options) -> LipmGovernor:
+    """The `smoothed` controller of one rollout (`stsopt.sim.control.CONTROLLERS`); `options` as `LipmGovernor`."""
     feet = tuple(manifold.payload.get("problem", {}).get("zmp", {}).get("foot_edges", (-0.10, 0.10)))
     return LipmGovernor.from_manifold(manifold, posture=posture, rate=settings.control_rate, cutoff=settings.cutoff,
-                                      max_rate=settings.max_rate, pendulum=pendulum_of(manifold), feet=feet)
+                                      max_rate=settings.max_rate, pendulum=pendulum_of(manifold), feet=feet,
+                                      **options)

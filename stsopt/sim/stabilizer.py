@@ -9,11 +9,21 @@ hand force.
 
 - **DCM tracking.** xi = x + x' / omega (x: the real CoM relative to the soles'
   midpoint, x' a filtered difference, omega = sqrt(g / z_com)). The desired CoP
-  is p_des = xi + k (xi - x_ref) + f z_hand / (m g) + b, where x_ref is the CoM
+  is p_des = xi + k (xi - x_ref) + f_pred z_hand / (m g) + b, where x_ref is the CoM
   of the commanded posture q(s): the body is driven onto the manifold's CoM
   (the servos alone leave it 1-2 cm behind: they sag under gravity).
+- **The force predicted.** The desired CoP's hand-force term uses the force
+  predicted a little ahead, f + lead_rise max(f', 0) + lead_fall min(f', 0),
+  f' the measured force's difference low-passed at `rate_cutoff` [Hz]: the
+  DCM has to move before the force's moment arrives (a pull that rises in
+  0.5 s pins the CoP at the toe before the body has leaned back) or goes (a
+  person who lets go in 0.2 s leaves the CoM behind the heel). The ankles'
+  feedforward and the bias use the measured force.
 - **CoP limit.** p_des is clamped to the sole less `heel_margin` at the back
-  and `toe_margin` at the front [m]. The heel sees transients (a person who
+  and `toe_margin` at the front [m]. A DCM that has sagged behind the heel
+  limit takes the limit with it, down to `heel_floor` inside the heel: only a
+  CoP behind the DCM brings it forward (a clamp in front of it pushed a robot
+  on its heels over backwards, 100 ms after a late sensor). The heel sees transients (a person who
   lets go: the CoP overshoots towards the heel while the body comes forward),
   which the limit cuts; the toes see sustained loads (the hand force shifts
   the static ZMP forward for the whole pull), where a wide limit shrinks the
@@ -108,7 +118,9 @@ class AnkleStabilizer(Controller):
         rate: the stabilizer's rate [Hz].
         k: DCM gain (p_des = xi + k (xi - x_ref) + ...) [-] (>= 0).
         gain: fraction of the CoP error corrected per tick, in (0, 1) (above about 0.7 it oscillates).
-        heel_margin: CoP limit inside the back edge [m] (>= 0).
+        heel_margin: CoP limit inside the back edge [m] (>= 0), while the DCM is in front of it.
+        heel_floor: how far behind the heel limit a DCM behind it takes the limit: down to this inside the
+            back edge [m] (>= 0; at most `heel_margin`).
         toe_margin: CoP limit inside the front edge [m] (>= 0).
         feedforward: fraction of the hand force's moment fed forward to the ankles, in [0, 1].
         bias_cutoff: cut-off of the CoP bias estimate [Hz] (> 0), or None (no bias).
@@ -116,18 +128,27 @@ class AnkleStabilizer(Controller):
         max_offset: largest |d| [rad] (> 0).
         measured_weight: the hand force's shift uses the soles' measured normal force (low-passed 0.5 Hz)
             instead of the model's weight (observations without it: the model's).
+        lead_rise: how far ahead [s] the desired CoP predicts a rising force (>= 0).
+        lead_fall: how far ahead [s] it predicts a falling force (>= 0).
+        fall_deadband: falling rates up to this [N/s] are not predicted (>= 0); the `tremor` member's reach
+            about 250 N/s through the rate filter (std 40-70 N/s), a person letting go of 100 N in 0.2 s 785 N/s.
+        rate_cutoff: cut-off of the force rate's difference filter [Hz] (> 0).
     """
 
     def __init__(self, base: ManifoldController, reference, ankles, ankle_kp, feet, rate: float = 100.0,
                  k: float = 1.0, gain: float = 0.5, heel_margin: float = 0.02, toe_margin: float = 0.005,
                  feedforward: float = 1.0,
                  bias_cutoff: float | None = 0.3, velocity_cutoff: float = 20.0, max_offset: float = 0.05,
-                 measured_weight: bool = True):
+                 measured_weight: bool = True, lead_rise: float = 0.1, lead_fall: float = 0.3,
+                 fall_deadband: float = 200.0, rate_cutoff: float = 3.0, heel_floor: float = 0.015):
         checks = (("rate", rate, rate > 0), ("k", k, k >= 0), ("gain", gain, 0 < gain < 1),
                   ("heel_margin", heel_margin, heel_margin >= 0), ("toe_margin", toe_margin, toe_margin >= 0),
                   ("feedforward", feedforward, 0 <= feedforward <= 1),
                   ("velocity_cutoff", velocity_cutoff, velocity_cutoff > 0), ("max_offset", max_offset, max_offset > 0),
-                  ("bias_cutoff", bias_cutoff, bias_cutoff is None or bias_cutoff > 0))
+                  ("bias_cutoff", bias_cutoff, bias_cutoff is None or bias_cutoff > 0),
+                  ("lead_rise", lead_rise, lead_rise >= 0), ("lead_fall", lead_fall, lead_fall >= 0),
+                  ("fall_deadband", fall_deadband, fall_deadband >= 0), ("rate_cutoff", rate_cutoff, rate_cutoff > 0),
+                  ("heel_floor", heel_floor, heel_floor >= 0))
         for name, value, ok in checks:
             if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
                 raise SimulationError(f"controller stabilized: {name} = {value!r} is out of range (see "
@@ -149,12 +170,15 @@ class AnkleStabilizer(Controller):
         self.weight = robot.mass * GRAVITY
         self.per_metre = self.weight / float(kp.sum())  # ankle angle [rad] per metre of CoP
         self.low, self.high = feet[0] + heel_margin, feet[1] - toe_margin
+        self.floor = min(feet[0] + heel_floor, self.low)  # the heel limit behind the DCM
         self.tick_rate = float(rate)
         self.period = 1.0 / self.tick_rate
         self.k, self.gain = float(k), float(gain)
         self.feedforward, self.max_offset = float(feedforward), float(max_offset)
         self.bias_cutoff = bias_cutoff
         self.measured_weight = bool(measured_weight)
+        self.lead_rise, self.lead_fall, self.fall_deadband = float(lead_rise), float(lead_fall), float(fall_deadband)
+        self._a_rate = low_pass_weight(rate_cutoff, self.period)
         self._a_weight = low_pass_weight(0.5, self.period)  # 0.5 Hz: the weight, not its dynamics
         self._a_bias = low_pass_weight(bias_cutoff, self.period) if bias_cutoff else 0.0
         self._a_velocity = low_pass_weight(velocity_cutoff, self.period)
@@ -193,6 +217,8 @@ class AnkleStabilizer(Controller):
         self.velocity = 0.0
         self.bias = None
         self.weight_measured = None
+        self.force_previous, self.force_rate = None, 0.0  # [N], [N/s]
+        self.cop_desired = math.nan  # the last p_des [m]
         self.q_from = self.q_to = self.base.last.q.copy()
         self.com_reference = self.reference.posture(self.q_to).com_x
         self.last = self.base.last
@@ -220,6 +246,9 @@ class AnkleStabilizer(Controller):
         q = self.q_from + w * (self.q_to - self.q_from)
         cop = float(obs.cop[0])
         force = float(obs.force) if math.isfinite(obs.force) else 0.0
+        if self.force_previous is not None:
+            self.force_rate += self._a_rate * ((force - self.force_previous) / self.period - self.force_rate)
+        self.force_previous = force
         moment = 0.0
         if obs.configuration is not None and math.isfinite(cop):
             x, z, hand_z = self._com(obs.configuration, obs.soles_mid)
@@ -233,12 +262,15 @@ class AnkleStabilizer(Controller):
                 self.velocity += self._a_velocity * ((x - self.com_previous) / self.period - self.velocity)
             self.com_previous = x
             dcm = x + self.velocity / math.sqrt(GRAVITY / z)
-            desired = dcm + self.k * (dcm - self.com_reference) + moment
+            predicted = (force + self.lead_rise * max(self.force_rate, 0.0)
+                         + self.lead_fall * min(self.force_rate + self.fall_deadband, 0.0))
+            desired = dcm + self.k * (dcm - self.com_reference) + max(predicted, 0.0) * hand_z / weight
             if self.bias_cutoff:
                 error = cop - (x + moment)
                 self.bias = error if self.bias is None else self.bias + self._a_bias * (error - self.bias)
                 desired += self.bias
-            desired = min(max(desired, self.low), self.high)
+            low = max(self.floor, min(self.low, dcm))  # a DCM behind the heel limit takes the limit with it
+            desired = self.cop_desired = min(max(desired, low), self.high)
             step = self.gain * self.per_metre * (cop - desired)
             self.offset = min(max(self.offset + step, -self.max_offset), self.max_offset)
         total = self.offset - self.feedforward * self.per_metre * moment
