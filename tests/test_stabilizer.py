@@ -178,12 +178,12 @@ def test_the_desired_cop_predicts_the_force_ahead(functional):
     made = [AnkleStabilizer.from_manifold(functional, smoothed(functional, None, settings), settings, **options)
             for options in ({}, {"lead_rise": 0.0, "lead_fall": 0.0}, {"fall_deadband": 40.0})]
     lead, plain, narrow = made
-    assert (lead.lead_rise, lead.lead_fall, lead.fall_deadband) == (0.1, 0.3, 200.0)
+    assert (lead.lead_rise, lead.lead_fall, lead.fall_deadband) == (0.1, 0.4, 200.0)
     weight = lead.weight
     shift = _hand_height(functional, q) / weight  # metres of CoP per newton
-    for k in range(120):  # 0.6 s up from 20 N, 0.6 s down
+    for k in range(120):  # 0.6 s up from 30 N, 0.6 s down
         t = k / 100.0
-        force = 20.0 + 100.0 * t if t <= 0.6 else 80.0 - 100.0 * (t - 0.6)
+        force = 30.0 + 100.0 * t if t <= 0.6 else 90.0 - 100.0 * (t - 0.6)
         obs = Observation(t=t, force=force, cop=np.zeros(2), base_position=q[:3], base_quaternion=q[3:7],
                           base_velocity=np.zeros(6), pitch=0.0, zmp_reference=0.0, configuration=q,
                           normal_force=weight)
@@ -198,7 +198,7 @@ def test_the_desired_cop_predicts_the_force_ahead(functional):
                     assert c.cop_desired - plain.cop_desired == pytest.approx(0.1 * 100.0 * shift, rel=1e-3)
             else:
                 assert lead.cop_desired == pytest.approx(plain.cop_desired, abs=1e-12)
-                assert narrow.cop_desired - plain.cop_desired == pytest.approx(-0.3 * 60.0 * shift, rel=1e-3)
+                assert narrow.cop_desired - plain.cop_desired == pytest.approx(-0.4 * 60.0 * shift, rel=1e-3)
 
 
 def test_the_prediction_keeps_a_half_second_pull_off_the_toes(conditional):

@@ -64,7 +64,7 @@ CONTROLLERS: dict[str, tuple[Callable, str]] = {
                            "a falling target followed at once"),
     "stabilized": (_stabilized, "(the default) `smoothed`, its posture released at 3 rad/s, with an ankle stabilizer "
                                 "at 100 Hz: the real CoM's DCM driven onto the manifold's CoM, the desired CoP from "
-                                "the force predicted 0.1 s ahead when it rises and 0.3 s when it falls, limited to "
+                                "the force predicted 0.1 s ahead when it rises and 0.4 s when it falls, limited to "
                                 "the sole less 2 cm at the heel, 0.5 cm at the toe, the ankle pitch targets "
                                 "integrating the CoP error, the hand force's moment fed forward"),
     "wbc": (wbc, "a whole-body QP (pink, 100 Hz): soles fixed, the CoM where the static ZMP of the measured force "

@@ -139,7 +139,7 @@ class AnkleStabilizer(Controller):
                  k: float = 1.0, gain: float = 0.5, heel_margin: float = 0.02, toe_margin: float = 0.005,
                  feedforward: float = 1.0,
                  bias_cutoff: float | None = 0.3, velocity_cutoff: float = 20.0, max_offset: float = 0.05,
-                 measured_weight: bool = True, lead_rise: float = 0.1, lead_fall: float = 0.3,
+                 measured_weight: bool = True, lead_rise: float = 0.1, lead_fall: float = 0.4,
                  fall_deadband: float = 200.0, rate_cutoff: float = 3.0, heel_floor: float = 0.015):
         checks = (("rate", rate, rate > 0), ("k", k, k >= 0), ("gain", gain, 0 < gain < 1),
                   ("heel_margin", heel_margin, heel_margin >= 0), ("toe_margin", toe_margin, toe_margin >= 0),
