@@ -1,7 +1,8 @@
 """An ankle stabilizer under a manifold controller: `stsopt simulate --controller stabilized`.
 
-The manifold controller (`smoothed` by default) chooses s from the measured
-force and commands q(s) at its own rate (20 Hz). At `rate` (100 Hz) the
+The manifold controller (`smoothed` by default, releasing the posture at 3 rad/s:
+`stsopt.sim.controllers.STABILIZED_BASE`) chooses s from the measured force
+and commands q(s) at its own rate (20 Hz). At `rate` (100 Hz) the
 stabilizer offsets the two ankle pitch targets by the same angle d [rad], from
 what a robot measures: its joint encoders and base state (the whole-body CoM,
 nominal model, numeric Pinocchio), the centre of pressure of its soles and the
@@ -13,17 +14,19 @@ hand force.
   of the commanded posture q(s): the body is driven onto the manifold's CoM
   (the servos alone leave it 1-2 cm behind: they sag under gravity).
 - **The force predicted.** The desired CoP's hand-force term uses the force
-  predicted a little ahead, f + lead_rise max(f', 0) + lead_fall min(f', 0),
-  f' the measured force's difference low-passed at `rate_cutoff` [Hz]: the
-  DCM has to move before the force's moment arrives (a pull that rises in
-  0.5 s pins the CoP at the toe before the body has leaned back) or goes (a
-  person who lets go in 0.2 s leaves the CoM behind the heel). The ankles'
-  feedforward and the bias use the measured force.
+  predicted ahead, f_pred = f + lead_rise max(f', 0) + lead_fall min(f' +
+  fall_deadband, 0), f' the measured force's difference low-passed at
+  `rate_cutoff` [Hz] (0.1 s, 0.4 s, 200 N/s, 3 Hz): the DCM has to move
+  before the force's moment arrives (a pull that rises in 0.5 s pins the CoP
+  at the toe before the body has leaned back) or goes (a person who lets go
+  in 0.2 s leaves the CoM behind the heel). The deadband keeps tremor out.
+  The ankles' feedforward and the bias use the measured force.
 - **CoP limit.** p_des is clamped to the sole less `heel_margin` at the back
   and `toe_margin` at the front [m]. A DCM that has sagged behind the heel
   limit takes the limit with it, down to `heel_floor` inside the heel: only a
   CoP behind the DCM brings it forward (a clamp in front of it pushed a robot
-  on its heels over backwards, 100 ms after a late sensor). The heel sees transients (a person who
+  on its heels over backwards, after a pull with the sensor 100 ms late). The
+  heel sees transients (a person who
   lets go: the CoP overshoots towards the heel while the body comes forward),
   which the limit cuts; the toes see sustained loads (the hand force shifts
   the static ZMP forward for the whole pull), where a wide limit shrinks the
