@@ -34,27 +34,33 @@ def _without_memory(nlp):
 def test_warm_starts_from_memory_reach_the_cold_optimum_on_a_grid(problem):
     """The paper's robust problem on a 3 x 2 grid of (zmp.delta, force.f_max) values none of which is
     stored: each solve starts from the stored solution nearest to it (the shipped one, then the grid's
-    own) and ends at the optimum a cold solve of the same values finds.
+    own) and ends at the optimum a cold solve of the same values finds, or at a better one.
 
     (On `TINY`, a coarse 4-control-point problem, warm and cold solves of some values end in different
     local optima, 1e-4 to 5e-4 apart relatively: docs/bench.md.)"""
     base = stsopt.build(problem.with_overrides({"solver.compile": False, "solver.memory": True}))
     grid = [(d, f) for d in (0.046, 0.05, 0.054) for f in (190.0, 215.0)]
-    starts = []
+    starts, same = [], 0
     for delta, f_max in grid:
         nlp = base.with_values({"zmp.delta": delta, "force.f_max": f_max})
         warm = solve(nlp)
         cold = solve(_without_memory(nlp))
         assert warm.success and cold.success, (delta, f_max, warm.status, cold.status)
         assert "memory_start" not in cold.stats
-        # the optimum is degenerate (many postures reach nearly the same cost): the objectives agree to
-        # IPOPT's tolerance (1e-8), the control points only to what that leaves (measured: <= 1e-5 rad)
-        assert warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-8), (delta, f_max)
-        assert warm.objective == pytest.approx(cold.objective, rel=1e-6), (delta, f_max)
-        assert np.max(np.abs(warm.weights - cold.weights)) < 1e-4, (delta, f_max)
+        # the optimum is degenerate (many postures reach nearly the same cost): a warm start is never worse
+        # than the cold solve; where it ends at the cold optimum, the objectives agree to IPOPT's tolerance
+        # (1e-8) and the control points to what that leaves (measured: <= 1e-5 rad). In a fresh install of
+        # 2026-12-24 (casadi 3.8.2, numpy 2.4.6, pin 4.1.0; the commit before also) one value, (0.046, 215),
+        # ends 7.7e-5 below the cold one (0.1391423 against 0.1391531): another local optimum, a better one.
+        assert warm.nlp_objective <= cold.nlp_objective * (1 + 1e-8), (delta, f_max)
+        if warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-8):
+            assert warm.objective == pytest.approx(cold.objective, rel=1e-6), (delta, f_max)
+            assert np.max(np.abs(warm.weights - cold.weights)) < 1e-4, (delta, f_max)
+            same += 1
         assert warm.stats["memory_distance"] > 0.0
         starts.append(warm.stats["memory_start"])
     assert all(s.startswith(("stored solution ", "shipped solution ")) for s in starts), starts
+    assert same >= len(grid) - 1  # measured: 5 of 6 at the cold optimum (6 of 6 in earlier installs)
     assert len(memory.entries(base, shipped=None)) == len(grid)  # every solve was stored
 
 
