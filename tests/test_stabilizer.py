@@ -139,6 +139,14 @@ def test_its_base_releases_the_posture_at_omega_down(functional):
     assert not stabilizer.base.direct_down and stabilizer.base.omega_down == 3.0 < stabilizer.base.omega
 
 
+def _standing(q, t: float, force: float, normal_force: float, soles_mid=(0.0, 0.0)) -> Observation:
+    """What the robot measures standing still at the Pinocchio configuration q: the CoP at the soles'
+    midpoint, no base motion, the hand force [N] and the soles' normal force [N]."""
+    return Observation(t=t, force=force, cop=np.zeros(2), base_position=q[:3], base_quaternion=q[3:7],
+                       base_velocity=np.zeros(6), pitch=0.0, zmp_reference=0.0, configuration=q,
+                       soles_mid=np.asarray(soles_mid, dtype=float), normal_force=normal_force)
+
+
 def test_the_weight_is_the_measured_normal_force(functional):
     """With `measured_weight` the hand force's shift uses the soles' normal force, low-passed (a robot
     lighter than its model); without a normal force, the model's weight."""
@@ -149,9 +157,7 @@ def test_the_weight_is_the_measured_normal_force(functional):
     nominal = stabilizer.weight
     obs = Observation.of_force(0.0)
     for k in range(300):  # 3 s at 100 Hz of a robot 10 % lighter
-        obs = Observation(t=k / 100.0, force=0.0, cop=np.zeros(2), base_position=q[:3], base_quaternion=q[3:7],
-                          base_velocity=np.zeros(6), pitch=0.0, zmp_reference=0.0, configuration=q,
-                          normal_force=0.9 * nominal)
+        obs = _standing(q, k / 100.0, 0.0, 0.9 * nominal)
         stabilizer.step(obs)
     assert stabilizer.weight_measured == pytest.approx(0.9 * nominal, rel=1e-3)
     stabilizer.reset()
@@ -184,9 +190,7 @@ def test_the_desired_cop_predicts_the_force_ahead(functional):
     for k in range(120):  # 0.6 s up from 30 N, 0.6 s down
         t = k / 100.0
         force = 30.0 + 100.0 * t if t <= 0.6 else 90.0 - 100.0 * (t - 0.6)
-        obs = Observation(t=t, force=force, cop=np.zeros(2), base_position=q[:3], base_quaternion=q[3:7],
-                          base_velocity=np.zeros(6), pitch=0.0, zmp_reference=0.0, configuration=q,
-                          normal_force=weight)
+        obs = _standing(q, t, force, weight)
         for controller in made:
             controller.step(obs)
         if k in (59, 119):  # the ends of the ramps (the 3 Hz rate filter has settled)
@@ -230,9 +234,7 @@ def test_a_dcm_behind_the_heel_limit_takes_the_limit_with_it(functional):
     def desired_with_com_at(x):  # the soles' midpoint placed so that the CoM is x in front of it
         stabilizer = AnkleStabilizer.from_manifold(functional, smoothed(functional, None, settings), settings,
                                                    bias_cutoff=None)
-        obs = Observation(t=0.0, force=0.0, cop=np.zeros(2), base_position=q[:3], base_quaternion=q[3:7],
-                          base_velocity=np.zeros(6), pitch=0.0, zmp_reference=0.0, configuration=q,
-                          soles_mid=np.array([com_x - x, 0.0, 0.0]), normal_force=stabilizer.weight)
+        obs = _standing(q, 0.0, 0.0, stabilizer.weight, soles_mid=(com_x - x, 0.0))
         stabilizer.step(obs)
         return stabilizer, stabilizer.cop_desired
 
