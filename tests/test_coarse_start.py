@@ -113,3 +113,17 @@ def test_a_failed_start_falls_back_to_a_cold_solve(robust_2d):
     solution = stsopt.solve(full, options={"ipopt.max_iter": 2})  # the coarse solve cannot finish
     assert solution.stats["coarse_start"].startswith("cold: the coarse solve failed")
     assert not solution.success and solution.iterations == 2 + solution.stats["coarse_iterations"]
+
+
+def test_the_shipped_solution_is_the_started_optimum(both_starts):
+    """The shipped store's entry for this problem (what the default memory starts from) is no worse than
+    the coarse-started solve: an entry from before the coarse start (2026-12-18) sat in a local optimum
+    0.12 % above it, and every memory solve near it ended there."""
+    from stsopt.solver import memory
+
+    full, started, _ = both_starts
+    shipped = [e for e in memory.entries(full) if memory.SHIPPED in e.source.parents]
+    if not shipped:
+        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
+    np.testing.assert_array_equal(shipped[0].values, memory.value_vector(full))
+    assert shipped[0].objective <= started.nlp_objective * (1.0 + 1e-6)
