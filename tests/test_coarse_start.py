@@ -125,5 +125,5 @@ def test_the_shipped_solution_is_the_started_optimum(both_starts):
     shipped = [e for e in memory.entries(full) if memory.SHIPPED in e.source.parents]
     if not shipped:
         pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
-    np.testing.assert_array_equal(shipped[0].values, memory.value_vector(full))
-    assert shipped[0].objective <= started.nlp_objective * (1.0 + 1e-6)
+    (own,) = [e for e in shipped if np.array_equal(e.values, memory.value_vector(full))]  # and the grid's
+    assert own.objective <= started.nlp_objective * (1.0 + 1e-6)

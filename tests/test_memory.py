@@ -23,6 +23,10 @@ def tiny(problem):
     return stsopt.build(problem.with_overrides(TINY))
 
 
+#: IPOPT without its bound relaxation (1e-8 by default): optima compared at exactly the same bounds.
+EXACT_BOUNDS = {"ipopt.bound_relax_factor": 0.0}
+
+
 def _without_memory(nlp):
     """The same NLP with `solver.memory = false`."""
     import dataclasses
@@ -47,15 +51,20 @@ def test_warm_starts_from_memory_reach_the_cold_optimum_on_a_grid(problem):
         cold = solve(_without_memory(nlp))
         assert warm.success and cold.success, (delta, f_max, warm.status, cold.status)
         assert "memory_start" not in cold.stats
-        # the optimum is degenerate (many postures reach nearly the same cost): a warm start is never worse
-        # than the cold solve; where it ends at the cold optimum, the objectives agree to IPOPT's tolerance
-        # (1e-8) and the control points to what that leaves (measured: <= 1e-5 rad). In a fresh install of
-        # 2026-12-24 (casadi 3.8.2, numpy 2.4.6, pin 4.1.0; the commit before also) one value, (0.046, 215),
-        # ends 7.7e-5 below the cold one (0.1391423 against 0.1391531): another local optimum, a better one.
-        assert warm.nlp_objective <= cold.nlp_objective * (1 + 1e-8), (delta, f_max)
-        if warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-8):
+        # the optimum is degenerate (many postures reach nearly the same cost), and IPOPT relaxes every bound
+        # by 1e-8, which a cold and a warm solve use differently: at (0.046, 190), started from the shipped
+        # grid's 0.045, the warm objective is 1.7e-7 above the cold one, yet both polished with exact bounds
+        # (`EXACT_BOUNDS`) reach the same point (8e-10 apart, 4.9e-5 rad). So the optima are compared
+        # polished: the warm one is never worse, and where it is the cold one they agree to IPOPT's
+        # tolerance. In a fresh install of 2026-12-24 (casadi 3.8.2, numpy 2.4.6, pin 4.1.0) one value,
+        # (0.046, 215), ended 7.7e-5 below the cold one: another local optimum, a better one.
+        warm_exact = solve(nlp, warm_start=warm, options=EXACT_BOUNDS)
+        cold_exact = solve(nlp, warm_start=cold, options=EXACT_BOUNDS)
+        assert warm_exact.success and cold_exact.success, (delta, f_max)
+        assert warm_exact.nlp_objective <= cold_exact.nlp_objective * (1 + 1e-8), (delta, f_max)
+        if warm_exact.nlp_objective == pytest.approx(cold_exact.nlp_objective, rel=1e-8):
             assert warm.objective == pytest.approx(cold.objective, rel=1e-6), (delta, f_max)
-            assert np.max(np.abs(warm.weights - cold.weights)) < 1e-4, (delta, f_max)
+            assert np.max(np.abs(warm_exact.weights - cold_exact.weights)) < 1e-4, (delta, f_max)
             same += 1
         assert warm.stats["memory_distance"] > 0.0
         starts.append(warm.stats["memory_start"])
@@ -190,7 +199,8 @@ def test_the_shipped_store_starts_the_bundled_problems():
     cold = solve(_without_memory(nlp))
     assert warm.stats["memory_start"].startswith("shipped solution ") and warm.stats["memory_distance"] == 0.0
     assert warm.success and warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-6)
-    assert shipped[0].objective == pytest.approx(cold.nlp_objective, rel=1e-6)
+    (own,) = [e for e in shipped if np.array_equal(e.values, memory.value_vector(nlp))]  # and the grid's
+    assert own.objective == pytest.approx(cold.nlp_objective, rel=1e-6)
     assert warm.iterations < cold.iterations
 
 
@@ -221,3 +231,31 @@ def test_memory_check_keeps_the_better_of_the_warm_and_a_cold_solve(problem):
     assert checked.nlp_objective <= cold.nlp_objective * (1 + 1e-9)
     unchecked = solve(nlp.with_values({"solver.memory_check": False}))
     assert "checked" not in unchecked.stats["memory_start"]
+
+
+def test_the_shipped_grid_holds_cold_optima_along_zmp_delta():
+    """The shipped store holds the bundled robust problem at its own zmp.delta and at every multiple of
+    `ship_memory.GRID`, each entry at exactly the values of that NLP and at a cold solve's optimum
+    (or a better one); a never-seen value between two of them starts from the nearer."""
+    from stsopt.solver import ship_memory
+
+    problem = stsopt.load_problem("talos_sts").with_overrides({"variant": "robust", "solver.compile": False})
+    nlp = stsopt.build(problem.with_overrides({"solver.memory": True}))
+    shipped = [e for e in memory.entries(nlp) if memory.SHIPPED in e.source.parents]
+    if not shipped:
+        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
+    grid = ship_memory.grid_values(problem)
+    assert grid[0] == {} and len(grid) == 1 + len(ship_memory.GRID["zmp.delta"])
+    deltas = sorted(v.get("zmp.delta", problem.zmp.delta) for v in grid)
+    assert deltas[0] == pytest.approx(0.9 * problem.zmp.delta) and deltas[-1] == pytest.approx(1.1 * problem.zmp.delta)
+    assert max(np.diff(deltas)) <= 0.025 * problem.zmp.delta + 1e-12
+    by_values = {e.values.tobytes(): e for e in shipped}
+    for values in grid:
+        target = nlp.with_values(values)
+        entry = by_values.get(memory.value_vector(target).tobytes())
+        assert entry is not None, values  # stored at exactly these values
+        cold = solve(_without_memory(target))
+        assert cold.success and entry.objective <= cold.nlp_objective * (1 + 1e-6), values
+    between = nlp.with_values({"zmp.delta": 0.0512})  # 0.05125 is the nearer grid value
+    entry, dist = memory.nearest(between, root=None)
+    assert dist > 0.0 and entry.values.tobytes() == memory.value_vector(nlp.with_values({"zmp.delta": 0.05125})).tobytes()
