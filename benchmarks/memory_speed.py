@@ -1,12 +1,13 @@
 """Never-seen values through the public API: solves from the solution memory (the default) against cold ones.
 
     .venv/bin/python benchmarks/memory_speed.py [--problem talos_sts] [--variant robust] [--values 12]
-        [--cache DIR] [--timing] [--passes N] [--paths] [--sqp-qpsol daqp]
+        [--cache DIR] [--timing] [--passes N] [--paths] [--sqp-qpsol daqp] [--name zmp.delta --range 0.045,0.055]
 
 The issue-24 goal measurement: the problem (default: the bundled Talos problem, robust variant, as
 the bench's `talos_robust`) is built once and its NLP functions compiled once (into `--cache`, default
 a new temporary folder, so the solution memory starts with the shipped store only). Then, for
-`--values` values of zmp.delta drawn in [0.045, 0.055] (seeded; none is a stored value), each value
+`--values` values of zmp.delta drawn in [0.045, 0.055] (seeded; none is a stored value; `--name` and
+`--range` draw another value from another interval, e.g. `--name force.f_max --range 180,220`), each value
 is solved with `stsopt.solve(nlp.with_values(...))` and default options (memory on, compiled library
 used as `solver.compile = "auto"` finds it), and, interleaved, cold (`solver.memory = false`).
 Each memory manifold is verified densely (`stsopt.verify`, not counted in the solve time) and both
@@ -102,6 +103,9 @@ def main() -> None:
     parser.add_argument("--variant", default="robust")
     parser.add_argument("--values", type=int, default=12)
     parser.add_argument("--seed", type=int, default=24)
+    parser.add_argument("--name", default="zmp.delta", help="the value drawn (default zmp.delta)")
+    parser.add_argument("--range", default="0.045,0.055", metavar="LO,HI",
+                        help="the interval it is drawn from, uniformly (default 0.045,0.055: +-10 %% of zmp.delta)")
     parser.add_argument("--passes", type=int, default=1,
                         help="passes over new values (seed, seed + 1, ...), the store filling up (default 1)")
     parser.add_argument("--cache", default="", help="compile cache and memory folder (default: a new temporary one)")
@@ -110,6 +114,7 @@ def main() -> None:
     parser.add_argument("--sqp-qpsol", default="qpoases",
                         help="the SQP's QP solver (default qpoases; daqp, proxqp, osqp, qrqp also load)")
     args = parser.parse_args()
+    low, high = (float(v) for v in args.range.split(","))
     os.environ["STSOPT_CACHE"] = args.cache or tempfile.mkdtemp(prefix="stsopt-memory-speed-")
     import stsopt
 
@@ -124,8 +129,8 @@ def main() -> None:
     clock: dict = {}
     _wrap_steps(clock)
     for n_pass in range(args.passes):
-        deltas = np.random.default_rng(args.seed + n_pass).uniform(0.045, 0.055, args.values)
-        rows = [_measure(nlp, cold_nlp, float(delta), clock, args.timing, paths) for delta in deltas]
+        draws = np.random.default_rng(args.seed + n_pass).uniform(low, high, args.values)
+        rows = [_measure(nlp, cold_nlp, float(v), clock, args.timing, paths, args.name) for v in draws]
         _summary(rows, args.timing, f"pass {n_pass + 1} of {args.passes}, " if args.passes > 1 else "")
 
 
@@ -187,11 +192,12 @@ def _other_paths(moved, cold, paths: dict) -> dict:
             "sqp_status": str(stats.get("return_status")), "sqp_rel": sqp_objective / cold.nlp_objective - 1.0}
 
 
-def _measure(nlp, cold_nlp, delta: float, clock: dict, timing: bool, paths: dict | None = None) -> dict:
-    """Solve zmp.delta = `delta` cold and from the memory, verify the latter; one printed line, one row."""
+def _measure(nlp, cold_nlp, delta: float, clock: dict, timing: bool, paths: dict | None = None,
+             name: str = "zmp.delta") -> dict:
+    """Solve `name` = `delta` cold and from the memory, verify the latter; one printed line, one row."""
     import stsopt
 
-    values = {"zmp.delta": delta}
+    values = {name: delta}
     t1 = time.perf_counter()
     cold = stsopt.solve(cold_nlp.with_values(values))
     cold_wall = time.perf_counter() - t1
@@ -212,7 +218,7 @@ def _measure(nlp, cold_nlp, delta: float, clock: dict, timing: bool, paths: dict
            "rel": warm.nlp_objective / cold.nlp_objective - 1.0, "dw": float(np.abs(warm.weights - cold.weights).max()),
            "ok": cold.success and warm.success, "verified": verified.passed, "verify": verify_time,
            "distance": warm.stats.get("memory_distance", float("nan")), **steps, **other}
-    print(f"zmp.delta {delta:.5f}: cold {cold_wall * 1e3:6.1f} ms ({cold.iterations} it), memory "
+    print(f"{name} {delta:.5g}: cold {cold_wall * 1e3:6.1f} ms ({cold.iterations} it), memory "
           f"{warm_wall * 1e3:6.1f} ms ({warm.iterations} it, from distance {row['distance']:.3g}), "
           f"objective rel. diff {row['rel']:+.1e}, max |dW| {row['dw']:.1e} rad, "
           f"verified {verified.passed} ({verify_time * 1e3:.0f} ms)", flush=True)

@@ -43,7 +43,7 @@ def test_warm_starts_from_memory_reach_the_cold_optimum_on_a_grid(problem):
     (On `TINY`, a coarse 4-control-point problem, warm and cold solves of some values end in different
     local optima, 1e-4 to 5e-4 apart relatively: docs/bench.md.)"""
     base = stsopt.build(problem.with_overrides({"solver.compile": False, "solver.memory": True}))
-    grid = [(d, f) for d in (0.046, 0.05, 0.054) for f in (190.0, 215.0)]
+    grid = [(d, f) for d in (0.046, 0.05, 0.054) for f in (193.0, 212.0)]  # none on the shipped grid
     starts, same = [], 0
     for delta, f_max in grid:
         nlp = base.with_values({"zmp.delta": delta, "force.f_max": f_max})
@@ -53,11 +53,12 @@ def test_warm_starts_from_memory_reach_the_cold_optimum_on_a_grid(problem):
         assert "memory_start" not in cold.stats
         # the optimum is degenerate (many postures reach nearly the same cost), and IPOPT relaxes every bound
         # by 1e-8, which a cold and a warm solve use differently: at (0.046, 190), started from the shipped
-        # grid's 0.045, the warm objective is 1.7e-7 above the cold one, yet both polished with exact bounds
-        # (`EXACT_BOUNDS`) reach the same point (8e-10 apart, 4.9e-5 rad). So the optima are compared
+        # grid's 0.045, the warm objective was 1.7e-7 above the cold one, yet both polished with exact bounds
+        # (`EXACT_BOUNDS`) reached the same point (8e-10 apart, 4.9e-5 rad). So the optima are compared
         # polished: the warm one is never worse, and where it is the cold one they agree to IPOPT's
-        # tolerance. In a fresh install of 2026-12-24 (casadi 3.8.2, numpy 2.4.6, pin 4.1.0) one value,
-        # (0.046, 215), ended 7.7e-5 below the cold one: another local optimum, a better one.
+        # tolerance. (Measured 2026-12-24 on the values here: raw within 2.3e-10, polished within 5e-12.
+        # In a fresh install of that day, before the grid, (0.046, 215) ended 7.7e-5 below the cold one:
+        # another local optimum, a better one.)
         warm_exact = solve(nlp, warm_start=warm, options=EXACT_BOUNDS)
         cold_exact = solve(nlp, warm_start=cold, options=EXACT_BOUNDS)
         assert warm_exact.success and cold_exact.success, (delta, f_max)
@@ -233,10 +234,11 @@ def test_memory_check_keeps_the_better_of_the_warm_and_a_cold_solve(problem):
     assert "checked" not in unchecked.stats["memory_start"]
 
 
-def test_the_shipped_grid_holds_cold_optima_along_zmp_delta():
-    """The shipped store holds the bundled robust problem at its own zmp.delta and at every multiple of
-    `ship_memory.GRID`, each entry at exactly the values of that NLP and at a cold solve's optimum
-    (or a better one); a never-seen value between two of them starts from the nearer."""
+def test_the_shipped_grid_holds_cold_optima_along_zmp_delta_and_f_max():
+    """The shipped store holds the bundled robust problem at its own values and at every multiple of
+    `ship_memory.GRID` (zmp.delta and force.f_max, one at a time), each entry at exactly the values of
+    that NLP and at a cold solve's optimum (or a better one); a never-seen value between two grid values
+    starts from the nearer."""
     from stsopt.solver import ship_memory
 
     problem = stsopt.load_problem("talos_sts").with_overrides({"variant": "robust", "solver.compile": False})
@@ -245,17 +247,19 @@ def test_the_shipped_grid_holds_cold_optima_along_zmp_delta():
     if not shipped:
         pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
     grid = ship_memory.grid_values(problem)
-    assert grid[0] == {} and len(grid) == 1 + len(ship_memory.GRID["zmp.delta"])
-    deltas = sorted(v.get("zmp.delta", problem.zmp.delta) for v in grid)
-    assert deltas[0] == pytest.approx(0.9 * problem.zmp.delta) and deltas[-1] == pytest.approx(1.1 * problem.zmp.delta)
-    assert max(np.diff(deltas)) <= 0.025 * problem.zmp.delta + 1e-12
+    assert grid[0] == {} and len(grid) == 1 + sum(len(f) for f in ship_memory.GRID.values())
+    for name, own in (("zmp.delta", problem.zmp.delta), ("force.f_max", problem.force.f_max)):
+        line = sorted([own] + [v[name] for v in grid if name in v])
+        assert line[0] == pytest.approx(0.9 * own) and line[-1] == pytest.approx(1.1 * own)
+        assert max(np.diff(line)) <= 0.025 * own * (1 + 1e-9), name
     by_values = {e.values.tobytes(): e for e in shipped}
+    assert len(by_values) == len(shipped) == len(grid)
     for values in grid:
         target = nlp.with_values(values)
         entry = by_values.get(memory.value_vector(target).tobytes())
         assert entry is not None, values  # stored at exactly these values
         cold = solve(_without_memory(target))
         assert cold.success and entry.objective <= cold.nlp_objective * (1 + 1e-6), values
-    between = nlp.with_values({"zmp.delta": 0.0512})  # 0.05125 is the nearer grid value
-    entry, dist = memory.nearest(between, root=None)
-    assert dist > 0.0 and entry.values.tobytes() == memory.value_vector(nlp.with_values({"zmp.delta": 0.05125})).tobytes()
+    for between, nearer in (({"zmp.delta": 0.0512}, {"zmp.delta": 0.05125}), ({"force.f_max": 208.0}, {"force.f_max": 210.0})):
+        entry, dist = memory.nearest(nlp.with_values(between), root=None)
+        assert dist > 0.0 and entry.values.tobytes() == memory.value_vector(nlp.with_values(nearer)).tobytes()

@@ -1,7 +1,7 @@
 """Make the solution store shipped with stsopt: `python -m stsopt.solver.ship_memory`.
 
 Solves each bundled problem (`problems/*.toml`) cold in the robust, functional and conditional
-variants, at its own values and at the zmp.delta multiples of `GRID`, and stores the solutions in
+variants, at its own values and at the zmp.delta and force.f_max multiples of `GRID`, and stores the solutions in
 `stsopt/solver/stored_solutions/` (`stsopt.solver.memory`). Run it again when CasADi (its
 serialization names the stores) or a bundled problem changes.
 """
@@ -9,21 +9,29 @@ serialization names the stores) or a bundled problem changes.
 from __future__ import annotations
 
 import argparse
+import functools
 from pathlib import Path
 
 from stsopt.solver import memory
 
 #: Besides its own values, each bundled problem is shipped solved at these multiples of its zmp.delta
-#: (the value users vary most, and the one that moves the NLP's bounds most): a never-seen zmp.delta
-#: within +-10 % of the problem's then starts at most 1.25 % from a stored value (docs/bench.md).
-GRID = {"zmp.delta": (0.9, 0.925, 0.95, 0.975, 1.025, 1.05, 1.075, 1.1)}
+#: and, one at a time, of its force.f_max (the values users vary most; zmp.delta moves the NLP's bounds
+#: most): a never-seen zmp.delta or f_max within +-10 % of the problem's then starts at most 1.25 % from
+#: a stored value (docs/bench.md).
+GRID = {"zmp.delta": (0.9, 0.925, 0.95, 0.975, 1.025, 1.05, 1.075, 1.1),
+        "force.f_max": (0.9, 0.925, 0.95, 0.975, 1.025, 1.05, 1.075, 1.1)}
 #: The variants shipped.
 VARIANTS = ("robust", "functional", "conditional")
 
 
 def grid_values(problem) -> list[dict]:
-    """The value overrides shipped for `problem`: its own values ({}) first, then `GRID`'s."""
-    return [{}] + [{"zmp.delta": round(problem.zmp.delta * factor, 12)} for factor in GRID["zmp.delta"]]
+    """The value overrides shipped for `problem`: its own values ({}) first, then `GRID`'s, one value
+    moved at a time."""
+    out = [{}]
+    for name, factors in GRID.items():
+        own = functools.reduce(getattr, name.split("."), problem)
+        out += [{name: round(own * factor, 12)} for factor in factors]
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
