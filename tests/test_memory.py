@@ -260,6 +260,7 @@ def test_the_shipped_grid_holds_cold_optima_along_zmp_delta_and_f_max():
         assert entry is not None, values  # stored at exactly these values
         cold = solve(_without_memory(target))
         assert cold.success and entry.objective <= cold.nlp_objective * (1 + 1e-6), values
-    for between, nearer in (({"zmp.delta": 0.0512}, {"zmp.delta": 0.05125}), ({"force.f_max": 208.0}, {"force.f_max": 210.0})):
+    pairs = (({"zmp.delta": 0.0512}, {"zmp.delta": 0.05125}), ({"force.f_max": 208.0}, {"force.f_max": 210.0}))
+    for between, nearer in pairs:
         entry, dist = memory.nearest(nlp.with_values(between), root=None)
         assert dist > 0.0 and entry.values.tobytes() == memory.value_vector(nlp.with_values(nearer)).tobytes()
