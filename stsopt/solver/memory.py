@@ -15,7 +15,8 @@ user terms included). An entry's *values* are the NLP's parameter vector and bou
 
 **Where.** `<cache>/memory/<structure>/<values hash>.npz` (the compile cache folder,
 `stsopt.solver.compiled.cache_dir`), and read-only the store shipped with stsopt for the bundled
-problems (`stsopt/solver/stored_solutions/`, made by `python -m stsopt.solver.ship_memory`; its entries
+problems (`stsopt/solver/stored_solutions/`, made by `python -m stsopt.solver.ship_memory`: each problem
+and variant at its own values and at a grid of zmp.delta and force.f_max, `ship_memory.GRID`; its entries
 match only where CasADi serializes the NLP to the same bytes, i.e. the same CasADi version).
 
 **Concurrency.** Entries are written whole (a held staging file, then one rename, as
