@@ -264,3 +264,22 @@ def test_the_shipped_grid_holds_cold_optima_along_zmp_delta_and_f_max():
     for between, nearer in pairs:
         entry, dist = memory.nearest(nlp.with_values(between), root=None)
         assert dist > 0.0 and entry.values.tobytes() == memory.value_vector(nlp.with_values(nearer)).tobytes()
+
+
+@pytest.mark.parametrize("name, variant", [
+    ("talos_sts", "robust"), ("talos_sts", "functional"), ("talos_sts", "conditional"),
+    ("romeo_sts", "robust"), ("romeo_sts", "functional"), ("romeo_sts", "conditional"),
+    ("talos_sts_2d", "functional"), ("talos_sts_2d", "conditional"),  # robust: tests/test_coarse_start.py
+])
+def test_no_shipped_entry_is_staler_than_a_solve_of_today(name, variant):
+    """Each bundled problem's shipped entry at its own values is no worse than what a solve without the
+    memory finds today. A store made before a change of the solve path goes stale: the 2-D robust entry of
+    2026-12-18 predated the coarse start, sat 0.125 % above it, and took every 2-D memory solve there."""
+    nlp = stsopt.build(stsopt.load_problem(name).with_overrides({"variant": variant, "solver.memory": False,
+                                                                 "solver.compile": False}))
+    own = [e for e in memory.entries(nlp) if memory.SHIPPED in e.source.parents
+           and np.array_equal(e.values, memory.value_vector(nlp))]
+    if not own:
+        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
+    today = solve(nlp)
+    assert today.success and own[0].objective <= today.nlp_objective * (1 + 1e-6)
