@@ -242,15 +242,26 @@ def _wait_for(predicate, what: str):
     raise AssertionError(f"gave up waiting for {what}")
 
 
+def _slow_compiler(folder: Path) -> Path:
+    """A `$CC` that waits 30 s before it runs gcc: the small problem compiles in about a second, so with
+    gcc itself a loaded machine could finish the compile (and the solve, exit 0) before the test's signal
+    arrived (seen once on 2026-12-24). The wrapper and its `sleep` are the compiler's processes then."""
+    folder.mkdir(exist_ok=True)
+    wrapper = folder / "cc"
+    wrapper.write_text('#!/bin/sh\nsleep 30\nexec gcc "$@"\n')
+    wrapper.chmod(0o755)
+    return wrapper
+
+
 def _start_compile(cache: Path, tmp_path: Path) -> tuple[subprocess.Popen, dict[int, str]]:
-    """`stsopt solve --compile` of the small problem, returned once its compiler runs."""
+    """`stsopt solve --compile` of the small problem with `_slow_compiler`, returned once it runs."""
+    env = _env(cache, STSOPT_COMPILE_TIMEOUT="300", CC=str(_slow_compiler(tmp_path / "bin")))
     proc = subprocess.Popen([sys.executable, "-m", "stsopt.cli", "solve", str(PROBLEM), "--compile", *SMALL_SETS,
                              "--out", str(tmp_path / "small.json")],
-                            env=_env(cache, STSOPT_COMPILE_TIMEOUT="300"), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     compilers = _wait_for(lambda: {p: n for p, n in _children(proc.pid).items()
-                                   if n in ("gcc", "cc", "cc1", "as")} or proc.poll() is not None,
-                          "the compiler to start")
+                                   if n == "sleep"} or proc.poll() is not None,
+                          "the compiler to start")  # `sleep`: the wrapper has started its wait
     assert isinstance(compilers, dict), ("the solve ended before compiling", proc.communicate())
     return proc, _children(proc.pid)
 
