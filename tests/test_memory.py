@@ -234,7 +234,7 @@ def test_memory_check_keeps_the_better_of_the_warm_and_a_cold_solve(problem):
     assert "checked" not in unchecked.stats["memory_start"]
 
 
-def test_the_shipped_grid_holds_cold_optima_along_zmp_delta_and_f_max():
+def test_the_shipped_grid_holds_cold_optima_along_zmp_delta_and_f_max(tmp_path):
     """The shipped store holds the bundled robust problem at its own values and at every multiple of
     `ship_memory.GRID` (zmp.delta and force.f_max, one at a time), each entry at exactly the values of
     that NLP and at a cold solve's optimum (or a better one); a never-seen value between two grid values
@@ -262,7 +262,7 @@ def test_the_shipped_grid_holds_cold_optima_along_zmp_delta_and_f_max():
         assert cold.success and entry.objective <= cold.nlp_objective * (1 + 1e-6), values
     pairs = (({"zmp.delta": 0.0512}, {"zmp.delta": 0.05125}), ({"force.f_max": 208.0}, {"force.f_max": 210.0}))
     for between, nearer in pairs:
-        entry, dist = memory.nearest(nlp.with_values(between), root=None)
+        entry, dist = memory.nearest(nlp.with_values(between), root=tmp_path)  # the shipped store alone
         assert dist > 0.0 and entry.values.tobytes() == memory.value_vector(nlp.with_values(nearer)).tobytes()
 
 
