@@ -192,12 +192,12 @@ def _other_paths(moved, cold, paths: dict) -> dict:
             "sqp_status": str(stats.get("return_status")), "sqp_rel": sqp_objective / cold.nlp_objective - 1.0}
 
 
-def _measure(nlp, cold_nlp, delta: float, clock: dict, timing: bool, paths: dict | None = None,
+def _measure(nlp, cold_nlp, value: float, clock: dict, timing: bool, paths: dict | None = None,
              name: str = "zmp.delta") -> dict:
-    """Solve `name` = `delta` cold and from the memory, verify the latter; one printed line, one row."""
+    """Solve `name` = `value` cold and from the memory, verify the latter; one printed line, one row."""
     import stsopt
 
-    values = {name: delta}
+    values = {name: value}
     t1 = time.perf_counter()
     cold = stsopt.solve(cold_nlp.with_values(values))
     cold_wall = time.perf_counter() - t1
@@ -211,14 +211,14 @@ def _measure(nlp, cold_nlp, delta: float, clock: dict, timing: bool, paths: dict
     t1 = time.perf_counter()
     verified = stsopt.verify(stsopt.Manifold.from_solution(moved, warm))
     verify_time = time.perf_counter() - t1
-    row = {"delta": delta, "cold_wall": cold_wall, "cold_ipopt": cold.solve_time, "cold_it": cold.iterations,
+    row = {"value": value, "cold_wall": cold_wall, "cold_ipopt": cold.solve_time, "cold_it": cold.iterations,
            "wall": warm_wall, "ipopt": warm.solve_time, "it": warm.iterations,
            "functions": sum(warm.stats.get(k, 0.0) for k in FUNCTION_TIMERS),
            "hessian": warm.stats.get("t_wall_nlp_hess_l", 0.0), "linear": linear,
            "rel": warm.nlp_objective / cold.nlp_objective - 1.0, "dw": float(np.abs(warm.weights - cold.weights).max()),
            "ok": cold.success and warm.success, "verified": verified.passed, "verify": verify_time,
            "distance": warm.stats.get("memory_distance", float("nan")), **steps, **other}
-    print(f"{name} {delta:.5g}: cold {cold_wall * 1e3:6.1f} ms ({cold.iterations} it), memory "
+    print(f"{name} {value:.5g}: cold {cold_wall * 1e3:6.1f} ms ({cold.iterations} it), memory "
           f"{warm_wall * 1e3:6.1f} ms ({warm.iterations} it, from distance {row['distance']:.3g}), "
           f"objective rel. diff {row['rel']:+.1e}, max |dW| {row['dw']:.1e} rad, "
           f"verified {verified.passed} ({verify_time * 1e3:.0f} ms)", flush=True)

@@ -166,3 +166,22 @@ def drawn_figure(draw, dpi: float = 100):
     fig.set_dpi(dpi)
     canvas.draw()
     return fig, canvas.get_renderer()
+
+
+def shipped_entries(nlp) -> list:
+    """The shipped store's entries of `nlp`'s structure (`stsopt.solver.memory.SHIPPED`); skips the test
+    when this CasADi serializes the NLP differently from the one that made the store (no entry matches)."""
+    from stsopt.solver import memory
+
+    found = [e for e in memory.entries(nlp) if memory.SHIPPED in e.source.parents]
+    if not found:
+        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
+    return found
+
+
+def shipped_entry_at_own_values(nlp):
+    """The shipped entry at exactly `nlp`'s values (the store also holds `ship_memory.GRID`'s)."""
+    from stsopt.solver import memory
+
+    (own,) = [e for e in shipped_entries(nlp) if np.array_equal(e.values, memory.value_vector(nlp))]
+    return own

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import stsopt
+from conftest import shipped_entry_at_own_values
 from stsopt.errors import ProblemError
 from stsopt.solver import coarse
 
@@ -119,11 +120,5 @@ def test_the_shipped_solution_is_the_started_optimum(both_starts):
     """The shipped store's entry for this problem (what the default memory starts from) is no worse than
     the coarse-started solve: an entry from before the coarse start (2026-12-18) sat in a local optimum
     0.12 % above it, and every memory solve near it ended there."""
-    from stsopt.solver import memory
-
     full, started, _ = both_starts
-    shipped = [e for e in memory.entries(full) if memory.SHIPPED in e.source.parents]
-    if not shipped:
-        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
-    (own,) = [e for e in shipped if np.array_equal(e.values, memory.value_vector(full))]  # and the grid's
-    assert own.objective <= started.nlp_objective * (1.0 + 1e-6)
+    assert shipped_entry_at_own_values(full).objective <= started.nlp_objective * (1.0 + 1e-6)

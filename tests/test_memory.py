@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import stsopt
+from conftest import shipped_entries, shipped_entry_at_own_values
 from stsopt.solver import memory
 from stsopt.solver import solve as solve_module
 from stsopt.solver.solve import solve
@@ -193,14 +194,11 @@ def test_the_shipped_store_starts_the_bundled_problems():
     ends at a cold solve's optimum, with at most a few iterations."""
     nlp = stsopt.build(stsopt.load_problem("talos_sts").with_overrides({"variant": "robust", "solver.compile": False,
                                                                          "solver.memory": True}))
-    shipped = [e for e in memory.entries(nlp) if memory.SHIPPED in e.source.parents]
-    if not shipped:
-        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
+    own = shipped_entry_at_own_values(nlp)
     warm = solve(nlp)
     cold = solve(_without_memory(nlp))
     assert warm.stats["memory_start"].startswith("shipped solution ") and warm.stats["memory_distance"] == 0.0
     assert warm.success and warm.nlp_objective == pytest.approx(cold.nlp_objective, rel=1e-6)
-    (own,) = [e for e in shipped if np.array_equal(e.values, memory.value_vector(nlp))]  # and the grid's
     assert own.objective == pytest.approx(cold.nlp_objective, rel=1e-6)
     assert warm.iterations < cold.iterations
 
@@ -243,9 +241,7 @@ def test_the_shipped_grid_holds_cold_optima_along_zmp_delta_and_f_max(tmp_path):
 
     problem = stsopt.load_problem("talos_sts").with_overrides({"variant": "robust", "solver.compile": False})
     nlp = stsopt.build(problem.with_overrides({"solver.memory": True}))
-    shipped = [e for e in memory.entries(nlp) if memory.SHIPPED in e.source.parents]
-    if not shipped:
-        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
+    shipped = shipped_entries(nlp)
     grid = ship_memory.grid_values(problem)
     assert grid[0] == {} and len(grid) == 1 + sum(len(f) for f in ship_memory.GRID.values())
     for name, own in (("zmp.delta", problem.zmp.delta), ("force.f_max", problem.force.f_max)):
@@ -267,7 +263,7 @@ def test_the_shipped_grid_holds_cold_optima_along_zmp_delta_and_f_max(tmp_path):
 
 
 @pytest.mark.parametrize("name, variant", [
-    ("talos_sts", "robust"), ("talos_sts", "functional"), ("talos_sts", "conditional"),
+    ("talos_sts", "functional"), ("talos_sts", "conditional"),  # robust: with the grid, above
     ("romeo_sts", "robust"), ("romeo_sts", "functional"), ("romeo_sts", "conditional"),
     ("talos_sts_2d", "functional"), ("talos_sts_2d", "conditional"),  # robust: tests/test_coarse_start.py
 ])
@@ -277,9 +273,6 @@ def test_no_shipped_entry_is_staler_than_a_solve_of_today(name, variant):
     2026-12-18 predated the coarse start, sat 0.125 % above it, and took every 2-D memory solve there."""
     nlp = stsopt.build(stsopt.load_problem(name).with_overrides({"variant": variant, "solver.memory": False,
                                                                  "solver.compile": False}))
-    own = [e for e in memory.entries(nlp) if memory.SHIPPED in e.source.parents
-           and np.array_equal(e.values, memory.value_vector(nlp))]
-    if not own:
-        pytest.skip(f"no shipped entry for this CasADi's serialization ({memory.SHIPPED})")
+    own = shipped_entry_at_own_values(nlp)
     today = solve(nlp)
-    assert today.success and own[0].objective <= today.nlp_objective * (1 + 1e-6)
+    assert today.success and own.objective <= today.nlp_objective * (1 + 1e-6)
