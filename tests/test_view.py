@@ -295,9 +295,10 @@ def test_view_serves_the_page_and_stops_on_ctrl_c(small_artifact):
         url = line.split()[1]
         page = urllib.request.urlopen(url, timeout=10).read().decode()
         assert "<html" in page.lower() and "script" in page.lower()
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
-        assert proc.stderr.read().strip() == "[view] stopped"
+        proc.send_signal(signal.SIGINT)  # the ready line promises that Ctrl-C is handled from then on
+        code, err = proc.wait(timeout=20), proc.stderr.read()
+        assert code == 0, err
+        assert err.strip() == "[view] stopped"
         assert proc.stdout.read() == ""  # viser's banner and "Server stopped" are kept off stdout
     finally:
         if proc.poll() is None:

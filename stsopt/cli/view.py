@@ -130,9 +130,9 @@ def cmd_view(args) -> int:
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"[view] listening on {args.host}: the page is open to other machines of the network",
               file=sys.stderr)
-    print(f"[view] http://{host}:{viewer.port}/ ({len(manifolds)} manifold(s), {len(recordings)} recording(s); "
-          f"Ctrl-C stops it)", flush=True)
-    try:
+    try:  # before the ready line: a Ctrl-C sent as soon as it is read must land in here, not in `main`
+        print(f"[view] http://{host}:{viewer.port}/ ({len(manifolds)} manifold(s), {len(recordings)} recording(s); "
+              f"Ctrl-C stops it)", flush=True)
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:
