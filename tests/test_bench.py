@@ -255,3 +255,20 @@ def test_a_warm_solve_past_the_time_limit_keeps_the_cold_result(monkeypatch, tmp
     (row,) = bench.read_rows(tmp_path / "results.csv")
     assert row["status"] == "Solve_Succeeded" and row["success"] == "True", row
     assert float(row["warm_time"]) == 2.0 and "warm solve stopped" in row["reason"]
+
+
+def test_the_checks_between_the_solves_are_not_charged_to_the_time_limit(monkeypatch, tmp_path):
+    """Only a solve has a deadline: a run whose cold-result check takes longer than the limit still succeeds."""
+    import time
+
+    evaluate = bench_run.evaluate
+
+    def slow_evaluate(ctx, problem, weights):
+        time.sleep(2.5)  # past time_limit + GRACE = 1.5 s
+        return evaluate(ctx, problem, weights)
+
+    monkeypatch.setattr(bench_run, "evaluate", slow_evaluate)
+    bench.run_bench(stsopt.load_problem(DEFAULT_PROBLEM), tmp_path, [TINY], ["ipopt"], ["default"],
+                    time_limit=0.5, progress=lambda line: None)
+    (row,) = bench.read_rows(tmp_path / "results.csv")
+    assert row["status"] == "Solve_Succeeded" and row["success"] == "True", row

@@ -21,7 +21,7 @@ import numpy as np
 from stsopt.bench.aggregate import finalize
 from stsopt.bench.problems import NEIGHBOURS, PROBLEMS, QUICK
 from stsopt.bench.report import write_report
-from stsopt.bench.worker import RunWorker
+from stsopt.bench.worker import CHECKS, RunWorker
 from stsopt.errors import StsoptError, close_matches
 from stsopt.files import prepare_output_dir, write_atomic
 from stsopt.nlp.builder import ManifoldNLP, build
@@ -130,8 +130,9 @@ def run_one(ctx: BenchContext, problem: str, solver_name: str, settings: str, re
     """One cold solve (fresh solver) and one warm solve (reused solver, neighbour's solution as start).
 
     Args:
-        on_solve: called with ("cold" or "warm", the row so far) just before each solve starts
-            (the worker process uses it to stop a solve at the time limit: `stsopt.bench.worker`).
+        on_solve: called with ("cold" or "warm", the row so far) just before each solve starts, and
+            with (`CHECKS`, the row) once the cold solve has returned (the worker process uses it to stop
+            a solve at the time limit, and only a solve: `stsopt.bench.worker`).
 
     Returns:
         The row of the run (the `COLUMNS` it knows; `finalize` fills in the checks). A solver that
@@ -152,6 +153,7 @@ def run_one(ctx: BenchContext, problem: str, solver_name: str, settings: str, re
         cold = solver.solve(nlp, settings, None, ctx.time_limit, fresh)
     except Exception as exc:  # noqa: BLE001 - a solver crash is a result to report
         return {**row, "status": "error", "solver_success": False, "reason": f"{type(exc).__name__}: {exc}"[:300]}
+    announce(CHECKS, row)  # the checks and the warm start's neighbour solve are not the solver's time
     ctx.reuse.update({k: v for k, v in fresh.items() if k[0] == "scipy-fns"})
     objective, violation = evaluate(ctx, problem, cold.weights)
     row.update(status=cold.status, solver_success=cold.solver_success, iterations=cold.iterations,

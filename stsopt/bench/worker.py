@@ -2,7 +2,8 @@
 
 Some solvers do not stop by themselves (CasADi's SQP methods take no time limit; a C solver cannot
 be interrupted from Python), so `stsopt bench` runs each (problem, solver, settings, repeat) in a
-worker process, as qpbenchmark does. The worker tells the parent when a solve starts; a solve still
+worker process, as qpbenchmark does. The worker tells the parent when a solve starts and when it has
+returned (`CHECKS`: checking its result and finding a warm start are not charged); a solve still
 running `GRACE` seconds past the time limit is stopped (the worker is killed, by its pid) and the
 run is charged the time limit with status `TIMED_OUT`. The next run starts a fresh worker.
 
@@ -20,6 +21,9 @@ from collections.abc import Callable
 
 #: Seconds past the time limit before a solve is stopped (solvers with a limit of their own stop first).
 GRACE = 1.0
+#: The phase between a run's cold and warm solves (checking the cold result, solving the neighbour
+#: problem for the warm start): no solve of the benched solver runs, so no deadline.
+CHECKS = "checks"
 #: Status of a solve the worker process was stopped in.
 TIMED_OUT = "time limit exceeded (worker stopped)"
 
@@ -130,7 +134,7 @@ class RunWorker:
                     message = ("died", "", {})
                 if message[0] == "solving":
                     _, phase, partial = message
-                    deadline = time.perf_counter() + self.time_limit + GRACE
+                    deadline = None if phase == CHECKS else time.perf_counter() + self.time_limit + GRACE
                     continue
                 if message[0] == "row":
                     return message[1]
