@@ -243,12 +243,13 @@ def _wait_for(predicate, what: str):
 
 
 def _slow_compiler(folder: Path) -> Path:
-    """A `$CC` that waits 30 s before it runs gcc: the small problem compiles in about a second, so with
+    """A `$CC` that waits 600 s before it runs gcc: the small problem compiles in about a second, so with
     gcc itself a loaded machine could finish the compile (and the solve, exit 0) before the test's signal
-    arrived (seen once on 2026-12-24). The wrapper and its `sleep` are the compiler's processes then."""
+    arrived (seen once on 2026-12-24). The wrapper and its `sleep` are the compiler's processes then; they
+    outlive `DEADLINE`, so a compiler left running fails the tests' waits for its death."""
     folder.mkdir(exist_ok=True)
     wrapper = folder / "cc"
-    wrapper.write_text('#!/bin/sh\nsleep 30\nexec gcc "$@"\n')
+    wrapper.write_text('#!/bin/sh\nsleep 600\nexec gcc "$@"\n')
     wrapper.chmod(0o755)
     return wrapper
 
@@ -296,11 +297,12 @@ def test_kill_9_of_the_solve_kills_its_compiler_and_the_next_compile_cleans_up(t
 def test_kill_9_of_a_background_compile_kills_its_compiler(tmp_path, monkeypatch):
     monkeypatch.setenv("STSOPT_BACKGROUND_COMPILE", "1")
     monkeypatch.setenv("STSOPT_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", str(_slow_compiler(tmp_path / "bin")))  # it cannot finish before the kill
     nlp = stsopt.build(stsopt.load_problem(PROBLEM).with_overrides({**SMALL, "basis.n": 3}))
     proc = compiled.background_compile(nlp)
     assert proc is not None
     try:
-        _wait_for(lambda: any(n in ("gcc", "cc", "cc1") for n in _children(proc.pid).values())
+        _wait_for(lambda: "sleep" in _children(proc.pid).values()
                   or proc.poll() is not None, "the background compiler to start")
         descendants = _children(proc.pid)
         assert descendants, "the background compile ended before its compiler was seen"

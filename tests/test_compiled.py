@@ -186,8 +186,9 @@ def test_one_background_compile_at_a_time(small, tmp_path, monkeypatch):
     """A running background compile (its lock file is fresh) holds back the next one."""
     monkeypatch.setenv("STSOPT_BACKGROUND_COMPILE", "1")
     monkeypatch.setenv("STSOPT_CACHE", str(tmp_path))
+    nlp = stsopt.build(small.with_overrides({"basis.n": 3}))  # first: an unlocked lock file is fresh for 10 s only
     (tmp_path / "stsopt_nlp_0123456789abcdef01234567.building").write_text("another NLP")
-    assert compiled.background_compile(stsopt.build(small.with_overrides({"basis.n": 3}))) is None
+    assert compiled.background_compile(nlp) is None
     assert not list(tmp_path.glob("*.log"))  # nothing was started
 
 

@@ -274,7 +274,9 @@ def test_the_page_replays_a_recording(tmp_path, manifold, short_rollout):
         viewer.toggle_play()
         import time
 
-        time.sleep(0.6)
+        deadline = time.monotonic() + 30.0  # it plays at the wall clock's rate: a loaded machine starts late
+        while viewer.time.value <= 0.1 and time.monotonic() < deadline:
+            time.sleep(0.05)
         viewer.toggle_play()
         assert 0.1 < viewer.time.value <= rec.duration  # it played
     finally:

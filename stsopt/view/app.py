@@ -307,3 +307,7 @@ class Viewer:
         self.player.join(timeout=2.0)
         with contextlib.redirect_stdout(io.StringIO()):  # viser's "Server stopped"
             self.server.stop()
+            # viser waits 1 s for its server thread; on a loaded machine the thread prints later
+            thread = getattr(getattr(self.server, "_websock_server", None), "_server_thread", None)
+            if thread is not None:
+                thread.join(timeout=10.0)
