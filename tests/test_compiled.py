@@ -7,7 +7,6 @@ user cost terms with the same default name shared a library.
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import time

@@ -24,7 +24,6 @@ from stsopt.sim.adapt import (
     com_height,
     scaled_gains,
     servo_gains,
-    sole_box,
 )
 from stsopt.sim.settings import DEFAULT_GAINS
 

@@ -19,7 +19,6 @@ from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 
 from conftest import run_simulate_cli  # noqa: E402
-from stsopt.export.ros2 import SCHEMAS  # noqa: E402
 from stsopt.manifold.manifold import load_manifold  # noqa: E402
 from stsopt.sim.recording import load_recording  # noqa: E402
 
