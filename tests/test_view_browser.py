@@ -88,11 +88,15 @@ def test_the_page_shows_the_robot_and_the_slider_moves_it(server):
                 break
             time.sleep(0.25)
         assert "stsopt view" in text and "f = 0 N" in text and "ZMP" in text, text[:500]
-        time.sleep(1.0)
+        settled = time.monotonic() + 30  # meshes decode asynchronously: a loaded machine paints them late
         before = pixels(png_before := browser.screenshot())
-        time.sleep(0.5)
-        still = pixels(browser.screenshot())
-        assert changed_pixels(before, still) < 200, "the picture changes without any input"
+        while True:
+            time.sleep(0.5)
+            still = pixels(png_still := browser.screenshot())
+            if changed_pixels(before, still) < 200 or time.monotonic() > settled:
+                break
+            before, png_before = still, png_still
+        assert changed_pixels(before, still) < 200, "the picture still changes without any input after 30 s"
         assert robot_pixels(before) > 3000
 
         focused = browser.evaluate("(() => { const s = document.querySelector('[role=slider]'); if (!s) return null; "
@@ -105,9 +109,13 @@ def test_the_page_shows_the_robot_and_the_slider_moves_it(server):
                 break
             time.sleep(0.25)
         assert "s = 1.000" in text and "f = 200 N" in text, text[:500]
-        time.sleep(1.0)
-        after = pixels(png_after := browser.screenshot())
-        changed = changed_pixels(before, after)
+        moved = time.monotonic() + 30
+        while True:  # the new posture's first paint
+            time.sleep(0.5)
+            after = pixels(png_after := browser.screenshot())
+            changed = changed_pixels(before, after)
+            if changed > 1500 or time.monotonic() > moved:
+                break
         print(f"[view] {changed} of {before[REGION].shape[0] * before[REGION].shape[1]} canvas pixels changed "
               f"after the slider moved")
         assert changed > 1500, changed
