@@ -10,10 +10,15 @@
   (Linux: `PR_SET_PDEATHSIG`; elsewhere it polls its parent every 0.5 s).
 - `die_with_parent()`: for worker processes (the simulate pool): killed
   when the process that started them dies.
+- `workers_starting()` and `become_worker()`: worker processes are forked with
+  Ctrl-C, SIGTERM and SIGHUP held off until they have set their own handlers
+  (a Ctrl-C reaches the whole process group; a worker hit before it ignored
+  it printed a KeyboardInterrupt traceback and died).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import os
@@ -69,6 +74,39 @@ def die_with_parent(parent: int) -> None:
     set_parent_death_signal(signal.SIGKILL)
     if os.getppid() != parent:
         os._exit(1)
+
+
+#: The signals a worker process leaves to its parent: Ctrl-C (sent to the whole process group), SIGTERM, SIGHUP.
+WORKER_SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None)
+
+
+@contextlib.contextmanager
+def workers_starting():
+    """Hold off `WORKER_SIGNALS` in this thread while it starts worker processes (and threads) in the block.
+
+    A forked worker inherits this process's handlers, so until its `become_worker` ran, a Ctrl-C would
+    raise KeyboardInterrupt in it; it inherits the held signals too, and `become_worker` lets them in once
+    its own handlers are set. Here, a signal that arrived meanwhile is delivered when the block ends.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - Windows
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, WORKER_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def become_worker(parent: int) -> None:
+    """First thing in a worker process started in `workers_starting` by the process `parent` (its pid):
+    die with it, leave Ctrl-C to it (ignored), end quietly on SIGTERM/SIGHUP, then take signals again."""
+    die_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in WORKER_SIGNALS[1:]:
+        signal.signal(sig, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, WORKER_SIGNALS)
 
 
 #: The supervisor (run with `python -I -S -c`): argv = parent pid, then the command.

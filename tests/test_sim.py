@@ -254,6 +254,31 @@ def test_grid_is_deterministic_and_independent_of_jobs(functional, frozen, contr
         assert one.counts()["frozen"] == 0  # a 100 N step-like pull in 0.4 s tips the frozen robot
 
 
+
+def test_a_ctrl_c_while_a_pool_worker_starts_is_held_until_the_worker_ignores_it(functional, monkeypatch, capfd,
+                                                                                 tmp_path):
+    """Ctrl-C reaches the whole process group: a worker hit before its initializer set SIGINT to ignored
+    printed a KeyboardInterrupt traceback (and died); the signal is now held until the handlers are set."""
+    import os
+    import signal
+
+    import stsopt.processes as processes
+
+    sent = tmp_path / "sent"
+    die_with_parent = processes.die_with_parent
+
+    def die_with_parent_then_ctrl_c(parent):
+        die_with_parent(parent)
+        if not sent.exists():  # the first worker only: the pool would replace a worker that died
+            sent.write_text("")
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(processes, "die_with_parent", die_with_parent_then_ctrl_c)
+    grid = run_grid([functional], [100.0, 200.0], [0.4], settings=replace(SHORT, settle=0.3), jobs=2, progress=False)
+    assert sent.exists() and len(grid.results[grid.labels[0]]) == 2
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
+
 # --- CLI -------------------------------------------------------------------
 def test_parse_grid():
     g = parse_grid("M=100:200:11,h=1:4:7")

@@ -19,6 +19,8 @@ import signal
 import time
 from collections.abc import Callable
 
+from stsopt.processes import workers_starting
+
 #: Seconds past the time limit before a solve is stopped (solvers with a limit of their own stop first).
 GRACE = 1.0
 #: The phase between a run's cold and warm solves (checking the cold result, solving the neighbour
@@ -30,10 +32,9 @@ TIMED_OUT = "time limit exceeded (worker stopped)"
 
 def _serve(conn, parent: int, make_context: Callable, run: Callable) -> None:
     """The worker's loop: receive (problem, solver, settings, repeat), send ("solving", phase, row) and ("row", row)."""
-    from stsopt.processes import die_with_parent
+    from stsopt.processes import become_worker
 
-    die_with_parent(parent)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    become_worker(parent)  # Ctrl-C, SIGTERM and SIGHUP are the parent's to handle
     ctx = make_context()
     while True:
         task = conn.recv()
@@ -94,7 +95,8 @@ class RunWorker:
         ctx = multiprocessing.get_context("fork")
         parent, child = ctx.Pipe()
         self.process = ctx.Process(target=_serve, args=(child, os.getpid(), self.make_context, self.run), daemon=True)
-        self.process.start()
+        with workers_starting():
+            self.process.start()
         child.close()
         self.conn = parent
 

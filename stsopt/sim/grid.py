@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
-import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
+from stsopt.processes import workers_starting
 from stsopt.sim.controllers import DEFAULT_CONTROLLER, controller_factory
 from stsopt.sim.human import SimulationError
 from stsopt.sim.reference import exported_posture, kind_of, reference_of
@@ -82,14 +83,10 @@ def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: 
 def _pool_worker_init(parent: int, *initargs) -> None:
     """Initializer of a local pool worker: it dies with its parent `parent` (the pid; kill -9
     included, no orphans writing into a closed pipe), leaves Ctrl-C to the parent (which stops the
-    pool) and ends quietly on SIGTERM/SIGHUP; then `_worker_init(*initargs)`."""
-    from stsopt.processes import die_with_parent
+    pool) and ends quietly on SIGTERM/SIGHUP (`stsopt.processes.become_worker`); then `_worker_init(*initargs)`."""
+    from stsopt.processes import become_worker
 
-    die_with_parent(parent)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-        if sig is not None:
-            signal.signal(sig, signal.SIG_DFL)
+    become_worker(parent)
     _worker_init(*initargs)
 
 
@@ -260,7 +257,9 @@ def run_tasks(tasks: list[tuple], references: list, settings: SimSettings | list
         methods = multiprocessing.get_all_start_methods()
         ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
         initargs = (os.getpid(), references, settings, controller, hook)
-        with ctx.Pool(processes=jobs, initializer=_pool_worker_init, initargs=initargs) as pool:
+        with contextlib.ExitStack() as stack:
+            with workers_starting():  # a Ctrl-C meanwhile is raised here, and the pool terminated
+                pool = stack.enter_context(ctx.Pool(processes=jobs, initializer=_pool_worker_init, initargs=initargs))
             for index, result in pool.imap_unordered(_run_task, order, chunksize=1):
                 out[index] = result
                 if bar:
