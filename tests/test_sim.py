@@ -279,6 +279,14 @@ def test_a_ctrl_c_while_a_pool_worker_starts_is_held_until_the_worker_ignores_it
     err = capfd.readouterr().err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
 
+
+def test_a_grid_in_this_process_leaves_its_environment_alone(functional, monkeypatch):
+    import os
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    run_grid([functional], [100.0], [0.4], settings=replace(SHORT, settle=0.3), jobs=1, progress=False)
+    assert "OMP_NUM_THREADS" not in os.environ  # was set to 1 for the rest of the caller's process
+
 # --- CLI -------------------------------------------------------------------
 def test_parse_grid():
     g = parse_grid("M=100:200:11,h=1:4:7")

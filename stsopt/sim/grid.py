@@ -69,7 +69,6 @@ _WORKER: dict = {}
 
 def _worker_init(references: list[tuple[str, str, dict, str | None]], settings: SimSettings | list[SimSettings],
                  controller=DEFAULT_CONTROLLER, hook=None) -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     refs = []
     for label, kind, payload, export in references:
         manifold = reference_of(kind, payload)
@@ -87,6 +86,7 @@ def _pool_worker_init(parent: int, *initargs) -> None:
     from stsopt.processes import become_worker
 
     become_worker(parent)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # one thread per worker (here only: not the caller's process)
     _worker_init(*initargs)
 
 
