@@ -30,10 +30,23 @@ from stsopt.errors import StsoptError
 from stsopt.staging import hold, remove_stale
 
 
-def _umask_mode() -> int:
+def _current_umask() -> int:
+    """The process's umask, read without changing it (Linux: /proc/self/status). Elsewhere it is set
+    to 0 and back at once, which another thread creating a file at that instant would get."""
+    try:
+        with open("/proc/self/status", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     umask = os.umask(0)
     os.umask(umask)
-    return 0o666 & ~umask
+    return umask
+
+
+def _umask_mode() -> int:
+    return 0o666 & ~_current_umask()
 
 
 def output_mode(executable: bool = False) -> int:

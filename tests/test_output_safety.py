@@ -473,3 +473,19 @@ def test_random_kills_of_solve_leave_the_old_artifact_or_a_whole_new_one(tmp_pat
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in out.parent.iterdir()) == ["m.json"], "staging files left next to the artifact"
     assert len(before) > 1000
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads the umask from /proc (Linux)")
+def test_writing_a_file_never_clears_the_umask(tmp_path, monkeypatch):
+    """The umask is process-wide: set to 0 for an instant (to read it), a file another thread (Jupyter,
+    Dask, the viewer) created then was world-writable. It is read without changing it."""
+    old = os.umask(0o027)
+    try:
+        calls = []
+        real = os.umask
+        monkeypatch.setattr(os, "umask", lambda mask: calls.append(mask) or real(mask))
+        write_atomic(tmp_path / "a.txt", "x")
+        assert calls == []
+        assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o640
+    finally:
+        os.umask(old)
