@@ -322,17 +322,27 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def save_figure(fig, path: str | Path, dpi: int = 150) -> Path:
-    """Save a Matplotlib figure as PNG with `write_atomic` and close it."""
-    import io
+def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=None, layout=None, **subplots):
+    """`(figure, axes)` as `plt.subplots` gives them, but outside pyplot: no backend is chosen and
+    nothing is registered, so a caller's session (a Jupyter notebook's inline plots) is left alone."""
+    from matplotlib.figure import Figure
 
-    import matplotlib.pyplot as plt
+    fig = Figure(figsize=figsize, layout=layout)
+    return fig, fig.subplots(nrows, ncols, **subplots)
+
+
+def save_figure(fig, path: str | Path, dpi: int = 150) -> Path:
+    """Save a Matplotlib figure as PNG with `write_atomic` (and release it, if it is pyplot's)."""
+    import io
 
     buffer = io.BytesIO()
     try:
         fig.savefig(buffer, format="png", dpi=dpi)
     finally:
-        plt.close(fig)
+        if getattr(fig.canvas, "manager", None) is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
     return write_atomic(path, buffer.getvalue())
 
 

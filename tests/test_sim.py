@@ -287,6 +287,28 @@ def test_a_grid_in_this_process_leaves_its_environment_alone(functional, monkeyp
     run_grid([functional], [100.0], [0.4], settings=replace(SHORT, settle=0.3), jobs=1, progress=False)
     assert "OMP_NUM_THREADS" not in os.environ  # was set to 1 for the rest of the caller's process
 
+
+def test_figures_leave_pyplot_and_its_backend_alone(functional, tmp_path):
+    """A notebook's own plots keep working: stsopt's figures chose the Agg backend for the whole process."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    from stsopt.bench.report import performance_profiles
+    from stsopt.sim.report import grid_figure
+
+    backend = matplotlib.get_backend()
+    matplotlib.use("svg")  # not Agg, so that a switch to Agg shows
+    try:
+        before = plt.get_fignums()
+        grid = run_grid([functional], [100.0], [0.4], settings=replace(SHORT, settle=0.3), jobs=1, progress=False)
+        grid_figure(grid, tmp_path / "grid.png")
+        performance_profiles({"a": [1.0, 2.0], "b": [2.0, float("inf")]}, tmp_path / "profiles.png")
+        assert matplotlib.get_backend() == "svg" and plt.get_fignums() == before
+        for name in ("grid.png", "profiles.png"):
+            assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    finally:
+        matplotlib.use(backend)
+
 # --- CLI -------------------------------------------------------------------
 def test_parse_grid():
     g = parse_grid("M=100:200:11,h=1:4:7")

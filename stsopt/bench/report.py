@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from stsopt.bench.aggregate import REFERENCE, SHIFT, num, performance_profile, summarize
-from stsopt.files import save_figure, write_atomic
+from stsopt.files import new_figure, save_figure, write_atomic
 from stsopt.solver.adapters import BASELINE, SETTINGS, SOLVERS
 from stsopt.version import __version__
 
@@ -27,14 +27,14 @@ def performance_profiles(times: dict[str, list[float]], path: Path, title: str =
     Returns:
         The path written.
     """
-    import matplotlib.pyplot as plt
+    import matplotlib
 
     from stsopt.report.figures import DPI, RC
 
     taus = np.logspace(0, 4, 400)
     prof = performance_profile(times, taus)
-    with plt.rc_context(RC):
-        fig, ax = plt.subplots(figsize=(3.5, 2.6))
+    with matplotlib.rc_context(RC):
+        fig, ax = new_figure(figsize=(3.5, 2.6))
         for solver, frac in prof.items():
             ax.step(taus, frac, where="post", label=solver, linewidth=1.3)
         ax.set_xscale("log")

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib.pyplot as plt
+import matplotlib
 import numpy as np
 from matplotlib.colors import TwoSlopeNorm
 
 from stsopt.analysis.metrics import ManifoldEvaluation
-from stsopt.files import save_figure
+from stsopt.files import new_figure, save_figure
 
 DPI = 150
 STYLE = {
@@ -69,8 +69,8 @@ def joint_angles(evals: dict[str, ManifoldEvaluation], joint_names: list[str], f
     n = len(shown)
     cols = min(4, n)
     rows = int(np.ceil(n / cols))
-    with plt.rc_context(RC):
-        fig, axes = plt.subplots(rows, cols, figsize=(7.0, 1.6 * rows + 0.5), squeeze=False)
+    with matplotlib.rc_context(RC):
+        fig, axes = new_figure(rows, cols, figsize=(7.0, 1.6 * rows + 0.5), squeeze=False)
         for slot, k in enumerate(shown):
             ax = axes.flat[slot]
             name = joint_names[k]
@@ -107,8 +107,8 @@ def joint_angles(evals: dict[str, ManifoldEvaluation], joint_names: list[str], f
 
 def zmp_own_force(evals: dict[str, ManifoldEvaluation], band, foot_edges, f_max: float, path: Path) -> Path:
     """Static ZMP at the own force vs force, with the band and the foot edges (paper Fig. 3b)."""
-    with plt.rc_context(RC):
-        fig, ax = plt.subplots(figsize=(3.5, 3.3))
+    with matplotlib.rc_context(RC):
+        fig, ax = new_figure(figsize=(3.5, 3.3))
         ax.axhspan(band[0], band[1], color="#2ca02c", alpha=0.12, label=f"band [{band[0]:+.3f}, {band[1]:+.3f}] m")
         for edge in foot_edges:
             ax.axhline(edge, color="k", linestyle="--", linewidth=0.8)
@@ -136,8 +136,8 @@ def stability_maps(evals: dict[str, ManifoldEvaluation], band, f_max: float, pat
     names = list(evals)
     vmax = max(np.abs(e.zmp_grid).max() for e in evals.values())
     norm = TwoSlopeNorm(vmin=-vmax, vcenter=0.0, vmax=vmax)
-    with plt.rc_context(RC):
-        fig, axes = plt.subplots(1, len(names), figsize=(7.0, 2.9), sharey=True, squeeze=False)
+    with matplotlib.rc_context(RC):
+        fig, axes = new_figure(1, len(names), figsize=(7.0, 2.9), sharey=True, squeeze=False)
         fig.subplots_adjust(left=0.08, right=0.86, bottom=0.24, top=0.84, wspace=0.14)
         for ax, name in zip(axes[0], names):
             e = evals[name]
@@ -161,8 +161,8 @@ def posture_strip(views: dict, band, path: Path) -> Path:
     """The robot at several s from the side, one row per variant (MuJoCo or stick figure)."""
     names = list(views)
     cols = len(next(iter(views.values())).s)
-    with plt.rc_context(RC):
-        fig, axes = plt.subplots(len(names), cols, figsize=(7.0, 2.0 * len(names) + 0.3), squeeze=False)
+    with matplotlib.rc_context(RC):
+        fig, axes = new_figure(len(names), cols, figsize=(7.0, 2.0 * len(names) + 0.3), squeeze=False)
         for r, name in enumerate(names):
             v = views[name]
             for c in range(cols):
@@ -204,8 +204,8 @@ def sweep_plot(key: str, values: list, rows: list[dict], path: Path) -> Path:
     variants = sorted({r["variant"] for r in rows}, key=lambda v: list(STYLE).index(v) if v in STYLE else 9)
     numeric = all(isinstance(v, (int, float)) for v in values)
     x = np.asarray(values, dtype=float) if numeric else np.arange(len(values))
-    with plt.rc_context(RC):
-        fig, axes = plt.subplots(1, len(panels), figsize=(7.0, 2.2))
+    with matplotlib.rc_context(RC):
+        fig, axes = new_figure(1, len(panels), figsize=(7.0, 2.2))
         for ax, (metric, label) in zip(axes, panels):
             for variant in variants:
                 y = [next(float(r[metric]) for r in rows if r["variant"] == variant and r["value"] == str(v))
@@ -238,8 +238,8 @@ def sweep_heatmaps(result, path: Path) -> Path:
     keys = result.keys
     if len(keys) > 2:
         raise ValueError(f"sweep plot: {len(keys)} swept settings; a figure shows one or two")
-    with plt.rc_context(RC):
-        fig, axes = plt.subplots(1, len(SWEEP_PANELS), figsize=(7.2, 2.5 if len(keys) == 2 else 2.2))
+    with matplotlib.rc_context(RC):
+        fig, axes = new_figure(1, len(SWEEP_PANELS), figsize=(7.2, 2.5 if len(keys) == 2 else 2.2))
         ok = result.grid("success") * result.grid("verified")
         for ax, (column, label) in zip(axes, SWEEP_PANELS):
             values = result.grid(column)

@@ -19,7 +19,7 @@ import numpy as np
 
 from stsopt.analysis.evaluate import evaluate_dense_casadi, static_zmp
 from stsopt.analysis.verify import verify
-from stsopt.files import save_figure, write_atomic
+from stsopt.files import new_figure, save_figure, write_atomic
 from stsopt.manifold.manifold import Manifold
 from stsopt.problem.settings import Problem
 
@@ -63,7 +63,6 @@ def force_box_map(manifold: Manifold, f_max: float, vertical: tuple[float, float
 
 def surface_figure(maps: dict[str, ForceBoxMap], band: tuple[float, float], path: Path) -> Path:
     """One panel per manifold (ZMP over the force box, band contours) and the slice at f_v = 0."""
-    import matplotlib.pyplot as plt
     from matplotlib.colors import TwoSlopeNorm
 
     names = list(maps)
@@ -72,7 +71,7 @@ def surface_figure(maps: dict[str, ForceBoxMap], band: tuple[float, float], path
     panels = len(names) + 1
     cols = min(panels, 4)
     rows = -(-panels // cols)
-    fig, grid = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.6 * rows + 0.3), squeeze=False)
+    fig, grid = new_figure(rows, cols, figsize=(2.6 * cols, 2.6 * rows + 0.3), squeeze=False)
     fig.subplots_adjust(left=0.08, right=0.9, bottom=0.1 + 0.04 / rows, top=0.9, wspace=0.4, hspace=0.55)
     axes = [list(grid.ravel())]
     for ax in axes[0][panels:]:

@@ -1,7 +1,7 @@
 """Results of `stsopt simulate`: results.csv, the grid figure, a cell's time series,
 an optional rendered frame strip, and summary.md.
 
-Figures are drawn headless (matplotlib Agg) and every file is written
+Figures are drawn outside pyplot (no backend chosen, nothing registered) and every file is written
 atomically (temporary file, then rename). Every column of `results.csv` is
 deterministic except the last two, `TIMING_COLUMNS` (the controller's wall time
 per step, `control_ms_median` and `control_ms_p99` [ms]): without them
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stsopt.files import save_figure, write_atomic
+from stsopt.files import new_figure, save_figure, write_atomic
 from stsopt.manifold.manifold import Manifold
 from stsopt.sim.controllers import DEFAULT_CONTROLLER
 from stsopt.sim.grid import GridResult
@@ -92,15 +92,6 @@ def _save_figure(fig, path: Path) -> Path:
     return save_figure(fig, path, dpi=130)
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _edges(values: np.ndarray) -> np.ndarray:
     """Cell edges around grid values (for pcolormesh)."""
     v = np.asarray(values, dtype=float)
@@ -121,9 +112,8 @@ def grid_figure(grid: GridResult, path: str | Path) -> Path:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    plt = _pyplot()
     n = len(grid.labels)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n + 0.6, 4.3), squeeze=False, sharey=True)
+    fig, axes = new_figure(1, n, figsize=(4.2 * n + 0.6, 4.3), squeeze=False, sharey=True)
     cmap = ListedColormap([FAILURE_COLOR, SUCCESS_COLOR])
     xe, ye = _edges(grid.peaks), _edges(grid.rise_times)
     counts, upright = grid.counts(), grid.upright_counts()
@@ -150,9 +140,7 @@ def grid_figure(grid: GridResult, path: str | Path) -> Path:
     fig.legend(handles=handles, loc="lower center", ncol=3, frameon=False, fontsize=9)
     fig.suptitle("Human pull f(t) = M sin(\u03c0t / 2h), 0 \u2264 t \u2264 2h, then settling", fontsize=11)
     fig.tight_layout(rect=(0, 0.07, 1, 0.95))
-    out = _save_figure(fig, Path(path))
-    plt.close(fig)
-    return out
+    return _save_figure(fig, Path(path))
 
 
 def shown_joints(items: list[tuple[Manifold, RolloutResult]], count: int = 4) -> list[str]:
@@ -197,12 +185,12 @@ def timeseries_figure(items: list[tuple[Manifold, RolloutResult]], path: str | P
     the simulated state against the band and the foot edges [m]; trunk (base) pitch actual vs
     reference [rad]. Each row's legend sits right of its last panel.
     """
+    from matplotlib import rcParams
     from matplotlib.lines import Line2D
 
-    plt = _pyplot()
     n = len(items)
-    fig, axes = plt.subplots(5, n, figsize=(4.2 * n + 2.6, 12.0), squeeze=False, sharex="col", layout="constrained")
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, axes = new_figure(5, n, figsize=(4.2 * n + 2.6, 12.0), squeeze=False, sharex="col", layout="constrained")
+    colors = rcParams["axes.prop_cycle"].by_key()["color"]
     joints = shown_joints(items)
     joint_colors = {name: colors[k % len(colors)] for k, name in enumerate(joints)}
     for col, (manifold, result) in enumerate(items):
@@ -264,9 +252,7 @@ def timeseries_figure(items: list[tuple[Manifold, RolloutResult]], path: str | P
             fails = [Line2D([], [], color="#c62828", lw=0.9, ls=":", label="failure"),
                      Line2D([], [], color="#c62828", lw=1.2, label="fall")]
             _outside_legend(axes[1][col], fails)
-    out = _save_figure(fig, Path(path))
-    plt.close(fig)
-    return out
+    return _save_figure(fig, Path(path))
 
 
 def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, settings: SimSettings,
@@ -316,8 +302,7 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
             images.append(renderer.render().copy())
     finally:
         renderer.close()
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, len(images), figsize=(2.2 * len(images), 3.2), squeeze=False)
+    fig, axes = new_figure(1, len(images), figsize=(2.2 * len(images), 3.2), squeeze=False)
     for ax, k, img in zip(axes[0], picks, images):
         ax.imshow(img)
         ax.set_axis_off()
@@ -325,9 +310,7 @@ def render_strip(manifold: Manifold, result: RolloutResult, path: str | Path, se
     fig.suptitle(f"{result.label}: M = {result.peak:g} N, h = {result.rise_time:g} s "
                  f"({'success' if result.success else 'failure'}; red arrows: hand forces)", fontsize=9)
     fig.tight_layout()
-    out = _save_figure(fig, Path(path))
-    plt.close(fig)
-    return out, ""
+    return _save_figure(fig, Path(path)), ""
 
 
 def summary_markdown(grid: GridResult, settings: SimSettings, artifacts: dict[str, str], files: list[str],
@@ -441,15 +424,16 @@ def ensemble_markdown(ensemble, compare: tuple[str, str] | None = None) -> str:
 
 def ensemble_figure(ensemble, path: str | Path) -> Path:
     """Success (solid) and did-not-fall (light) counts per member, one bar per manifold (from `ensemble.table()`)."""
-    plt = _pyplot()
     rows = ensemble.table()
     members = list(dict.fromkeys(r["member"] for r in rows))
     labels = list(dict.fromkeys(r["manifold"] for r in rows))
     cells = rows[0]["cells"]
     by = {(r["member"], r["manifold"]): r for r in rows}
     width = 0.8 / max(len(labels), 1)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig, ax = plt.subplots(figsize=(min(15.0, 3.0 + 0.8 * len(members)), 4.4))
+    from matplotlib import rcParams
+
+    colors = rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = new_figure(figsize=(min(15.0, 3.0 + 0.8 * len(members)), 4.4))
     x = np.arange(len(members))
     for k, label in enumerate(labels):
         ok = [by[(n, label)]["success"] for n in members]
@@ -466,6 +450,4 @@ def ensemble_figure(ensemble, path: str | Path) -> Path:
     ax.legend(fontsize=8, ncol=len(labels), loc="upper center")
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    out = _save_figure(fig, Path(path))
-    plt.close(fig)
-    return out
+    return _save_figure(fig, Path(path))
