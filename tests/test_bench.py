@@ -295,3 +295,18 @@ def test_a_ctrl_c_while_the_worker_starts_is_held_until_the_worker_ignores_it(mo
     assert row["status"] == "Solve_Succeeded", row
     err = capfd.readouterr().err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
+
+
+def test_a_bench_leaves_no_temporary_folder(monkeypatch, tmp_path):
+    """The memory solver's store of neighbours was a folder in /tmp per run, removed at exit by a worker
+    process that exits without running its atexit: one left behind per run."""
+    import tempfile
+
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    bench.run_bench(stsopt.load_problem(DEFAULT_PROBLEM), tmp_path / "out", [TINY], ["ipopt_compiled_memory"],
+                    ["default"], repeats=2, time_limit=60.0, progress=lambda line: None)
+    rows = bench.read_rows(tmp_path / "out" / "results.csv")
+    assert [r["status"] for r in rows] == ["Solve_Succeeded"] * 2, rows
+    assert list(temp.iterdir()) == []

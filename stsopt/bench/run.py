@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -73,6 +74,7 @@ class BenchContext:
         nlps: (problem name, lifted) -> built NLP.
         reuse: solver-side caches shared between runs (SciPy derivative functions).
         warm_x: problem name -> its solution's control points (warm starts of its neighbour).
+        scratch: a folder for the solvers' temporary files, removed by `run_bench` when it ends.
     """
 
     base: Problem
@@ -80,6 +82,7 @@ class BenchContext:
     nlps: dict
     reuse: dict
     warm_x: dict
+    scratch: Path | None = None
 
     def nlp(self, problem: str, lifted: bool) -> ManifoldNLP:
         """The lifted or compact NLP of a named problem (built once)."""
@@ -144,6 +147,7 @@ def run_one(ctx: BenchContext, problem: str, solver_name: str, settings: str, re
         return {**row, "status": "not applicable", "solver_success": False, "reason": solver.unavailable}
     nlp = ctx.nlp(problem, solver.lifted)
     fresh: dict = {k: v for k, v in ctx.reuse.items() if k[0] == "scipy-fns"}  # a fresh solver, cached derivatives
+    fresh["scratch"] = ctx.scratch
     announce = on_solve or (lambda phase, so_far: None)
     try:
         t0 = time.perf_counter()
@@ -294,8 +298,10 @@ def run_bench(base: Problem, out: Path, problems: list[str], solvers: list[str],
     done = {_key(r) for r in rows}
     todo = [(p, s, st, k) for p in problems for st in settings for s in solvers for k in range(repeats)
             if (p, s, st, k) not in done]
+    scratch = tempfile.TemporaryDirectory(prefix="stsopt-bench-")  # the workers exit without their atexit
+
     def make_context() -> BenchContext:
-        return BenchContext(base=base, time_limit=time_limit, nlps={}, reuse={}, warm_x={})
+        return BenchContext(base=base, time_limit=time_limit, nlps={}, reuse={}, warm_x={}, scratch=Path(scratch.name))
 
     worker = RunWorker(make_context, lambda ctx, *task, on_solve: run_one(ctx, *task, on_solve=on_solve),
                        time_limit)
@@ -316,6 +322,7 @@ def run_bench(base: Problem, out: Path, problems: list[str], solvers: list[str],
                      f"({elapsed:.0f} s elapsed)")
     finally:
         worker.close()
+        scratch.cleanup()
     progress(f"bench: {len(todo)} runs in {time.perf_counter() - start:.0f} s, {worker.restarts} solves stopped "
              f"at the time limit")
     rows = finalize(read_rows(csv_path) if not todo else rows)

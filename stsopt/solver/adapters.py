@@ -9,8 +9,6 @@ control points themselves (the paper's set-up).
 
 from __future__ import annotations
 
-import atexit
-import shutil
 import tempfile
 import time
 from collections.abc import Callable
@@ -144,10 +142,10 @@ def _memory_run(options: Callable[[dict, float], dict]):
     def prepare(nlp: ManifoldNLP, st: dict, time_limit: float, reuse: dict):
         key = ("memory", id(nlp), st["tol"])
         if key not in reuse:
-            if "memory-root" not in reuse:
-                reuse["memory-root"] = tempfile.mkdtemp(prefix="stsopt-bench-memory-")
-                atexit.register(shutil.rmtree, reuse["memory-root"], True)
-            root = Path(reuse["memory-root"])
+            if "memory-root" not in reuse:  # removed with `reuse` (the run); `scratch`: the bench's folder
+                reuse["memory-root"] = tempfile.TemporaryDirectory(prefix="stsopt-bench-memory-",
+                                                                   dir=reuse.get("scratch"))
+            root = Path(reuse["memory-root"].name)
             root = root / f"{id(nlp)}-{st['tol']:g}"
             solver, library = reuse[prepare_cold(nlp, st, time_limit, reuse)]
             for name, factors in MEMORY_NEIGHBOURS:
