@@ -168,10 +168,14 @@ def test_compile_policy_is_validated(small):
 
 
 def test_compile_time_is_bounded(small, tmp_path, monkeypatch):
-    """A compiler that hangs is stopped after $STSOPT_COMPILE_TIMEOUT seconds."""
+    """A compiler that hangs is stopped after $STSOPT_COMPILE_TIMEOUT seconds, and its temporary files
+    (gcc's cc*.s in $TMPDIR) go with the build's staging folder: they were left in /tmp."""
     fake = tmp_path / "slowcc"
-    fake.write_text("#!/bin/sh\nsleep 30\n")
+    fake.write_text('#!/bin/sh\n: > "${TMPDIR:-/tmp}/ccstsopt$$.s"\nsleep 30\n')
     fake.chmod(0o755)
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(temp))
     monkeypatch.setenv("CC", str(fake))
     monkeypatch.setenv("STSOPT_COMPILE_TIMEOUT", "1")
     monkeypatch.setenv("STSOPT_CACHE", str(tmp_path / "cache"))
@@ -179,6 +183,8 @@ def test_compile_time_is_bounded(small, tmp_path, monkeypatch):
     with pytest.raises(stsopt.StsoptError, match="longer than 1 s"):
         compiled.compile_nlp(nlp)
     assert not list((tmp_path / "cache").glob("*.so"))
+    assert list(temp.iterdir()) == []
+    assert [p.name for p in (tmp_path / "cache").iterdir() if p.name.startswith(".build-")] == []
 
 
 def test_one_background_compile_at_a_time(small, tmp_path, monkeypatch):

@@ -272,7 +272,7 @@ def compile_library(cmd: list[str], folder: Path) -> float:
     timeout = compile_timeout()
     t0 = time.perf_counter()
     try:
-        code, stderr = run_bounded(cmd, timeout, cwd=folder)
+        code, stderr = run_bounded(cmd, timeout, cwd=folder, temp=folder)
     except OSError as exc:
         raise ExportError(f"cannot run the C compiler {cmd[0]} ({exc.strerror or exc})") from None
     if code is None:

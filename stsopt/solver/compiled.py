@@ -313,7 +313,7 @@ def build_library(function: ca.Function, library: Path, flags: tuple[str, ...] =
         source = Path(tmp) / "stsopt_nlp.c"
         out = Path(tmp) / library.name
         cmd = [compiler, *flags, "-fPIC", "-shared", str(source), "-o", str(out), "-lm"]
-        returncode, stderr = run_bounded(cmd, timeout)
+        returncode, stderr = run_bounded(cmd, timeout, temp=tmp)
         if returncode is None:
             raise StsoptError(f"compiling the NLP took longer than {timeout:g} s and was stopped "
                               f"(set $STSOPT_COMPILE_TIMEOUT to allow more)")
@@ -330,7 +330,8 @@ def _test_pause(variable: str) -> None:
         time.sleep(float(seconds))
 
 
-def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -> tuple[int | None, str]:
+def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None,
+                temp: str | Path | None = None) -> tuple[int | None, str]:
     """Run a compiler command in its own process group; kill the whole group after `timeout` seconds.
 
     Used for every compiler call (the NLP library here, the C export in `stsopt.export.codegen`).
@@ -342,6 +343,8 @@ def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -
         cmd: the command and its arguments.
         timeout: largest run time [s].
         cwd: folder to run it in (default: the current one).
+        temp: the compiler's `$TMPDIR` (gcc's cc*.s and cc*.o), a staging folder that goes with the
+            build: a killed compiler leaves them behind (default: the inherited one).
 
     Returns:
         (exit code, or None when it was stopped; its standard error).
@@ -353,8 +356,9 @@ def run_bounded(cmd: list[str], timeout: float, cwd: str | Path | None = None) -
         raise FileNotFoundError(2, "No such file or directory", cmd[0])
     # the compiler's messages quote paths, which may hold bytes that are not UTF-8
     with tempfile.TemporaryFile(mode="w+", encoding="utf-8", errors="backslashreplace") as err:
+        env = None if temp is None else {**os.environ, "TMPDIR": str(temp)}
         proc = subprocess.Popen(supervised(cmd), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                cwd=cwd, start_new_session=True)
+                                cwd=cwd, env=env, start_new_session=True)
         try:
             code = proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
