@@ -309,6 +309,25 @@ def test_figures_leave_pyplot_and_its_backend_alone(functional, tmp_path):
     finally:
         matplotlib.use(backend)
 
+
+@pytest.mark.parametrize("chosen", [None, "glfw"])
+def test_mujoco_is_imported_headless_without_changing_the_environment(chosen):
+    """MUJOCO_GL=egl was set for the rest of the caller's process (and its children); it is now set
+    for MuJoCo's import only, and a back-end the user chose is kept."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os, sys; from stsopt.model.mujoco import import_mujoco; import_mujoco(); "
+            "gl = next(m for n, m in sys.modules.items() if n.endswith('gl_context')); "  # what MuJoCo read
+            "print(os.environ.get('MUJOCO_GL'), gl._MUJOCO_GL)")
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    if chosen:
+        env["MUJOCO_GL"] = chosen
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split() == [str(chosen), chosen or "egl"]
+
 # --- CLI -------------------------------------------------------------------
 def test_parse_grid():
     g = parse_grid("M=100:200:11,h=1:4:7")

@@ -14,6 +14,8 @@ Quaternions: Pinocchio stores (x, y, z, w), MuJoCo (w, x, y, z).
 from __future__ import annotations
 
 import os
+import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,11 +35,25 @@ MASSLESS_INERTIA = 1e-9
 
 
 def import_mujoco():
-    """Import MuJoCo with the headless EGL back-end unless the user chose one."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    import mujoco
+    """Import MuJoCo, with the headless EGL back-end on Linux unless the user chose one.
 
+    MuJoCo reads `$MUJOCO_GL` once, when it is imported: the variable is set for that import only, so
+    the caller's environment (and what its child processes inherit) is left as it was.
+    """
+    with _IMPORT_LOCK:  # threads (Dask's) import it at once: the first sets the variable, the rest wait
+        first = "mujoco" not in sys.modules
+        chosen = "MUJOCO_GL" in os.environ
+        if first and not chosen and sys.platform.startswith("linux"):  # elsewhere MuJoCo refuses "egl"
+            os.environ["MUJOCO_GL"] = "egl"
+        try:
+            import mujoco
+        finally:
+            if first and not chosen:
+                os.environ.pop("MUJOCO_GL", None)
     return mujoco
+
+
+_IMPORT_LOCK = threading.Lock()
 
 
 @dataclass
