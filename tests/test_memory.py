@@ -133,6 +133,22 @@ def test_a_stored_solution_is_replaced_only_by_a_better_one(tiny):
     np.testing.assert_array_equal(entry.x, worse)
 
 
+def test_a_long_session_holds_no_more_entries_than_the_store(tiny, monkeypatch):
+    """Every entry ever loaded stayed in memory (a notebook sweep of 10^4 values: gigabytes); those the
+    store dropped (beyond MAX_ENTRIES) or replaced are forgotten when it is listed again."""
+    import os
+
+    monkeypatch.setattr(memory, "MAX_ENTRIES", 3)
+    lam_x, lam_g = np.zeros(tiny.x.numel()), np.zeros(tiny.g.numel())
+    folder = memory.store_dir(tiny)
+    for k in range(8):
+        nlp = tiny.with_values({"zmp.delta": 0.04 + 0.001 * k})
+        memory.remember(nlp, tiny.x0, lam_x, lam_g, 1.0 + k)
+        memory.remember(nlp, tiny.x0, lam_x, lam_g, 0.5 + k)  # replaced by a better one
+        memory.entries(nlp, shipped=None)
+    loaded = [key for key in memory._LOADED if key[0].startswith(str(folder) + os.sep)]
+    assert len(list(folder.glob("*.npz"))) == 3 and len(loaded) == 3, loaded
+
 def test_memory_off_and_given_starts_leave_the_store_alone(tiny, problem):
     assert problem.solver.memory is True  # the default
     solve(_without_memory(tiny))

@@ -102,13 +102,20 @@ def store_dir(nlp: ManifoldNLP, root: Path | None = None) -> Path | None:
 _LOADED: dict[tuple[str, int, int], Entry | None] = {}
 
 
-def _load(path: Path) -> Entry | None:
-    """An entry file (remembered by name, size and mtime); None when it is damaged."""
+def _file_key(path: Path) -> tuple[str, int, int] | None:
+    """(name, size, mtime [ns]) of a file; None when it is gone."""
     try:
         st = path.stat()
     except OSError:
         return None
-    key = (str(path), st.st_size, st.st_mtime_ns)
+    return str(path), st.st_size, st.st_mtime_ns
+
+
+def _load(path: Path, key: tuple[str, int, int] | None = None) -> Entry | None:
+    """An entry file (remembered by `_file_key`); None when it is damaged or gone."""
+    key = _file_key(path) if key is None else key
+    if key is None:
+        return None
     if key not in _LOADED:
         try:
             with np.load(path, allow_pickle=False) as data:
@@ -158,8 +165,15 @@ def _folder_entries(folder: Path) -> list[Entry]:
         names = sorted(os.listdir(folder))
     except OSError:
         return []
-    loaded = [_load(folder / n) for n in names if n.endswith(".npz") and not n.startswith(".")]
-    _LISTED[key] = (stamp, [e for e in loaded if e is not None])
+    listed = {}
+    for path in (folder / n for n in names if n.endswith(".npz") and not n.startswith(".")):
+        file_key = _file_key(path)
+        if file_key is not None:
+            listed[file_key] = _load(path, file_key)
+    inside = str(folder) + os.sep
+    for gone in [k for k in _LOADED if k[0].startswith(inside) and k not in listed]:
+        del _LOADED[gone]  # removed or replaced since: as many loaded as stored, however many solves run
+    _LISTED[key] = (stamp, [e for e in listed.values() if e is not None])
     return _LISTED[key][1]
 
 
