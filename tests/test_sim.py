@@ -328,6 +328,21 @@ def test_mujoco_is_imported_headless_without_changing_the_environment(chosen):
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.split() == [str(chosen), chosen or "egl"]
 
+
+def test_a_sweep_of_model_settings_keeps_a_bounded_number_of_models(functional, monkeypatch):
+    """One model was kept per friction (or gains, masses) value a study ever simulated."""
+    from stsopt.sim import mjcf
+    from stsopt.sim.model_cache import MODEL_CACHE_SIZE, ModelCache
+
+    monkeypatch.setattr(mjcf, "_MODEL_CACHE", ModelCache())
+    first = sim_model_for(functional, replace(SHORT, friction=0.5))
+    assert sim_model_for(functional, replace(SHORT, friction=0.5)) is first  # a grid's rollouts share it
+    for k in range(MODEL_CACHE_SIZE + 4):
+        model = sim_model_for(functional, replace(SHORT, friction=0.6 + 0.01 * k))
+        assert model.model.geom_friction[model.floor_geom][0] == pytest.approx(0.6 + 0.01 * k)
+    assert len(mjcf._MODEL_CACHE) == MODEL_CACHE_SIZE
+    assert sim_model_for(functional, replace(SHORT, friction=0.5)) is not first  # the oldest went first
+
 # --- CLI -------------------------------------------------------------------
 def test_parse_grid():
     g = parse_grid("M=100:200:11,h=1:4:7")

@@ -52,6 +52,7 @@ from stsopt.model.feet import robot_feet
 from stsopt.model.robot import Robot
 from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, sole_box, with_servo_gains
 from stsopt.sim.human import SimulationError
+from stsopt.sim.model_cache import ModelCache
 from stsopt.sim.measure import Measurement, convex_hull, pitch_of, polygon_margin
 from stsopt.sim.mjcf import joint_classes
 from stsopt.sim.settings import SimSettings
@@ -542,7 +543,7 @@ def build_bullet_model(robot: Robot, hands: Sequence[str], settings: SimSettings
     return model
 
 
-_MODEL_CACHE: dict = {}
+_MODEL_CACHE = ModelCache()  # the robot's model is kept alive by its entry: its id stays unique
 
 
 def bullet_model_for(manifold: Manifold, settings: SimSettings | None = None) -> BulletModel:
@@ -550,6 +551,4 @@ def bullet_model_for(manifold: Manifold, settings: SimSettings | None = None) ->
     settings, sole = fitted(manifold, settings or SimSettings(engine="pybullet"))
     robot = manifold.load_robot()
     key = (id(robot), tuple(manifold.hand_frames), settings.model_key(), sole)
-    if key not in _MODEL_CACHE:
-        _MODEL_CACHE[key] = build_bullet_model(robot, manifold.hand_frames, settings, sole=sole)
-    return _MODEL_CACHE[key]
+    return _MODEL_CACHE.get(key, lambda: build_bullet_model(robot, manifold.hand_frames, settings, sole=sole))

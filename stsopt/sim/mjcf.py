@@ -51,6 +51,7 @@ from stsopt.model.robot import Robot
 from stsopt.model.feet import robot_feet
 from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, sole_box, with_servo_gains
 from stsopt.sim.human import SimulationError
+from stsopt.sim.model_cache import ModelCache
 from stsopt.sim.settings import INTEGRATORS, SimSettings
 
 
@@ -275,7 +276,7 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
         sole_centre=centre, hand_points=hand_points, hand_frames=list(hands), settings=settings)
 
 
-_MODEL_CACHE: dict = {}
+_MODEL_CACHE = ModelCache()  # the robot's model is kept alive by its entry: its id stays unique
 
 
 def sim_model_for(manifold: Manifold, settings: SimSettings | None = None, visual: bool = False) -> SimModel:
@@ -284,6 +285,5 @@ def sim_model_for(manifold: Manifold, settings: SimSettings | None = None, visua
     settings, sole = fitted(manifold, settings or SimSettings())
     robot = manifold.load_robot()
     key = (id(robot), tuple(manifold.hand_frames), settings.model_key(), sole, visual)
-    if key not in _MODEL_CACHE:
-        _MODEL_CACHE[key] = build_sim_model(robot, manifold.hand_frames, settings, visual=visual, sole=sole)
-    return _MODEL_CACHE[key]
+    return _MODEL_CACHE.get(key, lambda: build_sim_model(robot, manifold.hand_frames, settings, visual=visual,
+                                                          sole=sole))
