@@ -343,6 +343,27 @@ def test_a_sweep_of_model_settings_keeps_a_bounded_number_of_models(functional, 
     assert len(mjcf._MODEL_CACHE) == MODEL_CACHE_SIZE
     assert sim_model_for(functional, replace(SHORT, friction=0.5)) is not first  # the oldest went first
 
+
+def test_a_settled_state_is_never_given_to_another_model(functional):
+    """The pre-roll's state is cached by the model's id: a model freed meanwhile (the model cache drops
+    old ones) let a new model with the same id start from the old model's state. The cache now keeps
+    the model alive, so its id stays its own."""
+    import gc
+    import weakref
+
+    from stsopt.sim.mjcf import build_sim_model
+    from stsopt.sim.reference import PostureReference
+    from stsopt.sim.rollout import settled_state
+
+    settings = replace(SHORT, friction=0.77)
+    sim = build_sim_model(functional.load_robot(), functional.hand_frames, settings)
+    ref = PostureReference(functional)
+    settled_state(sim, ref, functional.active(0.0), settings)
+    alive = weakref.ref(sim)
+    del sim
+    gc.collect()
+    assert alive() is not None
+
 # --- CLI -------------------------------------------------------------------
 def test_parse_grid():
     g = parse_grid("M=100:200:11,h=1:4:7")

@@ -160,8 +160,8 @@ def settled_state(sim: EngineModel, ref: PostureReference, q_active: np.ndarray,
         unstable = world.diverged(at_rest=True)
         if len(_SETTLED) > 64:
             _SETTLED.clear()
-        _SETTLED[key] = (world.save(), unstable)
-    return _SETTLED[key]
+        _SETTLED[key] = (sim, world.save(), unstable)  # sim kept alive: its id is not given to another model
+    return _SETTLED[key][1:]
 
 
 class Setpoints:
