@@ -223,3 +223,15 @@ def test_a_stale_lock_of_a_dead_compile_does_not_block(small, tmp_path, monkeypa
         if proc is not None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_a_study_of_solver_options_keeps_a_bounded_number_of_solvers(small):
+    """One IPOPT solver per options dict was kept for the NLP's life (shared by every with_values copy)."""
+    nlp = stsopt.build(small.with_overrides({"basis.n": 3, "solver.memory": False}))
+    first, _, _ = compiled.make_nlpsol(nlp, "ipopt", {"ipopt.tol": 1e-8}, compiled=False)
+    assert compiled.make_nlpsol(nlp, "ipopt", {"ipopt.tol": 1e-8}, compiled=False)[0] is first  # reused
+    for k in range(compiled.NLPSOL_KEPT + 3):
+        compiled.make_nlpsol(nlp.with_values({"zmp.delta": 0.05}), "ipopt", {"ipopt.tol": 1e-7 * (k + 1)},
+                             compiled=False)
+    assert len(nlp.derived()["nlpsol"]) == compiled.NLPSOL_KEPT
+    assert compiled.make_nlpsol(nlp, "ipopt", {"ipopt.tol": 1e-8}, compiled=False)[0] is not first

@@ -331,10 +331,11 @@ def test_mujoco_is_imported_headless_without_changing_the_environment(chosen):
 
 def test_a_sweep_of_model_settings_keeps_a_bounded_number_of_models(functional, monkeypatch):
     """One model was kept per friction (or gains, masses) value a study ever simulated."""
+    from stsopt.lru import LRUCache
     from stsopt.sim import mjcf
-    from stsopt.sim.model_cache import MODEL_CACHE_SIZE, ModelCache
+    from stsopt.sim.mjcf import MODEL_CACHE_SIZE
 
-    monkeypatch.setattr(mjcf, "_MODEL_CACHE", ModelCache())
+    monkeypatch.setattr(mjcf, "_MODEL_CACHE", LRUCache(MODEL_CACHE_SIZE))
     first = sim_model_for(functional, replace(SHORT, friction=0.5))
     assert sim_model_for(functional, replace(SHORT, friction=0.5)) is first  # a grid's rollouts share it
     for k in range(MODEL_CACHE_SIZE + 4):

@@ -46,15 +46,15 @@ from pathlib import Path
 
 import numpy as np
 
+from stsopt.lru import LRUCache
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.mujoco import MASSLESS_INERTIA, MASSLESS_MASS, root_link_name, urdf_text
 from stsopt.model.feet import robot_feet
 from stsopt.model.robot import Robot
 from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, sole_box, with_servo_gains
 from stsopt.sim.human import SimulationError
-from stsopt.sim.model_cache import ModelCache
 from stsopt.sim.measure import Measurement, convex_hull, pitch_of, polygon_margin
-from stsopt.sim.mjcf import joint_classes
+from stsopt.sim.mjcf import MODEL_CACHE_SIZE, joint_classes
 from stsopt.sim.settings import SimSettings
 
 #: fastest joint or base speed [rad/s, m/s] of a sound simulation (as `stsopt.sim.mujoco_world.MAX_SPEED`)
@@ -543,7 +543,7 @@ def build_bullet_model(robot: Robot, hands: Sequence[str], settings: SimSettings
     return model
 
 
-_MODEL_CACHE = ModelCache()  # the robot's model is kept alive by its entry: its id stays unique
+_MODEL_CACHE = LRUCache(MODEL_CACHE_SIZE)  # the robot's model is kept alive by its entry: its id stays unique
 
 
 def bullet_model_for(manifold: Manifold, settings: SimSettings | None = None) -> BulletModel:

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.errors import RobotError
+from stsopt.lru import LRUCache
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.mujoco import (
     FLOOR_FRICTION,
@@ -51,7 +52,6 @@ from stsopt.model.robot import Robot
 from stsopt.model.feet import robot_feet
 from stsopt.sim.adapt import SOLE_THICKNESS, SoleBox, fitted, sole_box, with_servo_gains
 from stsopt.sim.human import SimulationError
-from stsopt.sim.model_cache import ModelCache
 from stsopt.sim.settings import INTEGRATORS, SimSettings
 
 
@@ -276,7 +276,9 @@ def build_sim_model(robot: Robot, hands: Sequence[str], settings: SimSettings | 
         sole_centre=centre, hand_points=hand_points, hand_frames=list(hands), settings=settings)
 
 
-_MODEL_CACHE = ModelCache()  # the robot's model is kept alive by its entry: its id stays unique
+#: simulation models kept (the most recently used): a study sweeping friction or gains builds one per value
+MODEL_CACHE_SIZE = 16
+_MODEL_CACHE = LRUCache(MODEL_CACHE_SIZE)  # the robot's model is kept alive by its entry: its id stays unique
 
 
 def sim_model_for(manifold: Manifold, settings: SimSettings | None = None, visual: bool = False) -> SimModel:

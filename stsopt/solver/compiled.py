@@ -62,6 +62,7 @@ import casadi as ca
 import numpy as np
 
 from stsopt.errors import StsoptError
+from stsopt.lru import LRUCache
 from stsopt.nlp.builder import ManifoldNLP
 from stsopt.processes import supervised, terminate_on_signals
 from stsopt.staging import (OwnedFolder, create_locked_file, generate_c, is_held, is_utf8_path, printable_path,
@@ -69,6 +70,8 @@ from stsopt.staging import (OwnedFolder, create_locked_file, generate_c, is_held
 
 FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
 DEFAULT_FLAGS = ("-O1",)
+#: IPOPT solvers kept per NLP structure (one per options and library; the most recently used)
+NLPSOL_KEPT = 8
 #: Bumped whenever the generated library's contents change for the same NLP (3: the seal).
 LIBRARY_FORMAT = 3
 #: Start of the seal appended to every library: b"<SEAL> <file name> sha256=<64 hex>\n".
@@ -540,15 +543,17 @@ def make_nlpsol(nlp: ManifoldNLP, plugin: str, options: dict, compiled: bool | s
                      "library": str(lib.library)})
     # one nlpsol per NLP structure, options and library: sweeps reuse it (with_values shares the store)
     # keyed by the structure hash too: a store of the current symbols (ManifoldNLP.derived) holds it
-    store = nlp.derived().setdefault("nlpsol", {})
+    # (the most recent NLPSOL_KEPT: a study of solver options builds one per options)
+    store = nlp.derived().setdefault("nlpsol", LRUCache(NLPSOL_KEPT))
     key = (nlp_hash(nlp), name, plugin, json.dumps(options, sort_keys=True, default=str),
            str(lib.library) if lib else "")
-    if key not in store:
+
+    def build():
         if lib is None:
-            store[key] = ca.nlpsol(name, plugin, nlp.nlp_dict(), options)
-        else:
-            store[key] = ca.nlpsol(name, plugin, lib.nlp_function(nlp), {**options, **lib.solver_options()})
-    return store[key], info, lib
+            return ca.nlpsol(name, plugin, nlp.nlp_dict(), options)
+        return ca.nlpsol(name, plugin, lib.nlp_function(nlp), {**options, **lib.solver_options()})
+
+    return store.get(key, build), info, lib
 
 
 def nlp_hash(nlp: ManifoldNLP, flags: tuple[str, ...] = DEFAULT_FLAGS) -> str:
