@@ -13,8 +13,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "stsopt"
 
 #: the data flow, lowest first; a module may import its own room and lower ones
-ROOMS = ["version", "errors", "checks", "processes", "staging", "files", "folders", "problem", "model", "manifold", "nlp", "solver", "analysis",
-         "report", "bench", "export", "sim", "view", "cli"]
+ROOMS = ["version", "errors", "checks", "processes", "lru", "staging", "files", "folders", "problem", "model",
+         "manifold", "nlp", "solver", "analysis", "report", "bench", "export", "sim", "view", "cli"]
 
 
 def _module_name(path: Path) -> str:

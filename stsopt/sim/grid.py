@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stsopt.manifold.manifold import Manifold
-from stsopt.processes import workers_starting
+from stsopt.processes import become_worker, workers_starting
 from stsopt.sim.controllers import DEFAULT_CONTROLLER, controller_factory
 from stsopt.sim.human import SimulationError
 from stsopt.sim.reference import exported_posture, kind_of, reference_of
@@ -83,8 +83,6 @@ def _pool_worker_init(parent: int, *initargs) -> None:
     """Initializer of a local pool worker: it dies with its parent `parent` (the pid; kill -9
     included, no orphans writing into a closed pipe), leaves Ctrl-C to the parent (which stops the
     pool) and ends quietly on SIGTERM/SIGHUP (`stsopt.processes.become_worker`); then `_worker_init(*initargs)`."""
-    from stsopt.processes import become_worker
-
     become_worker(parent)
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # one thread per worker (here only: not the caller's process)
     _worker_init(*initargs)
