@@ -238,9 +238,9 @@ def test_a_solve_past_the_time_limit_is_stopped_and_charged_the_limit(monkeypatc
     _sleepy_solver(monkeypatch, cold_sleep=600.0, warm_sleep=0.0)
     lines = []
     bench.run_bench(stsopt.load_problem(DEFAULT_PROBLEM), tmp_path, [TINY], ["sleepy", "ipopt"], ["default"],
-                    time_limit=0.5, progress=lines.append)
+                    time_limit=2.0, progress=lines.append)  # ipopt's 0.1 s solve fits even on a loaded machine
     rows = {r["solver"]: r for r in bench.read_rows(tmp_path / "results.csv")}
-    assert rows["sleepy"]["status"] == TIMED_OUT and float(rows["sleepy"]["solve_time"]) == 0.5
+    assert rows["sleepy"]["status"] == TIMED_OUT and float(rows["sleepy"]["solve_time"]) == 2.0
     assert rows["sleepy"]["success"] == "False" and rows["sleepy"]["solver_success"] == "False"
     assert rows["ipopt"]["status"] == "Solve_Succeeded" and rows["ipopt"]["success"] == "True"
     assert "1 solves stopped at the time limit" in lines[-1]
@@ -264,12 +264,12 @@ def test_the_checks_between_the_solves_are_not_charged_to_the_time_limit(monkeyp
     evaluate = bench_run.evaluate
 
     def slow_evaluate(ctx, problem, weights):
-        time.sleep(2.5)  # past time_limit + GRACE = 1.5 s
+        time.sleep(4.5)  # past time_limit + GRACE = 4 s (the limit leaves a loaded machine time to solve)
         return evaluate(ctx, problem, weights)
 
     monkeypatch.setattr(bench_run, "evaluate", slow_evaluate)
     bench.run_bench(stsopt.load_problem(DEFAULT_PROBLEM), tmp_path, [TINY], ["ipopt"], ["default"],
-                    time_limit=0.5, progress=lambda line: None)
+                    time_limit=3.0, progress=lambda line: None)
     (row,) = bench.read_rows(tmp_path / "results.csv")
     assert row["status"] == "Solve_Succeeded" and row["success"] == "True", row
 
