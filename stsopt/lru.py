@@ -8,31 +8,37 @@ value, and keeping them all grew without bound. A dropped item is freed with its
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from typing import Any
 
+_MISSING = object()
+
 
 class LRUCache:
-    """The `size` most recently used items, each built on first use."""
+    """The `size` most recently used items, each built on first use (safe to share between threads:
+    two threads that miss the same key at once may both build it, and both get the first one kept)."""
 
     def __init__(self, size: int):
         self.size = size
         self._items: OrderedDict[Hashable, Any] = OrderedDict()
+        self._lock = threading.Lock()
 
     def get(self, key: Hashable, build: Callable[[], Any]) -> Any:
-        """The item of `key`, built with `build()` when it is not kept."""
-        if key in self._items:
+        """The item of `key`, built with `build()` (outside the lock) when it is not kept."""
+        with self._lock:
+            item = self._items.get(key, _MISSING)
+            if item is not _MISSING:
+                self._items.move_to_end(key)
+                return item
+        built = build()
+        with self._lock:
+            item = self._items.setdefault(key, built)
             self._items.move_to_end(key)
-            return self._items[key]
-        item = build()
-        self._items[key] = item
-        while len(self._items) > self.size:
-            self._items.popitem(last=False)
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
         return item
 
     def __len__(self) -> int:
         return len(self._items)
-
-    def clear(self) -> None:
-        self._items.clear()

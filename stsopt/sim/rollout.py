@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from stsopt.lru import LRUCache
 from stsopt.manifold.manifold import Manifold
 from stsopt.model.zmp import zmp_full
 from stsopt.sim.control import (
@@ -124,7 +125,8 @@ def step_time_stats(seconds) -> tuple[float, float]:
     return float(np.median(ms)), float(np.percentile(ms, 99.0))
 
 
-_SETTLED: dict = {}
+#: settled states kept (the most recently used); an entry holds its model, so the model's id stays its own
+_SETTLED = LRUCache(64)
 
 
 def settled_state(sim: EngineModel, ref: PostureReference, q_active: np.ndarray,
@@ -144,7 +146,8 @@ def settled_state(sim: EngineModel, ref: PostureReference, q_active: np.ndarray,
     # per process: another engine's saved state may live in this process's engine only (PyBullet's)
     key = (id(sim), os.getpid(), tuple(ref.manifold.joint_names), np.asarray(q_active, dtype=float).tobytes(), settings.pre_roll,
            settings.approach)
-    if key not in _SETTLED:
+
+    def settle() -> tuple:
         world = new_world(sim, list(ref.manifold.joint_names))
         world.reset(ref.placed(ref.default[ref.iq]))
         start = np.array(ref.default[ref.iq])
@@ -158,10 +161,9 @@ def settled_state(sim: EngineModel, ref: PostureReference, q_active: np.ndarray,
             if k % 10 == 0 and world.diverged(at_rest=True):
                 break
         unstable = world.diverged(at_rest=True)
-        if len(_SETTLED) > 64:
-            _SETTLED.clear()
-        _SETTLED[key] = (sim, world.save(), unstable)  # sim kept alive: its id is not given to another model
-    return _SETTLED[key][1:]
+        return sim, world.save(), unstable
+
+    return _SETTLED.get(key, settle)[1:]
 
 
 class Setpoints:
