@@ -19,7 +19,7 @@ import signal
 import time
 from collections.abc import Callable
 
-from stsopt.processes import workers_starting
+from stsopt.processes import become_worker, workers_starting
 
 #: Seconds past the time limit before a solve is stopped (solvers with a limit of their own stop first).
 GRACE = 1.0
@@ -32,8 +32,6 @@ TIMED_OUT = "time limit exceeded (worker stopped)"
 
 def _serve(conn, parent: int, make_context: Callable, run: Callable) -> None:
     """The worker's loop: receive (problem, solver, settings, repeat), send ("solving", phase, row) and ("row", row)."""
-    from stsopt.processes import become_worker
-
     become_worker(parent)  # Ctrl-C, SIGTERM and SIGHUP are the parent's to handle
     ctx = make_context()
     while True:
