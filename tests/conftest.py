@@ -143,6 +143,25 @@ def run_simulate_cli(argv):
     return args.func(args)
 
 
+def ctrl_c_when_a_worker_starts(monkeypatch, flag: Path) -> None:
+    """The first worker process that starts (forked after this) sends itself SIGINT right after
+    `die_with_parent`, before its handlers are set: a Ctrl-C to the process group at that instant.
+    `flag` is created then (once only: a pool replaces a worker that died)."""
+    import os
+    import signal
+
+    import stsopt.processes as processes
+
+    die_with_parent = processes.die_with_parent
+
+    def die_with_parent_then_ctrl_c(parent):
+        die_with_parent(parent)
+        if not flag.exists():
+            flag.write_text("")
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(processes, "die_with_parent", die_with_parent_then_ctrl_c)
+
 def drawn_figure(draw, dpi: float = 100):
     """The Matplotlib figure that `draw()` saves (and closes), drawn again on an Agg canvas at `dpi`:
     (figure, renderer), for checks of where its labels and legends ended up."""

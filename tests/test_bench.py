@@ -13,7 +13,7 @@ from stsopt.bench import run as bench_run
 from stsopt.cli import main
 from stsopt.solver.adapters import SETTINGS, SOLVERS
 
-from conftest import DEFAULT_PROBLEM
+from conftest import DEFAULT_PROBLEM, ctrl_c_when_a_worker_starts
 
 TINY = "talos_robust_tiny"
 
@@ -277,22 +277,12 @@ def test_the_checks_between_the_solves_are_not_charged_to_the_time_limit(monkeyp
 def test_a_ctrl_c_while_the_worker_starts_is_held_until_the_worker_ignores_it(monkeypatch, capfd, tmp_path):
     """Ctrl-C reaches the whole process group: the bench's worker hit before it ignored SIGINT died with a
     KeyboardInterrupt traceback; the signal is now held until its handlers are set."""
-    import os
-    import signal
-
-    import stsopt.processes as processes
-
-    die_with_parent = processes.die_with_parent
-
-    def die_with_parent_then_ctrl_c(parent):
-        die_with_parent(parent)
-        os.kill(os.getpid(), signal.SIGINT)
-
-    monkeypatch.setattr(processes, "die_with_parent", die_with_parent_then_ctrl_c)
+    sent = tmp_path / "sent"
+    ctrl_c_when_a_worker_starts(monkeypatch, sent)
     bench.run_bench(stsopt.load_problem(DEFAULT_PROBLEM), tmp_path, [TINY], ["ipopt"], ["default"],
                     time_limit=20.0, progress=lambda line: None)
     (row,) = bench.read_rows(tmp_path / "results.csv")
-    assert row["status"] == "Solve_Succeeded", row
+    assert sent.exists() and row["status"] == "Solve_Succeeded", row
     err = capfd.readouterr().err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
 

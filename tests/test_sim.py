@@ -27,7 +27,7 @@ from stsopt.sim import (
 from stsopt.sim.report import render_strip, results_csv, without_timing
 from stsopt.model.zmp import zmp_simplified
 
-from conftest import drawn_figure, run_simulate_cli as run_cli
+from conftest import ctrl_c_when_a_worker_starts, drawn_figure, run_simulate_cli as run_cli
 
 SHORT = SimSettings(settle=0.5)
 
@@ -259,21 +259,8 @@ def test_a_ctrl_c_while_a_pool_worker_starts_is_held_until_the_worker_ignores_it
                                                                                  tmp_path):
     """Ctrl-C reaches the whole process group: a worker hit before its initializer set SIGINT to ignored
     printed a KeyboardInterrupt traceback (and died); the signal is now held until the handlers are set."""
-    import os
-    import signal
-
-    import stsopt.processes as processes
-
     sent = tmp_path / "sent"
-    die_with_parent = processes.die_with_parent
-
-    def die_with_parent_then_ctrl_c(parent):
-        die_with_parent(parent)
-        if not sent.exists():  # the first worker only: the pool would replace a worker that died
-            sent.write_text("")
-            os.kill(os.getpid(), signal.SIGINT)
-
-    monkeypatch.setattr(processes, "die_with_parent", die_with_parent_then_ctrl_c)
+    ctrl_c_when_a_worker_starts(monkeypatch, sent)
     grid = run_grid([functional], [100.0, 200.0], [0.4], settings=replace(SHORT, settle=0.3), jobs=2, progress=False)
     assert sent.exists() and len(grid.results[grid.labels[0]]) == 2
     err = capfd.readouterr().err
