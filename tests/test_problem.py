@@ -96,6 +96,11 @@ def test_override_changes_only_that_field(problem):
     assert problem.zmp.delta == 0.05
 
 
+def test_a_setting_is_read_by_the_name_it_is_overridden_by(problem):
+    p2 = problem.with_overrides({"zmp.delta": 0.04, "force.f_max": 180.0, "variant": "robust"})
+    assert (p2.setting("zmp.delta"), p2.setting("force.f_max"), p2.setting("variant")) == (0.04, 180.0, "robust")
+
+
 # NumPy values in overrides (a sweep over np.arange / np.linspace) -------------
 
 def test_numpy_sweep_values_are_accepted(problem):

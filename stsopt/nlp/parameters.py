@@ -117,8 +117,7 @@ def _samples_sv(_problem: Problem, points: np.ndarray) -> np.ndarray:
 
 
 def _field(path: str) -> Callable[[Problem, object], float]:
-    section, key = path.split(".")
-    return lambda problem, _points: getattr(getattr(problem, section), key)
+    return lambda problem, _points: problem.setting(path)
 
 
 #: The blocks of `p`, in this order.

@@ -175,6 +175,13 @@ class Problem:
     def with_variant(self, variant: str) -> "Problem":
         return self.with_overrides({"variant": variant})
 
+    def setting(self, key: str) -> Any:
+        """The value of the setting `key`, dotted as in `with_overrides` (`"zmp.delta"`, `"variant"`)."""
+        value: Any = self
+        for part in key.split("."):
+            value = getattr(value, part)
+        return value
+
 
 def _set_key(data: dict, key: str, value: Any) -> None:
     parts = key.split(".")

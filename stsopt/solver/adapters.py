@@ -150,9 +150,7 @@ def _memory_run(options: Callable[[dict, float], dict]):
             solver, library = reuse[prepare_cold(nlp, st, time_limit, reuse)]
             for name, factors in MEMORY_NEIGHBOURS:
                 for factor in factors:
-                    section, field_name = name.split(".")
-                    value = getattr(getattr(nlp.problem, section), field_name)
-                    other = nlp.with_values({name: factor * value})
+                    other = nlp.with_values({name: factor * nlp.problem.setting(name)})
                     run = _casadi_call(other, solver, library, 0.0, x0=other.x0)
                     if run.solver_success:
                         memory.remember(other, run.x, run.extra["lam_x"], run.extra["lam_g"], 0.0, root=root)

@@ -9,7 +9,6 @@ serialization names the stores) or a bundled problem changes.
 from __future__ import annotations
 
 import argparse
-import functools
 from pathlib import Path
 
 from stsopt.solver import memory
@@ -29,8 +28,7 @@ def grid_values(problem) -> list[dict]:
     moved at a time."""
     out = [{}]
     for name, factors in GRID.items():
-        own = functools.reduce(getattr, name.split("."), problem)
-        out += [{name: round(own * factor, 12)} for factor in factors]
+        out += [{name: round(problem.setting(name) * factor, 12)} for factor in factors]
     return out
 
 
