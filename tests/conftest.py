@@ -162,6 +162,7 @@ def ctrl_c_when_a_worker_starts(monkeypatch, flag: Path) -> None:
 
     monkeypatch.setattr(processes, "die_with_parent", die_with_parent_then_ctrl_c)
 
+
 def drawn_figure(draw, dpi: float = 100):
     """The Matplotlib figure that `draw()` saves (and closes), drawn again on an Agg canvas at `dpi`:
     (figure, renderer), for checks of where its labels and legends ended up."""
